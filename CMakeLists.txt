@@ -1,0 +1,114 @@
+cmake_minimum_required(VERSION 3.25)
+project(mabdi_bench VERSION 0.1.0 LANGUAGES CXX)
+
+option(MABDI_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(MABDI_BUILD_BENCH "Build the Google Benchmark microbenchmarks" ON)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+# No forced build type: the README passes -DCMAKE_BUILD_TYPE=Release.
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+# TBB's own config first: OpenVDB's module folder ships a FindTBB.cmake that would shadow it.
+find_package(TBB CONFIG REQUIRED)
+find_package(embree 3 CONFIG REQUIRED)
+find_package(Eigen3 CONFIG REQUIRED)
+find_package(nlohmann_json CONFIG REQUIRED)
+find_package(OpenMesh CONFIG REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+find_package(PNG REQUIRED)
+list(APPEND CMAKE_MODULE_PATH /usr/lib/x86_64-linux-gnu/cmake/OpenVDB)
+find_package(OpenVDB REQUIRED)
+
+# Warnings for the project's own targets only; dependency headers come in as SYSTEM includes.
+add_library(mabdi_warnings INTERFACE)
+target_compile_options(mabdi_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
+
+# Git revision and compiler for report context.
+execute_process(COMMAND git rev-parse --short HEAD WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+                OUTPUT_VARIABLE MABDI_GIT_SHA OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT MABDI_GIT_SHA)
+  set(MABDI_GIT_SHA "unknown")
+endif()
+
+# ---- core: types, mesh container, errors, Mapper interface ----
+add_library(mabdi_core
+  src/core/errors.cpp
+  src/core/json_util.cpp
+  src/core/mesh.cpp
+  src/core/png_io.cpp
+  src/core/types.cpp)
+target_include_directories(mabdi_core PUBLIC ${CMAKE_SOURCE_DIR}/src)
+target_link_libraries(mabdi_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json OpenMeshCore PNG::PNG
+                      PRIVATE mabdi_warnings)
+# OpenMesh's config does not mark its headers SYSTEM; do it here so its warnings stay quiet.
+get_target_property(_om_inc OpenMeshCore INTERFACE_INCLUDE_DIRECTORIES)
+if(_om_inc)
+  set_target_properties(OpenMeshCore PROPERTIES INTERFACE_SYSTEM_INCLUDE_DIRECTORIES "${_om_inc}")
+endif()
+target_compile_definitions(mabdi_core PUBLIC _USE_MATH_DEFINES)
+
+# ---- sensor: the Embree wrapper (only includer of embree3/), noise, trajectories, sensor ----
+add_library(mabdi_sensor
+  src/sensor/ray_scene.cpp
+  src/sensor/noise.cpp
+  src/sensor/trajectory.cpp
+  src/sensor/depth_sensor.cpp)
+target_link_libraries(mabdi_sensor PUBLIC mabdi_core TBB::tbb PRIVATE embree mabdi_warnings)
+
+# ---- scene files ----
+add_library(mabdi_scene
+  src/scene/scene.cpp
+  src/scene/primitives.cpp
+  src/scene/tum_reader.cpp)
+target_link_libraries(mabdi_scene PUBLIC mabdi_sensor PRIVATE mabdi_warnings)
+target_compile_definitions(mabdi_scene PUBLIC MABDI_SCENE_DIR="${CMAKE_SOURCE_DIR}/scenes")
+
+# ---- MABDI ----
+add_library(mabdi_method
+  src/mabdi/steps.cpp
+  src/mabdi/mabdi_mapper.cpp)
+target_link_libraries(mabdi_method PUBLIC mabdi_sensor PRIVATE mabdi_warnings)
+
+# ---- baselines: append everything; the TSDF is the only includer of openvdb/ ----
+add_library(mabdi_baselines
+  baselines/append_mapper.cpp
+  baselines/tsdf_mapper.cpp)
+target_include_directories(mabdi_baselines PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(mabdi_baselines PUBLIC mabdi_method PRIVATE OpenVDB::openvdb mabdi_warnings)
+
+# ---- harness ----
+add_library(mabdi_harness
+  src/harness/registry.cpp
+  src/harness/suite.cpp
+  src/harness/runner.cpp
+  src/harness/report.cpp
+  src/harness/sysinfo.cpp
+  src/harness/export.cpp
+  src/harness/frame_source.cpp)
+target_link_libraries(mabdi_harness PUBLIC mabdi_scene mabdi_baselines PRIVATE mabdi_warnings)
+target_compile_definitions(mabdi_harness PUBLIC
+  MABDI_GIT_SHA="${MABDI_GIT_SHA}"
+  MABDI_BUILD_TYPE="${CMAKE_BUILD_TYPE}"
+  MABDI_TOOLS_DIR="${CMAKE_SOURCE_DIR}/tools"
+  MABDI_SUITE_DIR="${CMAKE_SOURCE_DIR}/scenes/suites")
+
+add_executable(mabdi-bench src/app/main.cpp)
+target_link_libraries(mabdi-bench PRIVATE mabdi_harness CLI11::CLI11 mabdi_warnings)
+
+if(MABDI_BUILD_TESTS)
+  find_package(GTest CONFIG REQUIRED)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(MABDI_BUILD_BENCH)
+  find_package(benchmark CONFIG REQUIRED)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,54 @@
+#include "baselines/append_mapper.hpp"
+
+#include <chrono>
+
+#include "core/errors.hpp"
+
+namespace mabdi {
+namespace {
+using Clock = std::chrono::steady_clock;
+double msSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+}  // namespace
+
+void AppendParams::validate() const {
+  if (!(discontinuity_m > 0))
+    throw ConfigError("append params", "discontinuity_m", std::to_string(discontinuity_m),
+                      "a positive threshold (m, or m per m^2 when scale_by_z2)");
+}
+
+AppendMapper::AppendMapper(const AppendParams& params) : params_(params) { params_.validate(); }
+
+void AppendMapper::reset() {
+  mesh_.clear();
+  mesh_.garbage_collection();
+}
+
+FrameResult AppendMapper::integrate(const Frame& frame) {
+  FrameResult r;
+  auto t0 = Clock::now();
+  std::size_t usable = 0;
+  const PixelMask mask = validNonDiscontinuous(frame.depth, params_.discontinuity_m, params_.scale_by_z2, &usable);
+  const TriangleMesh S = triangulateGrid(frame.depth, mask, frame.K, frame.T_W_C);
+  r.stage("triangulate", msSince(t0));
+  t0 = Clock::now();
+  const std::size_t added = appendSurface(mesh_, S);
+  r.stage("append", msSince(t0));
+  r.counter("usable_pixels", static_cast<double>(usable));
+  r.counter("faces_added", static_cast<double>(added));
+  r.counter("vertices_added", static_cast<double>(S.numVertices()));
+  return r;
+}
+
+MapStats AppendMapper::stats() const {
+  MapStats s;
+  s.vertices = mesh_.n_vertices();
+  s.faces = mesh_.n_faces();
+  s.map_bytes = omMeshBytes(mesh_);
+  return s;
+}
+
+TriangleMesh AppendMapper::extractMesh() { return toTriangleMesh(mesh_); }
+
+}  // namespace mabdi

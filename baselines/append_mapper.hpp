@@ -1,0 +1,39 @@
+#pragma once
+// Append everything: the traditional mesh method. Every frame is triangulated on the image grid
+// (invalid and discontinuity pixels removed, nothing classified) and appended to one OpenMesh
+// mesh, so the map grows linearly with the number of frames.
+#include <string>
+
+#include "core/mapper.hpp"
+#include "mabdi/steps.hpp"
+
+namespace mabdi {
+
+struct AppendParams {
+  double discontinuity_m = 0.01;  // neighbour |dz| above this (x z^2 when scaled) is a jump
+  bool scale_by_z2 = true;        // 0.01 z^2 m equals the reference's 0.01 z-buffer threshold
+
+  template <class V>
+  void forEachField(V&& v) {
+    v("discontinuity_m", discontinuity_m);
+    v("scale_by_z2", scale_by_z2);
+  }
+  void validate() const;
+};
+
+class AppendMapper : public Mapper {
+ public:
+  explicit AppendMapper(const AppendParams& params = {});
+  FrameResult integrate(const Frame& frame) override;
+  MapStats stats() const override;
+  TriangleMesh extractMesh() override;
+  void reset() override;
+  std::string name() const override { return "append"; }
+  json params() const override { return paramsToJson(params_); }
+
+ private:
+  AppendParams params_;
+  OmMesh mesh_;
+};
+
+}  // namespace mabdi

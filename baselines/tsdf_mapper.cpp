@@ -1,0 +1,368 @@
+// The only translation unit that includes OpenVDB.
+#include "baselines/tsdf_mapper.hpp"
+
+#include <openvdb/openvdb.h>
+#include <openvdb/tools/VolumeToMesh.h>
+#include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <mutex>
+
+#include "core/errors.hpp"
+
+namespace mabdi {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double msSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+using FloatGrid = openvdb::FloatGrid;
+using FloatTree = openvdb::FloatTree;
+using FloatLeaf = FloatTree::LeafNodeType;
+using BoolGrid = openvdb::BoolGrid;
+using openvdb::Coord;
+
+constexpr int kLeafDim = FloatLeaf::DIM;       // 8
+constexpr int kLeafLog2 = FloatLeaf::LOG2DIM;  // 3
+
+void initOpenVdb() {
+  static std::once_flag once;
+  std::call_once(once, [] { openvdb::initialize(); });
+}
+
+struct CoordLess {
+  bool operator()(const Coord& a, const Coord& b) const {
+    if (a.x() != b.x()) return a.x() < b.x();
+    if (a.y() != b.y()) return a.y() < b.y();
+    return a.z() < b.z();
+  }
+};
+
+}  // namespace
+
+struct TsdfMapper::Impl {
+  FloatGrid::Ptr tsdf;
+  FloatGrid::Ptr weight;
+  std::optional<std::size_t> mesh_vertices, mesh_faces;
+  TriangleMesh last_mesh;
+  bool mesh_current = false;
+  int frames = 0;
+
+  void reset(const TsdfParams& p) {
+    const double trunc_m = p.truncation_vox * p.voxel_size_m;
+    auto xform = openvdb::math::Transform::createLinearTransform(p.voxel_size_m);
+    tsdf = FloatGrid::create(static_cast<float>(trunc_m));
+    tsdf->setTransform(xform);
+    tsdf->setGridClass(openvdb::GRID_LEVEL_SET);
+    tsdf->setName("tsdf");
+    weight = FloatGrid::create(0.0f);
+    weight->setTransform(xform->copy());
+    weight->setName("weight");
+    mesh_vertices.reset();
+    mesh_faces.reset();
+    last_mesh.clear();
+    mesh_current = false;
+    frames = 0;
+  }
+};
+
+void TsdfParams::validate() const {
+  auto bad = [](const char* field, const std::string& v, const char* expected) {
+    throw ConfigError("tsdf params", field, v, expected);
+  };
+  if (!(voxel_size_m > 0) || !std::isfinite(voxel_size_m))
+    bad("voxel_size_m", std::to_string(voxel_size_m), "a positive voxel edge length in metres (e.g. 0.01)");
+  if (!(truncation_vox >= 1)) bad("truncation_vox", std::to_string(truncation_vox), "a truncation of at least 1 voxel");
+  if (weighting != "constant" && weighting != "depth") bad("weighting", "\"" + weighting + "\"", "one of: constant, depth");
+  if (!(weight_ref_depth_m > 0)) bad("weight_ref_depth_m", std::to_string(weight_ref_depth_m), "a positive depth in metres");
+  if (!(max_weight > 0)) bad("max_weight", std::to_string(max_weight), "a positive weight");
+  if (!(min_weight >= 0)) bad("min_weight", std::to_string(min_weight), "a weight >= 0");
+  if (extract_every < 0) bad("extract_every", std::to_string(extract_every), "a frame count >= 0 (0: only at the end)");
+  if (alloc_stride_px < 1 || alloc_stride_px > 16) bad("alloc_stride_px", std::to_string(alloc_stride_px), "an integer in [1, 16]");
+}
+
+TsdfMapper::TsdfMapper(const TsdfParams& params) : params_(params), impl_(std::make_unique<Impl>()) {
+  params_.validate();
+  initOpenVdb();
+  impl_->reset(params_);
+}
+
+TsdfMapper::~TsdfMapper() = default;
+
+void TsdfMapper::reset() { impl_->reset(params_); }
+
+FrameResult TsdfMapper::integrate(const Frame& frame) {
+  FrameResult r;
+  const Intrinsics& K = frame.K;
+  const int W = K.width_px, H = K.height_px;
+  const double vs = params_.voxel_size_m;
+  const double trunc = params_.truncation_vox * vs;
+  const float trunc_f = static_cast<float>(trunc);
+  const DepthImage& D = frame.depth;
+
+  // ---- 1. Blocks (leaf nodes) that the truncation band of the frame touches ----------------
+  auto t0 = Clock::now();
+  const Eigen::Matrix3d R_WC = frame.T_W_C.linear();
+  const Vec3d o_W = frame.T_W_C.translation();
+  const double inv_vs = 1.0 / vs;
+  const int stride = params_.alloc_stride_px;
+  const int n_samples = std::max(2, static_cast<int>(std::ceil(2.0 * trunc / (0.5 * kLeafDim * vs))) + 1);
+  tbb::enumerable_thread_specific<std::vector<Coord>> tl_keys;
+  tbb::parallel_for(tbb::blocked_range<int>(0, (H + stride - 1) / stride, 8), [&](const tbb::blocked_range<int>& rr) {
+    auto& keys = tl_keys.local();
+    Coord last(std::numeric_limits<int>::min());
+    for (int ri = rr.begin(); ri < rr.end(); ++ri) {
+      const int row = ri * stride;
+      for (int col = 0; col < W; col += stride) {
+        const float z = D.at(col, row);
+        if (!isValidDepth(z)) continue;
+        const Vec3d ray_W = R_WC * K.ray_C(col, row);  // z-component 1 in the camera frame
+        const double len = ray_W.norm();
+        const Vec3d u_W = ray_W / len;
+        const double s_surf = z * len;
+        for (int s = 0; s < n_samples; ++s) {
+          const double dist = s_surf - trunc + (2.0 * trunc) * s / (n_samples - 1);
+          if (dist <= 0) continue;
+          const Vec3d p = (o_W + u_W * dist) * inv_vs;
+          const Coord c(static_cast<int>(std::floor(p.x() + 0.5)) & ~(kLeafDim - 1),
+                        static_cast<int>(std::floor(p.y() + 0.5)) & ~(kLeafDim - 1),
+                        static_cast<int>(std::floor(p.z() + 0.5)) & ~(kLeafDim - 1));
+          if (c != last) {
+            keys.push_back(c);
+            last = c;
+          }
+        }
+      }
+    }
+  });
+  std::vector<Coord> blocks;
+  for (auto& k : tl_keys) blocks.insert(blocks.end(), k.begin(), k.end());
+  std::sort(blocks.begin(), blocks.end(), CoordLess());
+  blocks.erase(std::unique(blocks.begin(), blocks.end()), blocks.end());
+
+  // Space carving also visits the existing blocks in front of the band.
+  const std::size_t n_band_blocks = blocks.size();
+  if (params_.space_carving) {
+    const Isometry3d T_C_W = frame.T_W_C.inverse();
+    const double half_diag = 0.5 * std::sqrt(3.0) * kLeafDim * vs;
+    std::vector<Coord> extra;
+    for (auto it = impl_->tsdf->tree().cbeginLeaf(); it; ++it) {
+      const Coord o = it->origin();
+      if (std::binary_search(blocks.begin(), blocks.begin() + n_band_blocks, o, CoordLess())) continue;
+      const Vec3d c_W = (Vec3d(o.x(), o.y(), o.z()) + Vec3d::Constant(0.5 * (kLeafDim - 1))) * vs;
+      const Vec3d c_C = T_C_W * c_W;
+      if (c_C.z() <= K.min_depth_m * 0.5) continue;
+      const double u = K.fx * c_C.x() / c_C.z() + K.cx, v = K.fy * c_C.y() / c_C.z() + K.cy;
+      const double margin_px = K.fx * half_diag / c_C.z();
+      if (u < -margin_px || u > W - 1 + margin_px || v < -margin_px || v > H - 1 + margin_px) continue;
+      extra.push_back(o);
+    }
+    blocks.insert(blocks.end(), extra.begin(), extra.end());
+  }
+
+  // Allocate serially (the tree is not safe for concurrent structural writes); the leaves are
+  // then updated in parallel, each leaf by exactly one task.
+  std::vector<FloatLeaf*> tsdf_leaves(blocks.size()), weight_leaves(blocks.size());
+  {
+    auto ta = impl_->tsdf->getAccessor();
+    auto wa = impl_->weight->getAccessor();
+    for (std::size_t i = 0; i < blocks.size(); ++i) {
+      tsdf_leaves[i] = ta.touchLeaf(blocks[i]);
+      weight_leaves[i] = wa.touchLeaf(blocks[i]);
+    }
+  }
+  r.stage("allocate", msSince(t0));
+
+  // ---- 2. Projective update of every voxel of those blocks -----------------------------------
+  t0 = Clock::now();
+  const Isometry3d T_C_W = frame.T_W_C.inverse();
+  const Eigen::Matrix3d R_CW = T_C_W.linear();
+  const Vec3d t_CW = T_C_W.translation();
+  const Vec3d dx = R_CW.col(0) * vs, dy = R_CW.col(1) * vs, dz = R_CW.col(2) * vs;
+  const bool carve = params_.space_carving;
+  const bool depth_weight = params_.weighting == "depth";
+  const double wref = params_.weight_ref_depth_m;
+  const float max_w = static_cast<float>(params_.max_weight);
+  const double fx = K.fx, fy = K.fy, cx = K.cx, cy = K.cy;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks.size(), 16), [&](const tbb::blocked_range<std::size_t>& br) {
+    for (std::size_t b = br.begin(); b < br.end(); ++b) {
+      FloatLeaf& tl = *tsdf_leaves[b];
+      FloatLeaf& wl = *weight_leaves[b];
+      const Coord o = blocks[b];
+      const Vec3d base = R_CW * (Vec3d(o.x(), o.y(), o.z()) * vs) + t_CW;
+      for (int i = 0; i < kLeafDim; ++i) {
+        for (int j = 0; j < kLeafDim; ++j) {
+          Vec3d p = base + dx * i + dy * j;
+          for (int k = 0; k < kLeafDim; ++k, p += dz) {
+            const double zc = p.z();
+            if (zc <= 1e-6) continue;
+            const double u = fx * p.x() / zc + cx, v = fy * p.y() / zc + cy;
+            const int col = static_cast<int>(std::floor(u + 0.5)), row = static_cast<int>(std::floor(v + 0.5));
+            if (col < 0 || row < 0 || col >= W || row >= H) continue;
+            const float d = D.depth_m[static_cast<std::size_t>(row) * W + col];
+            if (!isValidDepth(d)) continue;
+            // Signed distance along the viewing ray: positive in front of the surface.
+            const double sdf = (d - zc) * (p.norm() / zc);
+            if (sdf < -trunc) continue;
+            if (sdf > trunc && !carve) continue;
+            const float val = static_cast<float>(std::min(sdf, trunc));
+            const float wi = depth_weight ? static_cast<float>(std::pow(wref / d, 4.0)) : 1.0f;
+            const openvdb::Index off = static_cast<openvdb::Index>((i << (2 * kLeafLog2)) | (j << kLeafLog2) | k);
+            const float w_old = wl.getValue(off);
+            if (sdf > trunc && w_old <= 0.f) continue;  // carving clears known voxels only
+            const float t_old = w_old > 0.f ? tl.getValue(off) : 0.f;
+            const float w_new = std::min(w_old + wi, max_w);
+            const float t_new = (t_old * w_old + val * wi) / (w_old + wi);
+            tl.setValueOn(off, std::clamp(t_new, -trunc_f, trunc_f));
+            wl.setValueOn(off, w_new);
+          }
+        }
+      }
+    }
+  });
+  r.stage("integrate", msSince(t0));
+  impl_->mesh_current = false;
+  ++impl_->frames;
+
+  if (params_.extract_every > 0 && impl_->frames % params_.extract_every == 0) {
+    t0 = Clock::now();
+    extractMesh();
+    r.stage("extract", msSince(t0));
+  }
+  r.counter("band_blocks", static_cast<double>(n_band_blocks));
+  r.counter("blocks_updated", static_cast<double>(blocks.size()));
+  return r;
+}
+
+TriangleMesh TsdfMapper::extractMesh() {
+  if (impl_->mesh_current) return impl_->last_mesh;
+  const float min_w = static_cast<float>(params_.min_weight);
+  // Surface mask: voxels whose whole marching-cubes cell (v .. v + (1,1,1)) has been observed
+  // with at least min_weight, so nothing is meshed between observed and never-observed voxels.
+  std::vector<const FloatLeaf*> wleaves;
+  impl_->weight->tree().getNodes(wleaves);
+  std::vector<openvdb::util::NodeMask<kLeafLog2>> masks(wleaves.size());
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, wleaves.size(), 8), [&](const tbb::blocked_range<std::size_t>& br) {
+    auto acc = impl_->weight->getConstUnsafeAccessor();
+    for (std::size_t b = br.begin(); b < br.end(); ++b) {
+      const FloatLeaf& wl = *wleaves[b];
+      const Coord o = wl.origin();
+      for (auto it = wl.cbeginValueOn(); it; ++it) {
+        if (*it < min_w) continue;
+        const Coord c = it.getCoord();
+        bool ok = true;
+        for (int n = 1; n < 8 && ok; ++n) {
+          const Coord q(c.x() + (n & 1), c.y() + ((n >> 1) & 1), c.z() + ((n >> 2) & 1));
+          const bool inside = (q.x() - o.x()) < kLeafDim && (q.y() - o.y()) < kLeafDim && (q.z() - o.z()) < kLeafDim;
+          const float w = inside ? wl.getValue(q) : acc.getValue(q);
+          ok = w >= min_w && w > 0.f;
+        }
+        if (ok) masks[b].setOn(it.pos());
+      }
+    }
+  });
+  BoolGrid::Ptr mask = BoolGrid::create(false);
+  mask->setTransform(impl_->tsdf->transform().copy());
+  {
+    auto ma = mask->getAccessor();
+    for (std::size_t b = 0; b < wleaves.size(); ++b) {
+      if (masks[b].isOff()) continue;
+      auto* leaf = ma.touchLeaf(wleaves[b]->origin());
+      leaf->setValueMask(masks[b]);
+    }
+  }
+  TriangleMesh out;
+  if (!mask->tree().empty()) {
+    openvdb::tools::VolumeToMesh mesher(0.0, 0.0);
+    mesher.setSurfaceMask(mask);
+    mesher(*impl_->tsdf);
+    out.vertices_W.resize(mesher.pointListSize());
+    const auto& pts = mesher.pointList();
+    for (std::size_t i = 0; i < mesher.pointListSize(); ++i)
+      out.vertices_W[i] = Vec3f(pts[i].x(), pts[i].y(), pts[i].z());
+    auto& pools = mesher.polygonPoolList();
+    for (std::size_t n = 0; n < mesher.polygonPoolListSize(); ++n) {
+      const auto& pool = pools[n];
+      for (std::size_t q = 0; q < pool.numQuads(); ++q) {
+        const auto& a = pool.quad(q);
+        out.triangles.push_back({a[0], a[1], a[2]});
+        out.triangles.push_back({a[0], a[2], a[3]});
+      }
+      for (std::size_t t = 0; t < pool.numTriangles(); ++t) {
+        const auto& a = pool.triangle(t);
+        out.triangles.push_back({a[0], a[1], a[2]});
+      }
+    }
+    // volumeToMesh may leave points that no polygon uses; drop them.
+    std::vector<std::uint32_t> remap(out.vertices_W.size(), 0);
+    for (const auto& t : out.triangles)
+      for (auto id : t) remap[id] = 1;
+    std::vector<Vec3f> kept;
+    for (std::size_t i = 0; i < remap.size(); ++i)
+      if (remap[i]) {
+        remap[i] = static_cast<std::uint32_t>(kept.size());
+        kept.push_back(out.vertices_W[i]);
+      }
+    for (auto& t : out.triangles)
+      for (auto& id : t) id = remap[id];
+    out.vertices_W = std::move(kept);
+  }
+  impl_->last_mesh = out;
+  impl_->mesh_vertices = out.numVertices();
+  impl_->mesh_faces = out.numFaces();
+  impl_->mesh_current = true;
+  return out;
+}
+
+void TsdfMapper::finish() { extractMesh(); }
+
+MapStats TsdfMapper::stats() const {
+  MapStats s;
+  s.vertices = impl_->mesh_vertices;
+  s.faces = impl_->mesh_faces;
+  s.voxels = static_cast<std::size_t>(impl_->tsdf->activeVoxelCount());
+  s.map_bytes = static_cast<std::size_t>(impl_->tsdf->memUsage() + impl_->weight->memUsage());
+  return s;
+}
+
+bool TsdfMapper::voxel(int i, int j, int k, float* tsdf_m, float* weight) const {
+  const Coord c(i, j, k);
+  const auto ta = impl_->tsdf->getConstAccessor();
+  const auto wa = impl_->weight->getConstAccessor();
+  if (!ta.isValueOn(c)) return false;
+  if (tsdf_m) *tsdf_m = ta.getValue(c);
+  if (weight) *weight = wa.getValue(c);
+  return true;
+}
+
+std::uint64_t TsdfMapper::gridDigest() const {
+  std::uint64_t h = 1469598103934665603ull;
+  auto mix = [&h](std::uint64_t v) {
+    h ^= v;
+    h *= 1099511628211ull;
+  };
+  const auto wa = impl_->weight->getConstAccessor();
+  for (auto it = impl_->tsdf->cbeginValueOn(); it; ++it) {
+    const Coord c = it.getCoord();
+    float t = *it, w = wa.getValue(c);
+    std::uint32_t tb, wb;
+    std::memcpy(&tb, &t, 4);
+    std::memcpy(&wb, &w, 4);
+    mix(static_cast<std::uint32_t>(c.x()));
+    mix(static_cast<std::uint32_t>(c.y()));
+    mix(static_cast<std::uint32_t>(c.z()));
+    mix(tb);
+    mix(wb);
+  }
+  return h;
+}
+
+}  // namespace mabdi

@@ -1,0 +1,62 @@
+#pragma once
+// TSDF-volume baseline: KinectFusion-style truncated signed distance fusion (Curless and Levoy
+// 1996; Newcombe et al. 2011) in sparse OpenVDB grids, meshed with openvdb::tools::volumeToMesh.
+// OpenVDB headers stay inside tsdf_mapper.cpp (pimpl): they cost seconds per translation unit.
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "core/mapper.hpp"
+
+namespace mabdi {
+
+struct TsdfParams {
+  double voxel_size_m = 0.01;       // voxel edge length
+  double truncation_vox = 4.0;      // truncation distance in voxels (>= 1)
+  std::string weighting = "constant";  // constant: 1 per observation; depth: (weight_ref_depth_m / z)^4
+  double weight_ref_depth_m = 1.0;  // depth weighting: depth at which an observation weighs 1
+  double max_weight = 1000.0;       // running weight is clamped here
+  double min_weight = 0.5;          // a voxel is meshed only where all 8 cell corners reach this
+  bool space_carving = false;       // clear free space in front of the band in existing blocks
+  int extract_every = 10;           // extract the mesh every K frames (0: only at the end)
+  int alloc_stride_px = 2;          // pixel stride when finding the blocks the band touches
+
+  template <class V>
+  void forEachField(V&& v) {
+    v("voxel_size_m", voxel_size_m);
+    v("truncation_vox", truncation_vox);
+    v("weighting", weighting);
+    v("weight_ref_depth_m", weight_ref_depth_m);
+    v("max_weight", max_weight);
+    v("min_weight", min_weight);
+    v("space_carving", space_carving);
+    v("extract_every", extract_every);
+    v("alloc_stride_px", alloc_stride_px);
+  }
+  void validate() const;
+};
+
+class TsdfMapper : public Mapper {
+ public:
+  explicit TsdfMapper(const TsdfParams& params = {});
+  ~TsdfMapper() override;
+  FrameResult integrate(const Frame& frame) override;
+  MapStats stats() const override;
+  TriangleMesh extractMesh() override;
+  void finish() override;
+  void reset() override;
+  std::string name() const override { return "tsdf"; }
+  json params() const override { return paramsToJson(params_); }
+
+  /// TSDF value and weight at a voxel (tests): false if the voxel was never updated.
+  bool voxel(int i, int j, int k, float* tsdf_m, float* weight) const;
+  /// Hash of every active voxel's (coordinate, tsdf, weight), for determinism tests.
+  std::uint64_t gridDigest() const;
+
+ private:
+  struct Impl;
+  TsdfParams params_;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mabdi

@@ -1,0 +1,2 @@
+add_executable(bench_sensor bench_sensor.cpp)
+target_link_libraries(bench_sensor PRIVATE mabdi_harness benchmark::benchmark mabdi_warnings)

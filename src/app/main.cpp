@@ -1,0 +1,160 @@
+// mabdi-bench: the command line.
+//   run [SUITE] ...          run a benchmark suite (default: thesis) or a recorded --dataset
+//   simulate SCENE ...       export a simulated sequence in the TUM RGB-D layout
+//   plot DIR                 redraw the plots from the reports under DIR
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <filesystem>
+#include <iostream>
+#include <sstream>
+
+#include "core/errors.hpp"
+#include "core/png_io.hpp"
+#include "harness/export.hpp"
+#include "harness/registry.hpp"
+#include "harness/runner.hpp"
+#include "harness/suite.hpp"
+#include "scene/scene.hpp"
+#include "scene/tum_reader.hpp"
+#include "sensor/depth_sensor.hpp"
+
+namespace fs = std::filesystem;
+using namespace mabdi;
+
+namespace {
+
+std::vector<std::string> splitCsv(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  std::string item;
+  while (std::getline(ss, item, ','))
+    if (!item.empty()) out.push_back(item);
+  return out;
+}
+
+int simulate(const std::string& scene_name, int frames, const std::string& noise, std::uint64_t seed,
+             const std::string& out) {
+  const SceneSpec spec = loadScene(scene_name);
+  const int n = frames > 0 ? frames : spec.frames;
+  const auto poses = spec.poses(n);
+  SimScene scene(spec, static_cast<int>(poses.size()));
+  NoiseParams np;
+  np.model = parseNoiseModel(noise, "--noise");
+  DepthSensor sensor(scene.rays(), spec.K, np, seed);
+  TumWriter writer(out, spec.K);
+  const int preview = static_cast<int>(poses.size()) / 2;
+  for (int k = 0; k < static_cast<int>(poses.size()); ++k) {
+    scene.setFrame(k);
+    const Frame f = sensor.capture(k, poses[k]);
+    writer.write(f);
+    if (k == preview)
+      writePngRgb8((fs::path(out) / "preview.png").string(), f.depth.width_px, f.depth.height_px,
+                   depthPreviewRgb(f.depth, spec.K.min_depth_m, spec.K.max_depth_m));
+  }
+  writer.close();
+  std::cout << "wrote " << poses.size() << " frames of scene '" << spec.name << "' (noise " << noise << ") to " << out
+            << "\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"mabdi-bench: map size, memory, time and quality of MABDI, append-everything and a TSDF"};
+  app.require_subcommand(1);
+
+  // ---- run ----
+  auto* run = app.add_subcommand("run", "Run a benchmark suite (default: thesis) or a recorded dataset");
+  std::string suite_name = "thesis", out_dir, runs_csv, methods_csv, dataset, format = "tum", camera;
+  int frames = -1, threads = 0;
+  long long seed = -1;
+  double max_map_mb = 0;
+  std::vector<std::string> sets;
+  bool no_plots = false;
+  run->add_option("suite", suite_name, "Suite JSON file or built-in suite name")->capture_default_str();
+  run->add_option("--out", out_dir, "Output folder (default results/<suite>)");
+  run->add_option("--runs", runs_csv, "Only these runs, comma-separated");
+  run->add_option("--methods", methods_csv, "Only these methods, comma-separated (mabdi,append,tsdf)");
+  run->add_option("--frames", frames, "Frames per run (overrides the suite)");
+  run->add_option("--threads", threads, "Worker threads (default: all cores)");
+  run->add_option("--seed", seed, "Noise seed (overrides the suite)");
+  run->add_option("--set", sets, "METHOD.PARAM=VALUE parameter override (repeatable)");
+  run->add_option("--max-map-mb", max_map_mb, "Map budget per method in MB (default: a quarter of RAM)");
+  run->add_option("--dataset", dataset, "A recorded sequence folder: run it without a suite, or use it for the suite's dataset runs");
+  run->add_option("--format", format, "Dataset format")->capture_default_str();
+  run->add_option("--camera", camera, "Dataset intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
+  run->add_flag("--no-plots", no_plots, "Do not draw plots");
+
+  // ---- simulate ----
+  auto* sim = app.add_subcommand("simulate", "Export a simulated sequence in the TUM RGB-D layout");
+  std::string scene_name, noise = "none", sim_out;
+  int sim_frames = -1;
+  std::uint64_t sim_seed = 1;
+  sim->add_option("scene", scene_name, "Scene JSON file or built-in scene name")->required();
+  sim->add_option("--frames", sim_frames, "Number of frames (default: the scene's)");
+  sim->add_option("--noise", noise, "none | zbuffer | kinect")->capture_default_str();
+  sim->add_option("--seed", sim_seed, "Noise seed")->capture_default_str();
+  sim->add_option("--out", sim_out, "Output folder")->required();
+
+  // ---- plot ----
+  auto* plot = app.add_subcommand("plot", "Redraw the plots from the reports under DIR");
+  std::string plot_dir;
+  plot->add_option("dir", plot_dir, "A run or suite results folder")->required();
+
+  CLI11_PARSE(app, argc, argv);
+
+  try {
+    if (*sim) return simulate(scene_name, sim_frames, noise, sim_seed, sim_out);
+    if (*plot) {
+      if (!fs::is_directory(plot_dir)) throw IoError(plot_dir + ": results folder not found");
+      return drawPlots(plot_dir) ? 0 : 1;
+    }
+    // run
+    if (format != "tum") throw ConfigError("--format", "--format", "\"" + format + "\"", "tum");
+    SuiteSpec suite;
+    const bool suite_given = run->count("suite") > 0;
+    if (!dataset.empty() && !suite_given) {
+      RunSpec r;
+      r.dataset = dataset;
+      r.camera = camera;
+      fs::path p(dataset);
+      if (p.filename().empty()) p = p.parent_path();
+      r.name = r.base_name = p.filename().string();
+      for (const auto& m : mapperNames()) r.methods.push_back({m, m, json::object()});
+      suite.name = r.name;
+      suite.runs.push_back(r);
+    } else {
+      suite = loadSuite(suite_name);
+      if (!dataset.empty() || !camera.empty()) {
+        bool any = false;
+        for (auto& r : suite.runs)
+          if (!r.dataset.empty()) {
+            if (!dataset.empty()) r.dataset = dataset;
+            if (!camera.empty()) r.camera = camera;
+            any = true;
+          }
+        if (!any) throw ConfigError("--dataset", "--dataset", "\"" + dataset + "\"", "a suite with dataset runs (this suite has only simulated ones)");
+      }
+    }
+    SuiteOverrides ov;
+    ov.runs = splitCsv(runs_csv);
+    ov.methods = splitCsv(methods_csv);
+    ov.frames = frames;
+    ov.seed = seed;
+    ov.sets = sets;
+    applyOverrides(suite, ov);
+    if (max_map_mb < 0) throw ConfigError("--max-map-mb", "--max-map-mb", std::to_string(max_map_mb), "a positive budget in MB");
+    if (threads < 0) throw ConfigError("--threads", "--threads", std::to_string(threads), "a thread count >= 1 (0: all cores)");
+    RunOptions opt;
+    opt.out_dir = out_dir.empty() ? (fs::path("results") / suite.name).string() : out_dir;
+    opt.threads = threads;
+    opt.max_map_bytes = static_cast<std::size_t>(max_map_mb * 1024.0 * 1024.0);
+    opt.progress = isatty(STDERR_FILENO) != 0;
+    opt.plots = !no_plots;
+    return runSuite(suite, opt);
+  } catch (const std::exception& e) {
+    std::cerr << "error: " << e.what() << "\n";
+    return 2;
+  }
+}

@@ -1,0 +1,54 @@
+#pragma once
+// The one interface that every mapping method implements. The harness drives methods only through
+// it, never special-casing one. A factory (harness/registry.hpp) builds a Mapper from a name and
+// JSON parameters.
+#include <cstddef>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "core/json_util.hpp"
+#include "core/mesh.hpp"
+#include "core/types.hpp"
+
+namespace mabdi {
+
+/// What one integrate() call did. Stages and counters keep insertion order.
+struct FrameResult {
+  std::vector<std::pair<std::string, double>> stages_ms;
+  std::vector<std::pair<std::string, double>> counters;
+  void stage(const std::string& name, double ms) { stages_ms.emplace_back(name, ms); }
+  void counter(const std::string& name, double v) { counters.emplace_back(name, v); }
+  double totalMs() const {
+    double t = 0;
+    for (const auto& s : stages_ms) t += s.second;
+    return t;
+  }
+};
+
+/// Size of the map now. A count that a method does not have is empty (voxels for mesh methods;
+/// faces for the TSDF before it has extracted a mesh).
+struct MapStats {
+  std::optional<std::size_t> vertices;
+  std::optional<std::size_t> faces;
+  std::optional<std::size_t> voxels;
+  std::size_t map_bytes = 0;  // from the map's containers, not process RSS
+};
+
+class Mapper {
+ public:
+  virtual ~Mapper() = default;
+  virtual FrameResult integrate(const Frame& frame) = 0;
+  virtual MapStats stats() const = 0;
+  /// The current map as triangles (the TSDF extracts it now).
+  virtual TriangleMesh extractMesh() = 0;
+  virtual void exportPly(const std::string& path) { writePlyBinary(extractMesh(), path); }
+  /// Called once after the last frame (the TSDF extracts its final mesh here).
+  virtual void finish() {}
+  virtual void reset() = 0;
+  virtual std::string name() const = 0;
+  virtual json params() const = 0;
+};
+
+}  // namespace mabdi

@@ -1,0 +1,204 @@
+#include "core/mesh.hpp"
+
+// OpenMesh's IO must be included before the mesh kernel in any unit that reads files.
+#include <OpenMesh/Core/IO/MeshIO.hh>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "core/errors.hpp"
+
+namespace mabdi {
+
+void TriangleMesh::append(const TriangleMesh& other) {
+  const auto base = static_cast<std::uint32_t>(vertices_W.size());
+  vertices_W.insert(vertices_W.end(), other.vertices_W.begin(), other.vertices_W.end());
+  triangles.reserve(triangles.size() + other.triangles.size());
+  for (const auto& t : other.triangles) triangles.push_back({t[0] + base, t[1] + base, t[2] + base});
+}
+
+void TriangleMesh::transform(const Eigen::Affine3d& T) {
+  for (auto& v : vertices_W) v = (T * v.cast<double>()).cast<float>();
+}
+
+Aabb TriangleMesh::bounds() const {
+  Aabb b;
+  for (const auto& v : vertices_W) b.extend(v.cast<double>());
+  return b;
+}
+
+double TriangleMesh::area() const {
+  double a = 0;
+  for (const auto& t : triangles) {
+    const Vec3d p0 = vertices_W[t[0]].cast<double>();
+    a += 0.5 * (vertices_W[t[1]].cast<double>() - p0).cross(vertices_W[t[2]].cast<double>() - p0).norm();
+  }
+  return a;
+}
+
+std::size_t omMeshBytes(const OmMesh& mesh) {
+  std::size_t bytes = mesh.n_vertices() * sizeof(OpenMesh::ArrayItems::Vertex) +
+                      mesh.n_edges() * sizeof(OmMesh::Edge) +
+                      mesh.n_faces() * sizeof(OpenMesh::ArrayItems::Face);
+  for (auto it = mesh.vprops_begin(); it != mesh.vprops_end(); ++it)
+    if (*it) bytes += (*it)->size_of();
+  for (auto it = mesh.hprops_begin(); it != mesh.hprops_end(); ++it)
+    if (*it) bytes += (*it)->size_of();
+  for (auto it = mesh.eprops_begin(); it != mesh.eprops_end(); ++it)
+    if (*it) bytes += (*it)->size_of();
+  for (auto it = mesh.fprops_begin(); it != mesh.fprops_end(); ++it)
+    if (*it) bytes += (*it)->size_of();
+  return bytes;
+}
+
+TriangleMesh toTriangleMesh(const OmMesh& mesh) {
+  TriangleMesh out;
+  out.vertices_W.reserve(mesh.n_vertices());
+  for (const auto vh : mesh.all_vertices()) {
+    const auto& p = mesh.point(vh);
+    out.vertices_W.emplace_back(p[0], p[1], p[2]);
+  }
+  out.triangles.reserve(mesh.n_faces());
+  for (const auto fh : mesh.faces()) {
+    std::array<std::uint32_t, 3> t{};
+    int k = 0;
+    for (const auto vh : mesh.fv_range(fh)) {
+      if (k < 3) t[k] = static_cast<std::uint32_t>(vh.idx());
+      ++k;
+    }
+    if (k == 3) out.triangles.push_back(t);
+  }
+  return out;
+}
+
+void writePlyBinary(const TriangleMesh& mesh, const std::string& path) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw IoError(tmp + ": cannot be written");
+    out << "ply\nformat binary_little_endian 1.0\ncomment written by mabdi-bench\n"
+        << "element vertex " << mesh.vertices_W.size() << "\n"
+        << "property float x\nproperty float y\nproperty float z\n"
+        << "element face " << mesh.triangles.size() << "\n"
+        << "property list uchar int vertex_indices\nend_header\n";
+    for (const auto& v : mesh.vertices_W) out.write(reinterpret_cast<const char*>(v.data()), 12);
+    for (const auto& t : mesh.triangles) {
+      const unsigned char n = 3;
+      out.write(reinterpret_cast<const char*>(&n), 1);
+      const std::int32_t idx[3] = {static_cast<std::int32_t>(t[0]), static_cast<std::int32_t>(t[1]),
+                                   static_cast<std::int32_t>(t[2])};
+      out.write(reinterpret_cast<const char*>(idx), 12);
+    }
+    if (!out) throw IoError(tmp + ": write failed");
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) throw IoError(path + ": cannot rename into place: " + ec.message());
+}
+
+namespace detail {
+// OpenMesh's PLY reader can loop forever on a malformed header, so every PLY header is checked
+// here first: magic, format line, known keywords, an end_header within 64 KiB, and (binary) a
+// file long enough for its vertex records.
+std::string checkPlyHeader(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string line;
+  std::size_t read = 0;
+  if (!std::getline(in, line) || (line != "ply" && line != "ply\r")) return "does not start with 'ply'";
+  read += line.size() + 1;
+  bool format = false, binary = false, end = false;
+  std::size_t vertices = 0, vertex_bytes = 0;
+  std::string element;
+  auto type_size = [](const std::string& t) -> std::size_t {
+    if (t == "char" || t == "uchar" || t == "int8" || t == "uint8") return 1;
+    if (t == "short" || t == "ushort" || t == "int16" || t == "uint16") return 2;
+    if (t == "int" || t == "uint" || t == "float" || t == "int32" || t == "uint32" || t == "float32") return 4;
+    if (t == "double" || t == "float64") return 8;
+    return 0;
+  };
+  while (std::getline(in, line)) {
+    read += line.size() + 1;
+    if (read > 65536) return "header longer than 64 KiB";
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    std::istringstream ss(line);
+    std::string kw;
+    ss >> kw;
+    if (kw == "end_header") {
+      end = true;
+      break;
+    }
+    if (kw == "comment" || kw == "obj_info" || kw.empty()) continue;
+    if (kw == "format") {
+      std::string f, v;
+      ss >> f >> v;
+      if (f != "ascii" && f != "binary_little_endian" && f != "binary_big_endian") return "unknown format '" + f + "'";
+      format = true;
+      binary = f != "ascii";
+    } else if (kw == "element") {
+      std::size_t n = 0;
+      if (!(ss >> element >> n)) return "malformed element line '" + line + "'";
+      if (element == "vertex") vertices = n;
+    } else if (kw == "property") {
+      std::string t;
+      ss >> t;
+      if (t == "list") {
+        std::string a, b, name;
+        if (!(ss >> a >> b >> name) || !type_size(a) || !type_size(b)) return "malformed property line '" + line + "'";
+      } else {
+        if (!type_size(t)) return "unknown property type in '" + line + "'";
+        if (element == "vertex") vertex_bytes += type_size(t);
+      }
+    } else {
+      return "unknown header keyword '" + kw + "'";
+    }
+  }
+  if (!format) return "no format line";
+  if (!end) return "no end_header";
+  if (binary) {
+    const auto size = std::filesystem::file_size(path);
+    if (size < read + vertices * vertex_bytes) return "file is truncated (shorter than its vertex records)";
+  }
+  return "";
+}
+}  // namespace detail
+
+TriangleMesh readMeshFile(const std::string& path) {
+  namespace fs = std::filesystem;
+  if (!fs::exists(path)) throw IoError(path + ": mesh file not found");
+  if (!fs::is_regular_file(path)) throw IoError(path + ": not a regular file");
+  {
+    std::ifstream probe(path, std::ios::binary);
+    if (!probe) throw IoError(path + ": mesh file cannot be read");
+  }
+  std::string ext = fs::path(path).extension().string();
+  for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  if (ext == ".ply") {
+    const std::string why = detail::checkPlyHeader(path);
+    if (!why.empty()) throw IoError(path + ": corrupt PLY (" + why + "); expected a valid PLY, OBJ, STL or OFF file");
+  } else if (ext != ".obj" && ext != ".stl" && ext != ".off") {
+    throw IoError(path + ": unsupported mesh extension '" + ext + "'; expected .ply, .obj, .stl or .off");
+  }
+  OmMesh om;
+  OpenMesh::IO::Options opt;
+  if (!OpenMesh::IO::read_mesh(om, path, opt))
+    throw IoError(path + ": not a readable mesh (expected a valid PLY, OBJ, STL or OFF file)");
+  if (om.n_faces() == 0)
+    throw IoError(path + ": mesh has no faces (expected a triangle mesh)");
+  TriangleMesh out;
+  out.vertices_W.reserve(om.n_vertices());
+  for (const auto vh : om.all_vertices()) {
+    const auto& p = om.point(vh);
+    out.vertices_W.emplace_back(p[0], p[1], p[2]);
+  }
+  for (const auto fh : om.faces()) {
+    std::vector<std::uint32_t> ids;
+    for (const auto vh : om.fv_range(fh)) ids.push_back(static_cast<std::uint32_t>(vh.idx()));
+    for (std::size_t k = 1; k + 1 < ids.size(); ++k) out.triangles.push_back({ids[0], ids[k], ids[k + 1]});
+  }
+  for (const auto& v : out.vertices_W)
+    if (!v.allFinite()) throw IoError(path + ": mesh has a non-finite vertex coordinate");
+  return out;
+}
+
+}  // namespace mabdi

@@ -1,0 +1,81 @@
+#include "harness/export.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "core/errors.hpp"
+#include "core/png_io.hpp"
+
+namespace mabdi {
+namespace fs = std::filesystem;
+
+std::string tumStamp(double t) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.6f", t);
+  return buf;
+}
+
+TumWriter::TumWriter(const std::string& dir, const Intrinsics& K, double depth_scale)
+    : dir_(dir), K_(K), scale_(depth_scale) {
+  std::error_code ec;
+  fs::create_directories(fs::path(dir) / "depth", ec);
+  if (ec) throw IoError(dir + ": cannot create output folder: " + ec.message());
+}
+
+void TumWriter::write(const Frame& f) {
+  Gray16Image img;
+  img.width_px = f.depth.width_px;
+  img.height_px = f.depth.height_px;
+  img.pixels.resize(f.depth.size());
+  for (std::size_t i = 0; i < f.depth.size(); ++i) {
+    const float z = f.depth.depth_m[i];
+    const double v = isValidDepth(z) ? std::round(z * scale_) : 0.0;
+    img.pixels[i] = static_cast<std::uint16_t>(std::min(v, 65535.0));
+  }
+  const std::string rel = "depth/" + tumStamp(f.timestamp_s) + ".png";
+  writePng16((fs::path(dir_) / rel).string(), img);
+  depth_rows_.push_back(tumStamp(f.timestamp_s) + " " + rel);
+  poses_.push_back({f.timestamp_s, f.T_W_C});
+}
+
+void TumWriter::close() {
+  const std::string tmp = (fs::path(dir_) / "depth.txt.tmp").string();
+  {
+    std::ofstream out(tmp);
+    if (!out) throw IoError(tmp + ": cannot be written");
+    out << "# depth maps\n# written by mabdi-bench simulate\n# timestamp filename\n";
+    for (const auto& r : depth_rows_) out << r << '\n';
+  }
+  fs::rename(tmp, fs::path(dir_) / "depth.txt");
+  writeTumTrajectory((fs::path(dir_) / "groundtruth.txt").string(), poses_);
+  writeJsonFileAtomic((fs::path(dir_) / "camera.json").string(), cameraJson(K_, scale_));
+}
+
+json cameraJson(const Intrinsics& K, double depth_scale) {
+  return {{"width_px", K.width_px}, {"height_px", K.height_px}, {"fx", K.fx},  {"fy", K.fy},
+          {"cx", K.cx},             {"cy", K.cy},               {"depth_scale", depth_scale},
+          {"min_depth_m", K.min_depth_m}, {"max_depth_m", K.max_depth_m}};
+}
+
+Intrinsics intrinsicsFromJson(const json& j, const std::string& file, double* depth_scale) {
+  const JsonObject o(j, file, "");
+  o.allowOnly({"width_px", "height_px", "fx", "fy", "cx", "cy", "depth_scale", "min_depth_m", "max_depth_m"});
+  Intrinsics K;
+  K.width_px = o.integer("width_px");
+  K.height_px = o.integer("height_px");
+  K.fx = o.number("fx");
+  K.fy = o.number("fy");
+  K.cx = o.number("cx");
+  K.cy = o.number("cy");
+  K.min_depth_m = o.number("min_depth_m", 0.1);
+  K.max_depth_m = o.number("max_depth_m", 10.0);
+  K.validate(file);
+  const double s = o.number("depth_scale", kTumDepthScale);
+  if (!(s > 0)) o.fail("depth_scale", "a positive number of depth units per metre");
+  if (depth_scale) *depth_scale = s;
+  return K;
+}
+
+}  // namespace mabdi

@@ -1,0 +1,79 @@
+#include "harness/frame_source.hpp"
+
+#include "core/errors.hpp"
+#include "harness/export.hpp"
+#include "harness/suite.hpp"
+#include "scene/scene.hpp"
+#include "scene/tum_reader.hpp"
+#include "sensor/depth_sensor.hpp"
+
+namespace mabdi {
+namespace {
+
+class SimFrameSource : public FrameSource {
+ public:
+  SimFrameSource(const RunSpec& run) : spec_(loadScene(run.scene)) {
+    frames_ = run.frames > 0 ? run.frames : spec_.frames;
+    poses_ = spec_.poses(frames_);
+    frames_ = static_cast<int>(poses_.size());
+    scene_ = std::make_unique<SimScene>(spec_, frames_);
+    NoiseParams np;
+    np.model = parseNoiseModel(run.noise, run.name);
+    noise_name_ = run.noise;
+    sensor_ = std::make_unique<DepthSensor>(scene_->rays(), spec_.K, np, run.seed);
+  }
+  int numFrames() const override { return frames_; }
+  Frame frame(int k, std::vector<Vec3f>* true_points_W) override {
+    scene_->setFrame(k);
+    return sensor_->capture(k, poses_[k], true_points_W);
+  }
+  const Intrinsics& intrinsics() const override { return spec_.K; }
+  json describe() const override {
+    return {{"scene", spec_.name}, {"scene_file", spec_.file}, {"dataset", nullptr}, {"noise", noise_name_},
+            {"camera", cameraJson(spec_.K, kTumDepthScale)}};
+  }
+  std::vector<int> eventFrames() const override { return scene_->eventFrames(); }
+  bool simulated() const override { return true; }
+
+ private:
+  SceneSpec spec_;
+  int frames_ = 0;
+  std::vector<StampedPose> poses_;
+  std::unique_ptr<SimScene> scene_;
+  std::unique_ptr<DepthSensor> sensor_;
+  std::string noise_name_;
+};
+
+class TumFrameSource : public FrameSource {
+ public:
+  TumFrameSource(const RunSpec& run, const TumOptions& opt) : seq_(run.dataset, opt) {}
+  int numFrames() const override { return static_cast<int>(seq_.frames().size()); }
+  Frame frame(int k, std::vector<Vec3f>*) override { return seq_.read(k); }
+  const Intrinsics& intrinsics() const override { return seq_.intrinsics(); }
+  json describe() const override {
+    json skipped = json::array();
+    for (const auto& s : seq_.skipped()) skipped.push_back({{"timestamp_s", s.timestamp_s}, {"file", s.depth_file}, {"reason", s.reason}});
+    return {{"scene", nullptr}, {"dataset", seq_.dir()}, {"format", "tum"}, {"noise", "recorded"},
+            {"camera", cameraJson(seq_.intrinsics(), seq_.depthScale())},
+            {"frames_skipped", seq_.skipped().size()}, {"skipped", skipped}};
+  }
+
+ private:
+  TumSequence seq_;
+};
+
+}  // namespace
+
+std::unique_ptr<FrameSource> makeFrameSource(const RunSpec& run) {
+  if (!run.dataset.empty()) {
+    TumOptions opt;
+    opt.first_frame = run.first_frame;
+    opt.stride = run.stride;
+    opt.max_frames = run.frames;
+    opt.camera = run.camera;
+    return std::make_unique<TumFrameSource>(run, opt);
+  }
+  return std::make_unique<SimFrameSource>(run);
+}
+
+}  // namespace mabdi

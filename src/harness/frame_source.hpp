@@ -1,0 +1,32 @@
+#pragma once
+// Where a run's frames come from: the Embree simulator or a recorded sequence. Each frame is
+// produced once and handed to every method.
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/json_util.hpp"
+#include "core/types.hpp"
+
+namespace mabdi {
+
+struct RunSpec;
+
+class FrameSource {
+ public:
+  virtual ~FrameSource() = default;
+  virtual int numFrames() const = 0;
+  /// Frame k (k = 0, 1, ... in order). `true_points_W`, when given and known, receives the
+  /// noise-free observed surface points.
+  virtual Frame frame(int k, std::vector<Vec3f>* true_points_W) = 0;
+  virtual const Intrinsics& intrinsics() const = 0;
+  /// "run" block fields describing the source (scene or dataset, noise, ...).
+  virtual json describe() const = 0;
+  virtual std::vector<int> eventFrames() const { return {}; }
+  virtual bool simulated() const { return false; }
+};
+
+/// Builds the source of a run: throws (IoError / ConfigError) on a bad scene or dataset.
+std::unique_ptr<FrameSource> makeFrameSource(const RunSpec& run);
+
+}  // namespace mabdi

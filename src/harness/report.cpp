@@ -1,0 +1,114 @@
+#include "harness/report.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+#include "harness/sysinfo.hpp"
+
+namespace mabdi {
+
+double percentile(std::vector<double> v, double q) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const double pos = q * (v.size() - 1);
+  const auto lo = static_cast<std::size_t>(std::floor(pos));
+  const std::size_t hi = std::min(lo + 1, v.size() - 1);
+  return v[lo] + (v[hi] - v[lo]) * (pos - lo);
+}
+
+json reportContext(int threads) {
+  return {{"git_sha", MABDI_GIT_SHA},
+          {"compiler", compilerVersion()},
+          {"build_type", std::string(MABDI_BUILD_TYPE).empty() ? "unspecified" : MABDI_BUILD_TYPE},
+          {"threads", threads},
+          {"cpu", cpuModel()}};
+}
+
+json summarizeReport(const json& rep) {
+  json out = {{"name", rep["run"]["name"]}, {"status", rep.value("status", "ok")}, {"methods", json::object()}};
+  for (auto it = rep["methods"].begin(); it != rep["methods"].end(); ++it) {
+    json s = it.value()["summary"];
+    s["status"] = it.value()["status"];
+    s["error"] = it.value()["error"];
+    s["method"] = it.value()["method"];
+    out["methods"][it.key()] = s;
+  }
+  return out;
+}
+
+namespace {
+std::string num(const json& v, const char* fmt) {
+  if (v.is_null()) return "-";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, fmt, v.get<double>());
+  return buf;
+}
+}  // namespace
+
+std::string formatTable(const json& summary) {
+  std::ostringstream os;
+  char line[512];
+  std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s\n", "run", "method", "status", "faces",
+                "map MB", "median ms", "p95 ms");
+  os << line;
+  for (const auto& run : summary["runs"]) {
+    if (run["methods"].empty()) {
+      std::snprintf(line, sizeof line, "%-28s %-14s %-8s\n", run["name"].get<std::string>().c_str(), "-", "failed");
+      os << line;
+      continue;
+    }
+    for (auto it = run["methods"].begin(); it != run["methods"].end(); ++it) {
+      const json& m = it.value();
+      const json mb = m["map_bytes"].is_null() ? json(nullptr) : json(m["map_bytes"].get<double>() / (1024.0 * 1024.0));
+      std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s\n", run["name"].get<std::string>().c_str(),
+                    it.key().c_str(), m["status"].get<std::string>().c_str(), num(m["faces"], "%.0f").c_str(),
+                    num(mb, "%.1f").c_str(), num(m["frame_ms_median"], "%.2f").c_str(),
+                    num(m["frame_ms_p95"], "%.2f").c_str());
+      os << line;
+    }
+  }
+  return os.str();
+}
+
+std::string validateReport(const json& r) {
+  auto need = [](const json& o, const char* key, bool (json::*pred)() const, const std::string& where) -> std::string {
+    if (!o.is_object() || !o.contains(key)) return where + ": missing '" + key + "'";
+    if (!(o.at(key).*pred)()) return where + ": '" + key + "' has the wrong type";
+    return "";
+  };
+  std::string e;
+  if (!(e = need(r, "schema", &json::is_string, "report")).empty()) return e;
+  if (r["schema"] != kReportSchema) return "report: schema is not " + std::string(kReportSchema);
+  for (const char* k : {"run", "context", "sensor", "methods"})
+    if (!(e = need(r, k, &json::is_object, "report")).empty()) return e;
+  for (const char* k : {"name", "frames", "noise", "seed", "camera"})
+    if (!r["run"].contains(k)) return std::string("run: missing '") + k + "'";
+  for (const char* k : {"git_sha", "compiler", "build_type", "threads", "cpu"})
+    if (!r["context"].contains(k)) return std::string("context: missing '") + k + "'";
+  if (!(e = need(r["sensor"], "frame_ms_median", &json::is_number, "sensor")).empty()) return e;
+  for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
+    const std::string w = "methods." + it.key();
+    const json& m = it.value();
+    if (!(e = need(m, "params", &json::is_object, w)).empty()) return e;
+    if (!(e = need(m, "status", &json::is_string, w)).empty()) return e;
+    const std::string st = m["status"];
+    if (st != "ok" && st != "failed" && st != "budget") return w + ": status '" + st + "' is not ok|failed|budget";
+    if (!m.contains("error") || !(m["error"].is_null() || m["error"].is_string())) return w + ": error must be null or a string";
+    if (!(e = need(m, "frames", &json::is_array, w)).empty()) return e;
+    for (const auto& f : m["frames"]) {
+      for (const char* k : {"frame", "map_bytes", "rss_bytes", "frame_ms"})
+        if (!f.contains(k) || !f[k].is_number()) return w + ".frames: '" + k + "' missing or not a number";
+      for (const char* k : {"vertices", "faces", "voxels"})
+        if (!f.contains(k) || !(f[k].is_null() || f[k].is_number())) return w + ".frames: '" + k + "' must be a number or null";
+      if (!f.contains("stages_ms") || !f["stages_ms"].is_object()) return w + ".frames: 'stages_ms' missing";
+    }
+    if (!(e = need(m, "summary", &json::is_object, w)).empty()) return e;
+    for (const char* k : {"vertices", "faces", "voxels", "map_bytes", "frame_ms_median", "frame_ms_p95", "total_s", "mesh_file"})
+      if (!m["summary"].contains(k)) return w + ".summary: missing '" + k + "'";
+  }
+  return "";
+}
+
+}  // namespace mabdi

@@ -1,0 +1,254 @@
+#include "harness/runner.hpp"
+
+#include <tbb/global_control.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <numeric>
+#include <sstream>
+#include <thread>
+
+#include "core/errors.hpp"
+#include "harness/frame_source.hpp"
+#include "harness/registry.hpp"
+#include "harness/report.hpp"
+#include "harness/sysinfo.hpp"
+
+namespace mabdi {
+namespace fs = std::filesystem;
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double msSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+json optionalCount(const std::optional<std::size_t>& v) { return v ? json(*v) : json(nullptr); }
+
+struct MethodRun {
+  MethodSpec spec;
+  std::unique_ptr<Mapper> mapper;
+  std::string status = "ok";
+  std::string error;
+  json frames = json::array();
+  std::vector<double> frame_ms;
+  double total_ms = 0;
+  double finish_ms = 0;
+  MapStats last;
+  std::string mesh_file;
+};
+
+std::string fmtSeconds(double s) {
+  char buf[32];
+  if (s < 60)
+    std::snprintf(buf, sizeof buf, "%.1fs", s);
+  else
+    std::snprintf(buf, sizeof buf, "%dm%02ds", static_cast<int>(s) / 60, static_cast<int>(s) % 60);
+  return buf;
+}
+
+}  // namespace
+
+json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_count) {
+  const fs::path run_dir = fs::path(opt.out_dir) / run.name;
+  const auto wall0 = Clock::now();
+  std::unique_ptr<FrameSource> source = makeFrameSource(run);
+  const int n = source->numFrames();
+  const std::size_t budget = opt.max_map_bytes ? opt.max_map_bytes : totalMemoryBytes() / 4;
+
+  std::vector<MethodRun> methods;
+  for (const auto& m : run.methods) {
+    MethodRun mr;
+    mr.spec = m;
+    try {
+      mr.mapper = makeMapper(m.method, m.params, run.name);
+    } catch (const std::exception& e) {
+      mr.status = "failed";
+      mr.error = e.what();
+    }
+    methods.push_back(std::move(mr));
+  }
+
+  std::error_code ec;
+  fs::create_directories(run_dir, ec);
+  if (ec) throw IoError(run_dir.string() + ": cannot create output folder: " + ec.message());
+
+  std::vector<double> sensor_ms;
+  const bool tty = opt.progress;
+  for (int k = 0; k < n; ++k) {
+    auto t0 = Clock::now();
+    const Frame frame = source->frame(k, nullptr);
+    sensor_ms.push_back(msSince(t0));
+    for (auto& mr : methods) {
+      if (mr.status != "ok") continue;
+      if (tty) {
+        const double el = std::chrono::duration<double>(Clock::now() - wall0).count();
+        const double eta = k > 0 ? el / k * (n - k) : 0.0;
+        std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s frame %d/%d  elapsed %s  ETA %s", run_index + 1, run_count,
+                     run.name.c_str(), mr.spec.label.c_str(), k + 1, n, fmtSeconds(el).c_str(),
+                     k > 0 ? fmtSeconds(eta).c_str() : "?");
+        std::fflush(stderr);
+      }
+      try {
+        const auto tm = Clock::now();
+        FrameResult fr = mr.mapper->integrate(frame);
+        const double ms = msSince(tm);
+        const MapStats st = mr.mapper->stats();
+        json rec = {{"frame", k},
+                    {"vertices", optionalCount(st.vertices)},
+                    {"faces", optionalCount(st.faces)},
+                    {"voxels", optionalCount(st.voxels)},
+                    {"map_bytes", st.map_bytes},
+                    {"rss_bytes", currentRssBytes()},
+                    {"frame_ms", ms}};
+        json stages = json::object();
+        for (const auto& s : fr.stages_ms) stages[s.first] = s.second;
+        rec["stages_ms"] = stages;
+        for (const auto& c : fr.counters) rec[c.first] = c.second;
+        mr.frames.push_back(rec);
+        mr.frame_ms.push_back(ms);
+        mr.total_ms += ms;
+        mr.last = st;
+        if (st.map_bytes > budget) {
+          mr.status = "budget";
+          mr.error = "map reached " + std::to_string(st.map_bytes / (1024 * 1024)) + " MB at frame " +
+                     std::to_string(k) + ", over the budget of " + std::to_string(budget / (1024 * 1024)) +
+                     " MB (--max-map-mb)";
+          mr.mapper.reset();  // free the map; its frames so far are kept
+        }
+      } catch (const std::exception& e) {
+        mr.status = "failed";
+        mr.error = "frame " + std::to_string(k) + ": " + e.what();
+        mr.mapper.reset();
+      }
+    }
+  }
+  if (tty) std::fprintf(stderr, "\r\033[K");
+
+  // Finish (the TSDF extracts its final mesh), export meshes.
+  for (auto& mr : methods) {
+    if (mr.status != "ok") continue;
+    try {
+      auto t0 = Clock::now();
+      mr.mapper->finish();
+      mr.finish_ms = msSince(t0);
+      mr.last = mr.mapper->stats();
+      const std::string ply = mr.spec.label + ".ply";
+      mr.mapper->exportPly((run_dir / ply).string());
+      mr.mesh_file = ply;
+    } catch (const std::exception& e) {
+      mr.status = "failed";
+      mr.error = std::string("finish: ") + e.what();
+    }
+  }
+
+  json report;
+  report["schema"] = kReportSchema;
+  json run_block = source->describe();
+  run_block["name"] = run.name;
+  run_block["frames"] = n;
+  run_block["seed"] = run.seed;
+  run_block["events"] = source->eventFrames();
+  report["run"] = run_block;
+  report["context"] = reportContext(opt.threads);
+  report["sensor"] = {{"frame_ms_median", percentile(sensor_ms, 0.5)},
+                      {"frame_ms_p95", percentile(sensor_ms, 0.95)},
+                      {"total_s", std::accumulate(sensor_ms.begin(), sensor_ms.end(), 0.0) / 1000.0},
+                      {"frame_ms", sensor_ms}};
+  json mj = json::object();
+  for (auto& mr : methods) {
+    json summary = {{"vertices", optionalCount(mr.last.vertices)},
+                    {"faces", optionalCount(mr.last.faces)},
+                    {"voxels", optionalCount(mr.last.voxels)},
+                    {"map_bytes", mr.last.map_bytes},
+                    {"frame_ms_median", mr.frame_ms.empty() ? json(nullptr) : json(percentile(mr.frame_ms, 0.5))},
+                    {"frame_ms_p95", mr.frame_ms.empty() ? json(nullptr) : json(percentile(mr.frame_ms, 0.95))},
+                    {"total_s", (mr.total_ms + mr.finish_ms) / 1000.0},
+                    {"finish_ms", mr.finish_ms},
+                    {"frames_done", mr.frame_ms.size()},
+                    {"mesh_file", mr.mesh_file.empty() ? json(nullptr) : json(mr.mesh_file)}};
+    json params = mr.mapper ? mr.mapper->params() : mr.spec.params;
+    mj[mr.spec.label] = {{"method", mr.spec.method},
+                         {"params", params},
+                         {"status", mr.status},
+                         {"error", mr.error.empty() ? json(nullptr) : json(mr.error)},
+                         {"frames", mr.frames},
+                         {"summary", summary}};
+    mr.mapper.reset();
+  }
+  report["methods"] = mj;
+  report["status"] = "ok";
+  for (auto& mr : methods)
+    if (mr.status != "ok") report["status"] = "failed";
+  writeJsonFileAtomic((run_dir / "report.json").string(), report);
+  if (opt.plots) drawPlots(run_dir.string(), true);
+  return report;
+}
+
+int runSuite(const SuiteSpec& suite, const RunOptions& opt_in) {
+  RunOptions opt = opt_in;
+  std::unique_ptr<tbb::global_control> limit;
+  if (opt.threads > 0)
+    limit = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, opt.threads);
+  else
+    opt.threads = static_cast<int>(std::thread::hardware_concurrency());
+  std::error_code ec;
+  fs::create_directories(opt.out_dir, ec);
+  if (ec) throw IoError(opt.out_dir + ": cannot create output folder: " + ec.message());
+
+  bool any_failed = false;
+  json runs = json::array();
+  std::vector<json> reports;
+  for (std::size_t i = 0; i < suite.runs.size(); ++i) {
+    const RunSpec& run = suite.runs[i];
+    try {
+      json rep = runOne(run, opt, static_cast<int>(i), static_cast<int>(suite.runs.size()));
+      if (rep["status"] != "ok") any_failed = true;
+      reports.push_back(rep);
+      runs.push_back(summarizeReport(rep));
+    } catch (const std::exception& e) {
+      any_failed = true;
+      std::cerr << "run " << run.name << " failed: " << e.what() << "\n";
+      json failed = {{"schema", kReportSchema},
+                     {"run", {{"name", run.name}, {"scene", run.scene.empty() ? json(nullptr) : json(run.scene)},
+                              {"dataset", run.dataset.empty() ? json(nullptr) : json(run.dataset)}}},
+                     {"context", reportContext(opt.threads)},
+                     {"status", "failed"},
+                     {"error", e.what()},
+                     {"methods", json::object()}};
+      try {
+        const fs::path d = fs::path(opt.out_dir) / run.name;
+        fs::create_directories(d);
+        writeJsonFileAtomic((d / "report.json").string(), failed);
+      } catch (const std::exception& e2) {
+        std::cerr << "  (could not write its report: " << e2.what() << ")\n";
+      }
+      runs.push_back({{"name", run.name}, {"status", "failed"}, {"error", e.what()}, {"methods", json::object()}});
+    }
+  }
+  json summary = {{"schema", kSummarySchema}, {"suite", suite.name}, {"context", reportContext(opt.threads)}, {"runs", runs}};
+  writeJsonFileAtomic((fs::path(opt.out_dir) / "summary.json").string(), summary);
+  std::cout << formatTable(summary);
+  std::cout << "results: " << opt.out_dir << "\n";
+  return any_failed ? 1 : 0;
+}
+
+bool drawPlots(const std::string& dir, bool quiet) {
+  std::string script = std::string(MABDI_TOOLS_DIR) + "/plot_report.py";
+  if (const char* env = std::getenv("MABDI_TOOLS_DIR")) script = std::string(env) + "/plot_report.py";
+  const std::string python = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
+  std::string cmd = python + " '" + script + "' '" + dir + "'";
+  if (quiet) cmd += " > /dev/null";
+  const int rc = std::system(cmd.c_str());
+  if (rc != 0 && !quiet) std::cerr << "plotting failed (" << cmd << ")\n";
+  if (rc != 0 && quiet) std::cerr << "warning: plots not drawn for " << dir << " (needs python3-matplotlib)\n";
+  return rc == 0;
+}
+
+}  // namespace mabdi

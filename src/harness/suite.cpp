@@ -1,0 +1,224 @@
+#include "harness/suite.hpp"
+
+#include <algorithm>
+#include <filesystem>
+#include <set>
+
+#include "core/errors.hpp"
+#include "harness/registry.hpp"
+
+namespace mabdi {
+namespace fs = std::filesystem;
+
+std::string suiteDir() {
+  if (const char* env = std::getenv("MABDI_SUITE_DIR")) return env;
+  return MABDI_SUITE_DIR;
+}
+
+std::vector<std::string> builtinSuiteNames() {
+  std::vector<std::string> names;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(suiteDir(), ec))
+    if (e.path().extension() == ".json") names.push_back(e.path().stem().string());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+namespace {
+
+std::string valueName(const json& v) {
+  std::string s = v.is_string() ? v.get<std::string>() : v.dump();
+  for (char& c : s)
+    if (c == '/' || c == ' ' || c == '"') c = '_';
+  return s;
+}
+
+// Method specs from a "methods" object: label -> {"method": name?, params...}.
+std::vector<MethodSpec> parseMethods(const JsonObject& parent, const std::string& key) {
+  const JsonObject m = parent.object(key);
+  std::vector<MethodSpec> out;
+  const json& raw = parent.raw(key);
+  for (auto it = raw.begin(); it != raw.end(); ++it) {
+    const JsonObject entry = m.object(it.key());
+    MethodSpec spec;
+    spec.label = it.key();
+    spec.method = entry.string("method", it.key());
+    const auto names = mapperNames();
+    if (std::find(names.begin(), names.end(), spec.method) == names.end())
+      entry.fail("method", "one of: " + joinNames(names) + " (or a label whose 'method' names one)");
+    spec.params = it.value();
+    spec.params.erase("method");
+    out.push_back(spec);
+  }
+  if (out.empty()) parent.fail(key, "an object with at least one method, e.g. {\"mabdi\": {}}");
+  return out;
+}
+
+// Expand every array-valued parameter into one variant per value (cartesian product).
+struct Variant {
+  std::string suffix;
+  std::vector<MethodSpec> methods;
+};
+std::vector<Variant> expandSweeps(const std::vector<MethodSpec>& methods) {
+  std::vector<Variant> vars{{"", methods}};
+  for (std::size_t mi = 0; mi < methods.size(); ++mi) {
+    for (auto it = methods[mi].params.begin(); it != methods[mi].params.end(); ++it) {
+      if (!it.value().is_array()) continue;
+      std::vector<Variant> next;
+      for (const auto& v : vars)
+        for (const auto& val : it.value()) {
+          Variant nv = v;
+          nv.methods[mi].params[it.key()] = val;
+          nv.suffix += "-" + methods[mi].label + "." + it.key() + "=" + valueName(val);
+          next.push_back(nv);
+        }
+      vars = next;
+    }
+  }
+  return vars;
+}
+
+}  // namespace
+
+SuiteSpec parseSuite(const json& j, const std::string& file) {
+  const JsonObject top(j, file, "");
+  top.allowOnly({"name", "description", "methods", "runs"});
+  SuiteSpec s;
+  s.file = file;
+  s.name = top.string("name", fs::path(file).stem().string());
+  const std::vector<MethodSpec> suite_methods = parseMethods(top, "methods");
+  const auto runs = top.objects("runs");
+  if (runs.empty()) top.fail("runs", "a non-empty array of runs");
+  std::set<std::string> names;
+  for (const auto& r : runs) {
+    r.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods"});
+    RunSpec run;
+    run.name = r.string("name");
+    if (run.name.empty() || run.name.find('/') != std::string::npos)
+      r.fail("name", "a non-empty run name without '/'");
+    if (r.has("scene") == r.has("dataset")) r.fail("scene", "exactly one of 'scene' (a simulated scene) or 'dataset' (a recorded sequence)");
+    run.scene = r.string("scene", "");
+    run.dataset = r.string("dataset", "");
+    run.format = r.string("format", "tum");
+    run.camera = r.string("camera", "");
+    if (run.format != "tum") r.fail("format", "\"tum\" (the TUM RGB-D layout)");
+    run.frames = r.integer("frames", -1);
+    if (r.has("frames") && run.frames < 1) r.fail("frames", "a positive number of frames");
+    run.first_frame = r.integer("first_frame", 0);
+    if (run.first_frame < 0) r.fail("first_frame", "a frame index >= 0");
+    run.stride = r.integer("stride", 1);
+    if (run.stride < 1) r.fail("stride", "an integer >= 1");
+    // Noise and seed may be sweeps too.
+    std::vector<json> noises{json(r.string("noise", "none"))};
+    if (r.has("noise") && r.raw("noise").is_array()) noises = r.raw("noise").get<std::vector<json>>();
+    for (const auto& n : noises) {
+      if (!n.is_string() || (n != "none" && n != "zbuffer" && n != "kinect")) r.fail("noise", "one of: none, zbuffer, kinect (or a list of them)");
+    }
+    if (r.has("seed") && (!r.raw("seed").is_number_unsigned())) r.fail("seed", "a non-negative integer");
+    run.seed = r.has("seed") ? r.raw("seed").get<std::uint64_t>() : 1;
+    // Methods: the suite's, with this run's overrides merged in.
+    std::vector<MethodSpec> methods = suite_methods;
+    if (r.has("methods")) {
+      const JsonObject ov = r.object("methods");
+      const json& raw = r.raw("methods");
+      for (auto it = raw.begin(); it != raw.end(); ++it) {
+        auto m = std::find_if(methods.begin(), methods.end(), [&](const MethodSpec& x) { return x.label == it.key(); });
+        if (m == methods.end()) {
+          std::vector<std::string> labels;
+          for (const auto& x : methods) labels.push_back(x.label);
+          ov.fail(it.key(), "a method of the suite: " + joinNames(labels));
+        }
+        ov.object(it.key());  // must be an object
+        for (auto p = it.value().begin(); p != it.value().end(); ++p) m->params[p.key()] = p.value();
+      }
+    }
+    for (const auto& noise : noises) {
+      for (const Variant& v : expandSweeps(methods)) {
+        RunSpec e = run;
+        e.noise = noise.get<std::string>();
+        e.base_name = run.name;
+        e.name = run.name + (noises.size() > 1 ? "-noise=" + e.noise : "") + v.suffix;
+        e.methods = v.methods;
+        if (!names.insert(e.name).second) r.fail("name", "a run name not used by another run (\"" + e.name + "\" repeats)");
+        // Validate every method's parameters now, before anything runs.
+        for (const auto& m : e.methods) makeMapper(m.method, m.params, file + ": runs[" + e.name + "]");
+        s.runs.push_back(e);
+      }
+    }
+  }
+  return s;
+}
+
+SuiteSpec loadSuite(const std::string& name_or_path) {
+  std::string path = name_or_path;
+  if (!fs::exists(path)) {
+    const fs::path builtin = fs::path(suiteDir()) / (name_or_path + ".json");
+    if (name_or_path.find('/') == std::string::npos && fs::exists(builtin))
+      path = builtin.string();
+    else
+      throw IoError(name_or_path + ": suite not found; expected a suite JSON path or a built-in suite (" +
+                    joinNames(builtinSuiteNames()) + ")");
+  }
+  return parseSuite(readJsonFile(path), path);
+}
+
+void applyOverrides(SuiteSpec& suite, const SuiteOverrides& o) {
+  if (!o.runs.empty()) {
+    std::vector<RunSpec> kept;
+    for (const auto& r : suite.runs) {
+      const std::string& base = r.base_name;
+      if (std::find(o.runs.begin(), o.runs.end(), r.name) != o.runs.end() ||
+          std::find(o.runs.begin(), o.runs.end(), base) != o.runs.end())
+        kept.push_back(r);
+    }
+    if (kept.empty()) {
+      std::vector<std::string> names;
+      for (const auto& r : suite.runs) names.push_back(r.name);
+      throw ConfigError("--runs", "runs", joinNames(o.runs), "names of runs of suite '" + suite.name + "': " + joinNames(names));
+    }
+    suite.runs = kept;
+  }
+  for (auto& r : suite.runs) {
+    if (!o.methods.empty()) {
+      std::vector<MethodSpec> kept;
+      for (const auto& m : r.methods)
+        if (std::find(o.methods.begin(), o.methods.end(), m.label) != o.methods.end() ||
+            std::find(o.methods.begin(), o.methods.end(), m.method) != o.methods.end())
+          kept.push_back(m);
+      if (kept.empty()) {
+        std::vector<std::string> labels;
+        for (const auto& m : r.methods) labels.push_back(m.label);
+        throw ConfigError("--methods", "methods", joinNames(o.methods), "methods of the suite: " + joinNames(labels));
+      }
+      r.methods = kept;
+    }
+    if (o.frames > 0) r.frames = o.frames;
+    if (o.seed >= 0) r.seed = static_cast<std::uint64_t>(o.seed);
+    for (const auto& set : o.sets) {
+      const auto dot = set.find('.'), eq = set.find('=');
+      if (dot == std::string::npos || eq == std::string::npos || eq < dot)
+        throw ConfigError("--set", "--set", "\"" + set + "\"", "METHOD.PARAM=VALUE, e.g. tsdf.voxel_size_m=0.02");
+      const std::string label = set.substr(0, dot), param = set.substr(dot + 1, eq - dot - 1), value = set.substr(eq + 1);
+      json v;
+      try {
+        v = json::parse(value);
+      } catch (...) {
+        v = value;  // a bare word is a string
+      }
+      bool found = false;
+      for (auto& m : r.methods)
+        if (m.label == label || m.method == label) {
+          m.params[param] = v;
+          found = true;
+          makeMapper(m.method, m.params, "--set " + set);
+        }
+      if (!found) {
+        std::vector<std::string> labels;
+        for (const auto& m : r.methods) labels.push_back(m.label);
+        throw ConfigError("--set", "--set", "\"" + set + "\"", "METHOD.PARAM=VALUE with METHOD one of: " + joinNames(labels));
+      }
+    }
+  }
+}
+
+}  // namespace mabdi

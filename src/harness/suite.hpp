@@ -1,0 +1,57 @@
+#pragma once
+// Benchmark suites (JSON, see scenes/suites/ and results/README.md): runs (a scene or a recorded
+// dataset, frames, noise, seed, per-method overrides) and the methods with their parameters. A
+// list of values for a parameter expands to one run per value (a sweep) named after the value.
+#include <string>
+#include <vector>
+
+#include "core/json_util.hpp"
+
+namespace mabdi {
+
+struct MethodSpec {
+  std::string label;   // unique name in the report ("mabdi", "tsdf_carving", ...)
+  std::string method;  // registry name: mabdi | append | tsdf
+  json params = json::object();
+};
+
+struct RunSpec {
+  std::string name;
+  std::string base_name;      // the name in the suite file, before sweep suffixes
+  std::string scene;         // scene name or path (simulated runs)
+  std::string dataset;       // recorded sequence folder (real runs); empty for simulated
+  std::string format = "tum";
+  std::string camera;        // datasets: camera JSON or fr1|fr2|fr3 (empty: <dataset>/camera.json)
+  int frames = -1;           // -1: the scene's own count / the whole sequence
+  int first_frame = 0;       // datasets: first frame and stride
+  int stride = 1;
+  std::string noise = "none";
+  std::uint64_t seed = 1;
+  std::vector<MethodSpec> methods;
+};
+
+struct SuiteSpec {
+  std::string name;
+  std::string file;
+  std::vector<RunSpec> runs;  // sweeps already expanded
+};
+
+/// Parse and validate a suite (structure, keys, types, method names and parameters). Throws
+/// ConfigError naming `file` and the field.
+SuiteSpec parseSuite(const json& j, const std::string& file);
+/// A suite file path, or a built-in name (scenes/suites/<name>.json).
+SuiteSpec loadSuite(const std::string& name_or_path);
+std::vector<std::string> builtinSuiteNames();
+std::string suiteDir();
+
+/// Command-line overrides applied to every run of a parsed suite.
+struct SuiteOverrides {
+  std::vector<std::string> runs;     // keep only these (base or expanded names)
+  std::vector<std::string> methods;  // keep only these labels
+  int frames = -1;
+  long long seed = -1;
+  std::vector<std::string> sets;     // "LABEL.PARAM=VALUE"
+};
+void applyOverrides(SuiteSpec& suite, const SuiteOverrides& o);
+
+}  // namespace mabdi

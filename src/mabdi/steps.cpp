@@ -1,0 +1,264 @@
+#include "mabdi/steps.hpp"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <OpenMesh/Core/System/omstream.hh>
+#include <cmath>
+#include <limits>
+
+#include "core/errors.hpp"
+
+namespace mabdi {
+namespace {
+inline double zbufferFromMetricDepth(double z, double n, double f) { return f / (f - n) * (1.0 - n / z); }
+}  // namespace
+namespace detail {
+
+std::vector<float> zbufferImage(const DepthImage& D, double n, double f) {
+  std::vector<float> d(D.size());
+  const double a = f / (f - n);
+  for (std::size_t i = 0; i < D.size(); ++i) {
+    const float z = D.depth_m[i];
+    d[i] = isValidDepth(z) ? static_cast<float>(a * (1.0 - n / z)) : 1.0f;
+  }
+  return d;
+}
+
+PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t, bool scale_by_z2,
+                          bool valid_only) {
+  PixelMask out(img.size(), 0);
+  tbb::parallel_for(tbb::blocked_range<int>(0, H, 32), [&](const tbb::blocked_range<int>& r) {
+    for (int row = r.begin(); row < r.end(); ++row) {
+      for (int col = 0; col < W; ++col) {
+        const std::size_t p = static_cast<std::size_t>(row) * W + col;
+        const float z = img[p];
+        if (valid_only && !isValidDepth(z)) continue;
+        const double thr = scale_by_z2 ? t * z * z : t;
+        bool jump = false;
+        if (col + 1 < W) {
+          const float zr = img[p + 1];
+          if (!(valid_only && !isValidDepth(zr))) jump = jump || std::abs(z - zr) > thr;
+        }
+        if (row + 1 < H) {
+          const float zd = img[p + W];
+          if (!(valid_only && !isValidDepth(zd))) jump = jump || std::abs(z - zd) > thr;
+        }
+        out[p] = jump ? 1 : 0;
+      }
+    }
+  });
+  return out;
+}
+
+}  // namespace detail
+
+void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool want_ids,
+                   const ClassifyParams* cp) {
+  const std::size_t n = frame.depth.size();
+  if (map.numObjects() == 0) {
+    E.depth = DepthImage(frame.K.width_px, frame.K.height_px);
+    if (want_ids) {
+      E.object_id.assign(n, RayHits::kNoHit);
+      E.prim_id.assign(n, RayHits::kNoHit);
+    }
+    return;
+  }
+  // One ray per measured pixel, ending just past the farthest expectation that could still call
+  // the pixel known: a map surface beyond it leaves the pixel novel exactly as no surface does.
+  std::vector<float> max_t(n, 0.0f);
+  const double near_m = frame.K.min_depth_m, far_m = frame.K.max_depth_m;
+  for (std::size_t i = 0; i < n; ++i) {
+    const float z = frame.depth.depth_m[i];
+    if (!isValidDepth(z)) continue;
+    double t = std::numeric_limits<double>::infinity();
+    if (cp && cp->mode == "reference") {
+      const double d_lim = zbufferFromMetricDepth(z, near_m, far_m) + cp->classify_zbuf;
+      if (d_lim < 1.0) t = near_m / (1.0 - d_lim * (far_m - near_m) / far_m);  // else: no-hit (d = 1) may be known
+    } else if (cp) {
+      t = z + (cp->scale_by_z2 ? cp->classify_m * z * z : cp->classify_m);
+    }
+    max_t[i] = static_cast<float>(std::min(t * 1.0001 + 1e-4, 1e30));
+  }
+  map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t);
+}
+
+ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
+                        const ClassifyParams& p) {
+  const int W = D.width_px, H = D.height_px;
+  const bool have_e = E.size() == D.size();
+  ClassifyResult r;
+  r.novel.assign(D.size(), 0);
+  r.usable.assign(D.size(), 0);
+  if (p.mode == "reference") {
+    const double n = K.min_depth_m, f = K.max_depth_m;
+    std::vector<float> dD = detail::zbufferImage(D, n, f);
+    const std::vector<float> dE = have_e ? detail::zbufferImage(E, n, f) : std::vector<float>(D.size(), 1.0f);
+    // Known pixels are pushed to the far plane before the discontinuity test (the 2016 code).
+    for (std::size_t i = 0; i < D.size(); ++i) {
+      const bool valid = isValidDepth(D.depth_m[i]);
+      r.valid_pixels += valid;
+      const bool novel = valid && std::abs(dD[i] - dE[i]) > p.classify_zbuf;
+      r.novel[i] = novel;
+      r.novel_pixels += novel;
+      if (!novel) dD[i] = 1.0f;
+    }
+    const PixelMask disc = detail::discontinuities(dD, W, H, p.discontinuity_zbuf, false, false);
+    for (std::size_t i = 0; i < D.size(); ++i) {
+      const bool ok = dD[i] < p.far_plane_zbuf && !disc[i];
+      r.usable[i] = ok;
+      r.usable_pixels += ok;
+    }
+  } else if (p.mode == "metric") {
+    const PixelMask disc = detail::discontinuities(D.depth_m, W, H, p.discontinuity_m, p.scale_by_z2, true);
+    for (std::size_t i = 0; i < D.size(); ++i) {
+      const float z = D.depth_m[i];
+      const bool valid = isValidDepth(z);
+      r.valid_pixels += valid;
+      if (!valid) continue;
+      const float e = have_e ? E.depth_m[i] : kInvalidDepth;
+      const double thr = p.scale_by_z2 ? p.classify_m * z * z : p.classify_m;
+      const bool novel = !isValidDepth(e) || std::abs(z - e) > thr;
+      r.novel[i] = novel;
+      r.novel_pixels += novel;
+      const bool ok = novel && !disc[i];
+      r.usable[i] = ok;
+      r.usable_pixels += ok;
+    }
+  } else {
+    throw ConfigError("mabdi", "mode", "\"" + p.mode + "\"", "one of: reference, metric, adaptive");
+  }
+  return r;
+}
+
+PixelMask validNonDiscontinuous(const DepthImage& D, double discontinuity_m, bool scale_by_z2,
+                                std::size_t* usable) {
+  PixelMask m = detail::discontinuities(D.depth_m, D.width_px, D.height_px, discontinuity_m, scale_by_z2, true);
+  std::size_t n = 0;
+  for (std::size_t i = 0; i < D.size(); ++i) {
+    const bool ok = isValidDepth(D.depth_m[i]) && !m[i];
+    m[i] = ok;
+    n += ok;
+  }
+  if (usable) *usable = n;
+  return m;
+}
+
+TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const Intrinsics& K,
+                             const Isometry3d& T_W_C, std::vector<std::uint32_t>* tri_pixel) {
+  const int W = D.width_px, H = D.height_px;
+  TriangleMesh S;
+  if (W < 2 || H < 2) return S;
+  // Pass 1: triangles kept and the pixels they reference.
+  std::vector<std::uint8_t> tri_ok(static_cast<std::size_t>(W - 1) * (H - 1), 0);  // bit0: upper, bit1: lower
+  std::vector<std::uint32_t> vid(D.size(), 0);
+  std::size_t n_tris = 0;
+  for (int row = 0; row + 1 < H; ++row) {
+    const std::uint8_t* u0 = usable.data() + static_cast<std::size_t>(row) * W;
+    const std::uint8_t* u1 = u0 + W;
+    for (int col = 0; col + 1 < W; ++col) {
+      const bool a = u0[col], b = u0[col + 1], c = u1[col], d = u1[col + 1];
+      const std::uint8_t t = static_cast<std::uint8_t>((a && b && c ? 1 : 0) | (b && d && c ? 2 : 0));
+      if (!t) continue;
+      tri_ok[static_cast<std::size_t>(row) * (W - 1) + col] = t;
+      const std::size_t p = static_cast<std::size_t>(row) * W + col;
+      if (t & 1) vid[p] = vid[p + 1] = vid[p + W] = 1, ++n_tris;
+      if (t & 2) vid[p + 1] = vid[p + W + 1] = vid[p + W] = 1, ++n_tris;
+    }
+  }
+  // Pass 2: compact the referenced pixels into vertices, back-projected to the world.
+  const Eigen::Matrix3d R = T_W_C.linear();
+  const Vec3d t_W = T_W_C.translation();
+  std::uint32_t next = 0;
+  for (std::size_t p = 0; p < D.size(); ++p)
+    if (vid[p]) vid[p] = ++next;  // 1-based while counting
+  S.vertices_W.resize(next);
+  S.triangles.reserve(n_tris);
+  if (tri_pixel) {
+    tri_pixel->clear();
+    tri_pixel->reserve(n_tris);
+  }
+  for (int row = 0; row < H; ++row)
+    for (int col = 0; col < W; ++col) {
+      const std::size_t p = static_cast<std::size_t>(row) * W + col;
+      if (!vid[p]) continue;
+      const double z = D.depth_m[p];
+      S.vertices_W[vid[p] - 1] = (R * (K.ray_C(col, row) * z) + t_W).cast<float>();
+    }
+  for (int row = 0; row + 1 < H; ++row)
+    for (int col = 0; col + 1 < W; ++col) {
+      const std::uint8_t t = tri_ok[static_cast<std::size_t>(row) * (W - 1) + col];
+      if (!t) continue;
+      const std::size_t p = static_cast<std::size_t>(row) * W + col;
+      if (t & 1) S.triangles.push_back({vid[p] - 1, vid[p + 1] - 1, vid[p + W] - 1});
+      if (t & 2) S.triangles.push_back({vid[p + 1] - 1, vid[p + W + 1] - 1, vid[p + W] - 1});
+      if (tri_pixel) {
+        if (t & 1) tri_pixel->push_back(static_cast<std::uint32_t>(p));
+        if (t & 2) tri_pixel->push_back(static_cast<std::uint32_t>(p));
+      }
+    }
+  return S;
+}
+
+std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel,
+                                            int width_px, int tile_px) {
+  std::vector<SurfacePatch> out;
+  if (S.empty()) return out;
+  const int tiles_x = (width_px + tile_px - 1) / tile_px;
+  std::vector<int> patch_of_tile;
+  std::vector<std::uint32_t> local(S.vertices_W.size(), 0);
+  std::vector<int> local_owner(S.vertices_W.size(), -1);
+  for (std::size_t f = 0; f < S.triangles.size(); ++f) {
+    const std::uint32_t p = tri_pixel[f];
+    const int tile = static_cast<int>((p / width_px) / tile_px) * tiles_x + static_cast<int>((p % width_px) / tile_px);
+    if (tile >= static_cast<int>(patch_of_tile.size())) patch_of_tile.resize(tile + 1, -1);
+    if (patch_of_tile[tile] < 0) {
+      patch_of_tile[tile] = static_cast<int>(out.size());
+      out.emplace_back();
+    }
+    const int pi = patch_of_tile[tile];
+    SurfacePatch& patch = out[pi];
+    std::array<std::uint32_t, 3> t{};
+    for (int k = 0; k < 3; ++k) {
+      const std::uint32_t v = S.triangles[f][k];
+      if (local_owner[v] != pi) {  // vertices on a tile border are copied into each patch
+        local_owner[v] = pi;
+        local[v] = static_cast<std::uint32_t>(patch.mesh.vertices_W.size());
+        patch.mesh.vertices_W.push_back(S.vertices_W[v]);
+      }
+      t[k] = local[v];
+    }
+    patch.mesh.triangles.push_back(t);
+    patch.source_face.push_back(static_cast<std::uint32_t>(f));
+  }
+  return out;
+}
+
+std::size_t appendSurface(OmMesh& M, const TriangleMesh& S) {
+  if (S.empty()) return 0;
+  // OpenMesh prints every refused add_face; the fallback below handles them, so keep it quiet.
+  static const bool quiet = [] {
+    omerr().disable();
+    return true;
+  }();
+  (void)quiet;
+  std::vector<OmMesh::VertexHandle> vh(S.vertices_W.size());
+  for (std::size_t i = 0; i < S.vertices_W.size(); ++i) {
+    const Vec3f& v = S.vertices_W[i];
+    vh[i] = M.add_vertex(OmMesh::Point(v.x(), v.y(), v.z()));
+  }
+  std::size_t added = 0;
+  for (const auto& t : S.triangles) {
+    auto f = M.add_face(vh[t[0]], vh[t[1]], vh[t[2]]);
+    if (!f.is_valid()) {
+      // Non-manifold configuration for OpenMesh: give this face its own vertices.
+      OmMesh::VertexHandle c[3];
+      for (int k = 0; k < 3; ++k) c[k] = M.add_vertex(M.point(vh[t[k]]));
+      f = M.add_face(c[0], c[1], c[2]);
+    }
+    added += f.is_valid() ? 1 : 0;
+  }
+  return added;
+}
+
+}  // namespace mabdi

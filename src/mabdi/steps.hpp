@@ -1,0 +1,93 @@
+#pragma once
+// The steps of one MABDI frame as free functions over plain data (../shared/MABDI.md):
+//   1. expectedDepth   E = render(M, P) with exactly the frame's camera
+//   2. classify        which pixels of D are novel; which may be triangle corners
+//   3. triangulateGrid triangles on the image grid over the usable pixels, back-projected
+//   4. appendSurface   append S to the global OpenMesh mesh M
+// The append-everything baseline uses the same triangulation with nothing classified.
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/mesh.hpp"
+#include "core/types.hpp"
+#include "sensor/ray_scene.hpp"
+
+namespace mabdi {
+
+/// Per-pixel flags, row-major, 1 = set.
+using PixelMask = std::vector<std::uint8_t>;
+
+/// How pixels are classified and which may be triangle corners.
+struct ClassifyParams {
+  /// "reference": the 2016 implementation, thresholds in normalised z-buffer units
+  /// d = f/(f-n)(1 - n/z) with the sensor's n..f, applied after known pixels are pushed to the far
+  /// plane (so novel regions lose their one-pixel right/lower border). "metric": thresholds in
+  /// metres, known pixels simply masked.
+  std::string mode = "reference";
+  double classify_zbuf = 0.01;        // reference: novel if |dD - dE| > this
+  double discontinuity_zbuf = 0.01;   // reference: |d - d_right| or |d - d_down| > this
+  double far_plane_zbuf = 0.99;       // reference: d >= this is invalid
+  double classify_m = 0.01;           // metric: novel if |D - E| > classify_m (x z^2 if scaled)
+  double discontinuity_m = 0.01;      // metric: neighbour |dz| > discontinuity_m (x z^2 if scaled)
+  bool scale_by_z2 = true;            // metric: thresholds multiplied by z^2 (z in m)
+};
+
+struct ClassifyResult {
+  PixelMask novel;   // valid pixels of D that the map does not explain
+  PixelMask usable;  // pixels that may be triangle corners (novel, valid, not on a discontinuity)
+  std::size_t valid_pixels = 0;
+  std::size_t novel_pixels = 0;
+  std::size_t usable_pixels = 0;
+};
+
+namespace detail {
+/// Normalised z-buffer image of D: invalid pixels get 1.0 (the far plane, as OpenGL's background).
+std::vector<float> zbufferImage(const DepthImage& D, double near_m, double far_m);
+/// Pixels whose absolute difference to the right or lower neighbour exceeds the threshold
+/// (threshold(z) = t, or t z^2 when scaled). With `valid_only`, pairs with an invalid pixel are
+/// not compared (metric mode); otherwise every value is compared (reference mode on d images).
+PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t, bool scale_by_z2,
+                          bool valid_only);
+}  // namespace detail
+
+/// Step 1: ray-cast the map with the frame's camera, one ray per pixel that has a measurement
+/// (the others get no expectation). With classification parameters `cp`, each ray ends just past
+/// the farthest expectation that could still make its pixel known (D + threshold); a map surface
+/// beyond that is reported as no hit, which classifies the pixel exactly as that surface would
+/// (novel), so the result of classify() is unchanged and rays stop early. Without `cp`, rays are
+/// unbounded. Object/primitive ids are filled when asked.
+void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool want_ids = false,
+                   const ClassifyParams* cp = nullptr);
+
+/// Step 2. `E` may be empty (no map yet: every valid pixel is novel).
+ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
+                        const ClassifyParams& p);
+
+/// Usable corners for the append-everything baseline: valid pixels off discontinuities
+/// (metric test on D).
+PixelMask validNonDiscontinuous(const DepthImage& D, double discontinuity_m, bool scale_by_z2,
+                                std::size_t* usable = nullptr);
+
+/// Step 3: every 2x2 block gives (p, p+1, p+W) and (p+1, p+W+1, p+W), p = row*W + col; a triangle
+/// is kept iff its three pixels are usable. Unreferenced vertices are dropped. World frame.
+/// If `tri_pixel` is given it receives, per triangle, the index p of its 2x2 block's top-left pixel.
+TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const Intrinsics& K,
+                             const Isometry3d& T_W_C, std::vector<std::uint32_t>* tri_pixel = nullptr);
+
+/// A piece of a surface: its triangles (local vertex indices) and, per triangle, its index in the
+/// surface it came from.
+struct SurfacePatch {
+  TriangleMesh mesh;
+  std::vector<std::uint32_t> source_face;
+};
+/// Split a grid surface into spatially compact patches by square image tiles of `tile_px` pixels,
+/// so every patch gets a tight bounding box in the map's BVH.
+std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel,
+                                            int width_px, int tile_px);
+
+/// Step 4: append S to M; returns the number of faces added (always S's face count: a face that
+/// OpenMesh cannot link non-manifoldly is added on its own copies of its vertices).
+std::size_t appendSurface(OmMesh& M, const TriangleMesh& S);
+
+}  // namespace mabdi

@@ -1,0 +1,64 @@
+#pragma once
+// Reader for recorded depth sequences in the TUM RGB-D layout (also ICL-NUIM and the output of
+// `mabdi-bench simulate`): depth.txt (or the depth/ folder), 16-bit PNG depth (value / scale = m,
+// 0 = invalid), camera-to-world poses in groundtruth.txt associated to each depth frame by nearest
+// timestamp within a tolerance, intrinsics from camera.json, a camera file, or a TUM sensor name.
+#include <string>
+#include <vector>
+
+#include "core/types.hpp"
+#include "sensor/trajectory.hpp"
+
+namespace mabdi {
+
+struct TumOptions {
+  double depth_scale = 5000.0;          // PNG units per metre (used when camera.json gives none)
+  double max_time_diff_s = 0.02;        // association tolerance
+  std::string camera;                   // camera JSON path or "fr1" | "fr2" | "fr3"; empty: <dir>/camera.json
+  int first_frame = 0;
+  int stride = 1;
+  int max_frames = -1;                  // -1: all
+};
+
+struct TumFrameEntry {
+  double timestamp_s = 0;
+  std::string depth_file;   // absolute path
+  StampedPose pose;         // associated ground-truth pose
+  double pose_dt_s = 0;     // |depth stamp - pose stamp|
+};
+
+struct TumSkip {
+  double timestamp_s = 0;
+  std::string depth_file;
+  std::string reason;
+};
+
+class TumSequence {
+ public:
+  /// Parses the listing and the poses; throws IoError / ConfigError naming the file and line.
+  TumSequence(const std::string& dir, const TumOptions& opt = {});
+  const std::string& dir() const { return dir_; }
+  std::string name() const;
+  const Intrinsics& intrinsics() const { return K_; }
+  double depthScale() const { return scale_; }
+  const std::vector<TumFrameEntry>& frames() const { return frames_; }
+  /// Depth frames dropped because no pose lay within the tolerance (counted, reported).
+  const std::vector<TumSkip>& skipped() const { return skipped_; }
+  /// Reads frame i (index into frames()); throws IoError for a missing, 8-bit, colour or
+  /// wrongly-sized PNG.
+  Frame read(int i) const;
+
+ private:
+  std::string dir_;
+  Intrinsics K_;
+  double scale_ = 5000.0;
+  std::vector<TumFrameEntry> frames_;
+  std::vector<TumSkip> skipped_;
+};
+
+/// The TUM RGB-D benchmark's published intrinsics for its Kinect sensors (640x480).
+Intrinsics tumSensorIntrinsics(const std::string& name);
+/// Nearest pose in time (poses sorted by time); returns the index or -1 if none within tol.
+int nearestPose(const std::vector<StampedPose>& poses, double t, double tol_s);
+
+}  // namespace mabdi

@@ -1,0 +1,429 @@
+// The only translation unit that includes Embree.
+#include "sensor/ray_scene.hpp"
+
+#include <embree3/rtcore.h>
+#include <tbb/blocked_range2d.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <mutex>
+#include <string>
+
+#include "core/errors.hpp"
+
+namespace mabdi {
+namespace {
+
+const char* errorName(RTCError code) {
+  switch (code) {
+    case RTC_ERROR_NONE: return "RTC_ERROR_NONE";
+    case RTC_ERROR_UNKNOWN: return "RTC_ERROR_UNKNOWN";
+    case RTC_ERROR_INVALID_ARGUMENT: return "RTC_ERROR_INVALID_ARGUMENT";
+    case RTC_ERROR_INVALID_OPERATION: return "RTC_ERROR_INVALID_OPERATION";
+    case RTC_ERROR_OUT_OF_MEMORY: return "RTC_ERROR_OUT_OF_MEMORY";
+    case RTC_ERROR_UNSUPPORTED_CPU: return "RTC_ERROR_UNSUPPORTED_CPU";
+    case RTC_ERROR_CANCELLED: return "RTC_ERROR_CANCELLED";
+  }
+  return "RTC_ERROR_?";
+}
+
+constexpr int kTile = 4;  // 4x4 pixels = one 16-ray packet
+
+struct Object {
+  RTCGeometry geom = nullptr;   // the triangle geometry
+  RTCScene child = nullptr;     // kInstanced: its own scene
+  RTCGeometry inst = nullptr;   // kInstanced: the instance in the top-level scene
+  std::size_t num_triangles = 0;
+  bool enabled = true;
+  bool attached = false;
+};
+
+// Closest point on triangle (a, b, c) to p (Ericson, Real-Time Collision Detection, 5.1.5).
+Vec3f closestOnTriangle(const Vec3f& p, const Vec3f& a, const Vec3f& b, const Vec3f& c) {
+  const Vec3f ab = b - a, ac = c - a, ap = p - a;
+  const float d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return a;
+  const Vec3f bp = p - b;
+  const float d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return b;
+  const float vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + ab * (d1 / (d1 - d3));
+  const Vec3f cp = p - c;
+  const float d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return c;
+  const float vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + ac * (d2 / (d2 - d6));
+  const float va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0)
+    return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+  const float denom = 1.0f / (va + vb + vc);
+  return a + ab * (vb * denom) + ac * (vc * denom);
+}
+
+struct PointQueryState {
+  const std::vector<Object>* objects;
+  bool instanced;
+  ClosestPoint best;
+};
+
+bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
+  auto* st = static_cast<PointQueryState*>(args->userPtr);
+  std::uint32_t obj_id = args->geomID;
+  if (st->instanced) obj_id = args->context->instID[0];
+  if (obj_id >= st->objects->size()) return false;
+  const Object& obj = (*st->objects)[obj_id];
+  const auto* v = static_cast<const float*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_VERTEX, 0));
+  const auto* idx = static_cast<const std::uint32_t*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_INDEX, 0));
+  const std::uint32_t* t = idx + 3 * static_cast<std::size_t>(args->primID);
+  auto vert = [&](std::uint32_t i) { return Vec3f(v[3 * i], v[3 * i + 1], v[3 * i + 2]); };
+  const Vec3f p(args->query->x, args->query->y, args->query->z);
+  const Vec3f q = closestOnTriangle(p, vert(t[0]), vert(t[1]), vert(t[2]));
+  const float d = (q - p).norm();
+  if (d < args->query->radius) {
+    args->query->radius = d;
+    st->best.found = true;
+    st->best.distance_m = d;
+    st->best.point_W = q;
+    st->best.object_id = obj_id;
+    return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+struct RayScene::Impl {
+  Layout layout;
+  BuildQuality quality;
+  RTCDevice device = nullptr;
+  RTCScene scene = nullptr;
+  std::vector<Object> objects;
+  bool dirty = true;
+  // Errors from the callback are stored here and raised by check() after the call returns.
+  mutable std::mutex error_mutex;
+  mutable RTCError error_code = RTC_ERROR_NONE;
+  mutable std::string error_message;
+
+  static void onError(void* user, RTCError code, const char* str) {
+    auto* self = static_cast<Impl*>(user);
+    std::lock_guard<std::mutex> lock(self->error_mutex);
+    if (self->error_code == RTC_ERROR_NONE) {
+      self->error_code = code;
+      self->error_message = str ? str : "";
+    }
+  }
+
+  void check(const char* call) const {
+    std::lock_guard<std::mutex> lock(error_mutex);
+    if (error_code != RTC_ERROR_NONE) {
+      std::string msg = std::string("Embree error in ") + call + ": " + errorName(error_code) +
+                        (error_message.empty() ? "" : " (" + error_message + ")");
+      error_code = RTC_ERROR_NONE;
+      error_message.clear();
+      throw EmbreeError(msg + "; hint: check the mesh for NaN coordinates or invalid indices");
+    }
+  }
+
+  RTCBuildQuality rtcQuality() const {
+    switch (quality) {
+      case BuildQuality::kLow: return RTC_BUILD_QUALITY_LOW;
+      case BuildQuality::kHigh: return RTC_BUILD_QUALITY_HIGH;
+      default: return RTC_BUILD_QUALITY_MEDIUM;
+    }
+  }
+
+  RTCGeometry makeTriangles(const TriangleMesh& mesh) {
+    RTCGeometry g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
+    check("rtcNewGeometry");
+    const std::size_t nv = std::max<std::size_t>(mesh.vertices_W.size(), 1);
+    const std::size_t nt = std::max<std::size_t>(mesh.triangles.size(), 1);
+    // Embree allocates these buffers itself, padded so 16-byte loads past the end are safe.
+    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0,
+                                                          RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
+    auto* idx = static_cast<std::uint32_t*>(rtcSetNewGeometryBuffer(
+        g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(std::uint32_t), nt));
+    check("rtcSetNewGeometryBuffer");
+    if (mesh.triangles.empty()) {
+      // One degenerate (zero-area) placeholder triangle: never hit.
+      v[0] = v[1] = v[2] = 0.f;
+      idx[0] = idx[1] = idx[2] = 0;
+    } else {
+      std::memcpy(v, mesh.vertices_W.data(), mesh.vertices_W.size() * 3 * sizeof(float));
+      const std::uint32_t n_vert = static_cast<std::uint32_t>(mesh.vertices_W.size());
+      for (std::size_t i = 0; i < mesh.triangles.size(); ++i)
+        for (int k = 0; k < 3; ++k) {
+          const std::uint32_t id = mesh.triangles[i][k];
+          if (id >= n_vert)
+            throw EmbreeError("triangle " + std::to_string(i) + " references vertex " +
+                              std::to_string(id) + " of " + std::to_string(n_vert) +
+                              "; expected indices below the vertex count");
+          idx[3 * i + k] = id;
+        }
+    }
+    rtcSetGeometryBuildQuality(g, rtcQuality());
+    rtcCommitGeometry(g);
+    check("rtcCommitGeometry");
+    return g;
+  }
+
+  void build(Object& obj, const TriangleMesh& mesh, std::uint32_t id) {
+    obj.geom = makeTriangles(mesh);
+    obj.num_triangles = mesh.triangles.size();
+    if (layout == Layout::kFlat) {
+      rtcAttachGeometryByID(scene, obj.geom, id);
+      check("rtcAttachGeometryByID");
+    } else {
+      obj.child = rtcNewScene(device);
+      rtcSetSceneBuildQuality(obj.child, rtcQuality());
+      rtcAttachGeometry(obj.child, obj.geom);
+      rtcCommitScene(obj.child);
+      check("rtcCommitScene(child)");
+      if (!obj.inst) {
+        obj.inst = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_INSTANCE);
+        check("rtcNewGeometry(instance)");
+        const float identity[12] = {1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0};
+        rtcSetGeometryTransform(obj.inst, 0, RTC_FORMAT_FLOAT3X4_COLUMN_MAJOR, identity);
+        rtcSetGeometryInstancedScene(obj.inst, obj.child);
+        rtcCommitGeometry(obj.inst);
+        rtcAttachGeometryByID(scene, obj.inst, id);
+        check("rtcAttachGeometryByID(instance)");
+      } else {
+        rtcSetGeometryInstancedScene(obj.inst, obj.child);
+        rtcCommitGeometry(obj.inst);
+        check("rtcSetGeometryInstancedScene");
+      }
+    }
+    obj.attached = true;
+    if (!obj.enabled) disable(obj);
+  }
+
+  RTCGeometry topGeometry(const Object& obj) const { return layout == Layout::kFlat ? obj.geom : obj.inst; }
+  void disable(Object& obj) { rtcDisableGeometry(topGeometry(obj)); }
+
+  // Release an object's triangles (and child scene); the instance is kept so its id stays put.
+  void releaseContent(Object& obj, std::uint32_t id) {
+    if (layout == Layout::kFlat && obj.attached) {
+      rtcDetachGeometry(scene, id);
+      obj.attached = false;
+    }
+    if (obj.geom) rtcReleaseGeometry(obj.geom);
+    if (obj.child) rtcReleaseScene(obj.child);
+    obj.geom = nullptr;
+    obj.child = nullptr;
+    check("release");
+  }
+
+  void releaseAll() {
+    for (std::uint32_t id = 0; id < objects.size(); ++id) {
+      Object& obj = objects[id];
+      releaseContent(obj, id);
+      if (obj.inst) {
+        rtcDetachGeometry(scene, id);
+        rtcReleaseGeometry(obj.inst);
+        obj.inst = nullptr;
+      }
+    }
+    objects.clear();
+    check("clear");
+  }
+};
+
+RayScene::RayScene(Layout layout, BuildQuality quality) : impl_(std::make_unique<Impl>()) {
+  impl_->layout = layout;
+  impl_->quality = quality;
+  impl_->device = rtcNewDevice(nullptr);
+  if (!impl_->device)
+    throw EmbreeError(std::string("rtcNewDevice failed: ") + errorName(rtcGetDeviceError(nullptr)) +
+                      "; hint: the CPU may lack SSE2 or Embree may be misinstalled");
+  rtcSetDeviceErrorFunction(impl_->device, &Impl::onError, impl_.get());
+  impl_->scene = rtcNewScene(impl_->device);
+  impl_->check("rtcNewScene");
+  rtcSetSceneBuildQuality(impl_->scene, layout == Layout::kInstanced ? RTC_BUILD_QUALITY_MEDIUM
+                                                                     : impl_->rtcQuality());
+}
+
+RayScene::~RayScene() {
+  if (!impl_) return;
+  try {
+    impl_->releaseAll();
+  } catch (...) {
+  }
+  if (impl_->scene) rtcReleaseScene(impl_->scene);
+  if (impl_->device) rtcReleaseDevice(impl_->device);
+}
+
+std::uint32_t RayScene::addMesh(const TriangleMesh& mesh) {
+  const auto id = static_cast<std::uint32_t>(impl_->objects.size());
+  impl_->objects.emplace_back();
+  try {
+    impl_->build(impl_->objects.back(), mesh, id);
+  } catch (...) {
+    impl_->objects.pop_back();
+    throw;
+  }
+  impl_->dirty = true;
+  return id;
+}
+
+void RayScene::replaceMesh(std::uint32_t object_id, const TriangleMesh& mesh) {
+  if (object_id >= impl_->objects.size())
+    throw Error("RayScene::replaceMesh: object id " + std::to_string(object_id) +
+                " does not exist (expected an id below " + std::to_string(impl_->objects.size()) + ")");
+  Object& obj = impl_->objects[object_id];
+  impl_->releaseContent(obj, object_id);
+  impl_->build(obj, mesh, object_id);
+  impl_->dirty = true;
+}
+
+void RayScene::setEnabled(std::uint32_t object_id, bool enabled) {
+  if (object_id >= impl_->objects.size())
+    throw Error("RayScene::setEnabled: object id " + std::to_string(object_id) + " does not exist");
+  Object& obj = impl_->objects[object_id];
+  if (obj.enabled == enabled) return;
+  obj.enabled = enabled;
+  if (enabled)
+    rtcEnableGeometry(impl_->topGeometry(obj));
+  else
+    rtcDisableGeometry(impl_->topGeometry(obj));
+  impl_->check("rtcEnableGeometry");
+  impl_->dirty = true;
+}
+
+bool RayScene::isEnabled(std::uint32_t object_id) const {
+  return object_id < impl_->objects.size() && impl_->objects[object_id].enabled;
+}
+
+void RayScene::commit() {
+  if (!impl_->dirty) return;
+  rtcCommitScene(impl_->scene);
+  impl_->check("rtcCommitScene");
+  impl_->dirty = false;
+}
+
+void RayScene::clear() {
+  impl_->releaseAll();
+  impl_->dirty = true;
+}
+
+std::size_t RayScene::numObjects() const { return impl_->objects.size(); }
+
+std::size_t RayScene::numTriangles() const {
+  std::size_t n = 0;
+  for (const auto& o : impl_->objects) n += o.num_triangles;
+  return n;
+}
+
+void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out, bool want_ids,
+                      bool clip_to_range, const std::vector<float>* ray_max_t) const {
+  if (impl_->dirty)
+    throw Error("RayScene::render called before commit(); hint: call commit() after changing objects");
+  const int W = K.width_px, H = K.height_px;
+  if (out.depth.width_px != W || out.depth.height_px != H) out.depth = DepthImage(W, H);
+  if (want_ids) {
+    out.object_id.assign(K.numPixels(), RayHits::kNoHit);
+    out.prim_id.assign(K.numPixels(), RayHits::kNoHit);
+  }
+  const Eigen::Matrix3f R = T_W_C.linear().cast<float>();
+  const Eigen::Vector3f o = T_W_C.translation().cast<float>();
+  const float fx_inv = static_cast<float>(1.0 / K.fx), fy_inv = static_cast<float>(1.0 / K.fy);
+  const float cx = static_cast<float>(K.cx), cy = static_cast<float>(K.cy);
+  const float zmin = static_cast<float>(K.min_depth_m), zmax = static_cast<float>(K.max_depth_m);
+  // With range clipping, nothing beyond the far limit can be valid: stop the rays there (a ray
+  // that would hit farther reports a miss, which is invalid all the same).
+  const float tfar = clip_to_range ? zmax * 1.0001f : std::numeric_limits<float>::infinity();
+  const float* max_t = ray_max_t && ray_max_t->size() == K.numPixels() ? ray_max_t->data() : nullptr;
+  const int tiles_x = (W + kTile - 1) / kTile, tiles_y = (H + kTile - 1) / kTile;
+  const bool instanced = impl_->layout == Layout::kInstanced;
+  RTCScene scene = impl_->scene;
+  float* depth = out.depth.depth_m.data();
+  std::uint32_t* obj_ids = want_ids ? out.object_id.data() : nullptr;
+  std::uint32_t* prim_ids = want_ids ? out.prim_id.data() : nullptr;
+
+  tbb::parallel_for(tbb::blocked_range2d<int>(0, tiles_y, 0, tiles_x),
+                    [&](const tbb::blocked_range2d<int>& r) {
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+    alignas(64) RTCRayHit16 rh;
+    alignas(64) int valid[16];
+    for (int ty = r.rows().begin(); ty < r.rows().end(); ++ty) {
+      for (int tx = r.cols().begin(); tx < r.cols().end(); ++tx) {
+        for (int k = 0; k < 16; ++k) {
+          const int col = tx * kTile + (k & 3), row = ty * kTile + (k >> 2);
+          const float t_end = col < W && row < H ? (max_t ? max_t[static_cast<std::size_t>(row) * W + col] : tfar) : 0.0f;
+          const bool in = t_end > 0.0f;
+          valid[k] = in ? -1 : 0;
+          const float dcx = (col - cx) * fx_inv, dcy = (row - cy) * fy_inv;
+          const Eigen::Vector3f d = R * Eigen::Vector3f(dcx, dcy, 1.0f);
+          rh.ray.org_x[k] = o.x();
+          rh.ray.org_y[k] = o.y();
+          rh.ray.org_z[k] = o.z();
+          rh.ray.dir_x[k] = d.x();
+          rh.ray.dir_y[k] = d.y();
+          rh.ray.dir_z[k] = d.z();
+          rh.ray.tnear[k] = 0.0f;
+          rh.ray.tfar[k] = in ? std::min(t_end, tfar) : 0.0f;
+          rh.ray.time[k] = 0.0f;
+          rh.ray.mask[k] = 0xFFFFFFFFu;  // Debian's Embree is built with ray masks
+          rh.ray.id[k] = static_cast<unsigned>(k);
+          rh.ray.flags[k] = 0;
+          rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+          rh.hit.primID[k] = RTC_INVALID_GEOMETRY_ID;
+          rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+        }
+        bool any = false;
+        for (int k = 0; k < 16; ++k) any = any || valid[k];
+        if (any) rtcIntersect16(valid, scene, &ctx, &rh);
+        for (int k = 0; k < 16; ++k) {
+          if (!valid[k]) {
+            const int col = tx * kTile + (k & 3), row = ty * kTile + (k >> 2);
+            if (col < W && row < H) depth[static_cast<std::size_t>(row) * W + col] = kInvalidDepth;
+            continue;
+          }
+          const int col = tx * kTile + (k & 3), row = ty * kTile + (k >> 2);
+          const std::size_t p = static_cast<std::size_t>(row) * W + col;
+          const bool hit = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
+          float z = hit ? rh.ray.tfar[k] : kInvalidDepth;
+          if (hit && clip_to_range && (z < zmin || z > zmax)) z = kInvalidDepth;
+          depth[p] = z;
+          if (obj_ids && hit) {
+            obj_ids[p] = instanced ? rh.hit.instID[0][k] : rh.hit.geomID[k];
+            prim_ids[p] = rh.hit.primID[k];
+          }
+        }
+      }
+    }
+  });
+  impl_->check("rtcIntersect16");
+}
+
+ClosestPoint RayScene::closestPoint(const Vec3f& p_W, float max_distance_m) const {
+  if (impl_->dirty) throw Error("RayScene::closestPoint called before commit()");
+  alignas(16) RTCPointQuery q;
+  q.x = p_W.x();
+  q.y = p_W.y();
+  q.z = p_W.z();
+  q.time = 0.f;
+  q.radius = max_distance_m;
+  RTCPointQueryContext qctx;
+  rtcInitPointQueryContext(&qctx);
+  PointQueryState st{&impl_->objects, impl_->layout == Layout::kInstanced, {}};
+  rtcPointQuery(impl_->scene, &q, &qctx, pointQueryCallback, &st);
+  return st.best;
+}
+
+namespace detail {
+void provokeEmbreeError(const RayScene& scene) {
+  // Attaching a geometry under an id that is already taken is an invalid argument.
+  RTCGeometry g = rtcNewGeometry(scene.impl_->device, RTC_GEOMETRY_TYPE_TRIANGLE);
+  rtcAttachGeometryByID(scene.impl_->scene, g, 0);
+  rtcAttachGeometryByID(scene.impl_->scene, g, 0);
+  rtcReleaseGeometry(g);
+  scene.impl_->check("rtcAttachGeometryByID");
+}
+}  // namespace detail
+
+}  // namespace mabdi

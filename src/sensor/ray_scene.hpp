@@ -1,0 +1,88 @@
+#pragma once
+// RayScene: the one wrapper around Embree 3 (the only file that includes embree3/ is its .cpp).
+// It owns an Embree device and scene (RAII), turns errors reported through the device error
+// callback into EmbreeError exceptions after the failing call, and ray-casts whole depth images
+// with 16-ray packets in parallel over image tiles (TBB).
+//
+// Two layouts:
+//   * kFlat: every object is a geometry of one scene (the sensor's few scene objects);
+//   * kInstanced: every object is its own child scene under a top-level scene of instances, so
+//     adding an object costs a BVH build over that object only plus a cheap top-level recommit
+//     (MABDI's growing map: one object per frame's novel surface).
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "core/mesh.hpp"
+#include "core/types.hpp"
+
+namespace mabdi {
+
+/// Per-pixel results of a ray cast; ids are kNoHit where the ray hit nothing.
+struct RayHits {
+  static constexpr std::uint32_t kNoHit = 0xFFFFFFFFu;
+  DepthImage depth;                     // z along the optical axis, kInvalidDepth on a miss
+  std::vector<std::uint32_t> object_id;  // filled only when requested
+  std::vector<std::uint32_t> prim_id;
+};
+
+/// Closest point on the scene's surface (enabled objects only).
+struct ClosestPoint {
+  bool found = false;
+  double distance_m = 0;
+  Vec3f point_W = Vec3f::Zero();
+  std::uint32_t object_id = RayHits::kNoHit;
+};
+
+class RayScene;
+namespace detail {
+void provokeEmbreeError(const RayScene& scene);
+}
+
+class RayScene {
+ public:
+  enum class Layout { kFlat, kInstanced };
+  enum class BuildQuality { kLow, kMedium, kHigh };
+
+  explicit RayScene(Layout layout = Layout::kFlat, BuildQuality quality = BuildQuality::kMedium);
+  ~RayScene();
+  RayScene(const RayScene&) = delete;
+  RayScene& operator=(const RayScene&) = delete;
+
+  /// Adds a triangle mesh (copied into Embree-owned, padded buffers); returns its object id.
+  /// Empty meshes are accepted and never hit. Call commit() before rendering.
+  std::uint32_t addMesh(const TriangleMesh& mesh);
+  /// Replaces the triangles of one object, rebuilding only that object's acceleration structure.
+  void replaceMesh(std::uint32_t object_id, const TriangleMesh& mesh);
+  void setEnabled(std::uint32_t object_id, bool enabled);
+  bool isEnabled(std::uint32_t object_id) const;
+  void commit();
+  /// Removes every object.
+  void clear();
+
+  std::size_t numObjects() const;
+  std::size_t numTriangles() const;
+
+  /// Ray-cast a depth image with exactly the camera (K, T_W_C): one ray per pixel centre.
+  /// Depth is the ray parameter of the closest hit (= z along the optical axis). With
+  /// `clip_to_range`, hits outside [min_depth_m, max_depth_m] are invalid too.
+  /// Optional `ray_max_t` (one value per pixel): a pixel with a value <= 0 casts no ray (left
+  /// invalid); otherwise its ray ends there, and a farther hit reports a miss.
+  void render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out, bool want_ids,
+              bool clip_to_range, const std::vector<float>* ray_max_t = nullptr) const;
+
+  /// Nearest surface point within `max_distance_m` (Embree point query); found=false if none.
+  ClosestPoint closestPoint(const Vec3f& p_W, float max_distance_m) const;
+
+ private:
+  friend void detail::provokeEmbreeError(const RayScene& scene);
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+namespace detail {
+/// Makes an invalid Embree call on the scene's device (tests of the error path).
+void provokeEmbreeError(const RayScene& scene);
+}  // namespace detail
+
+}  // namespace mabdi

@@ -1,0 +1,123 @@
+#include "sensor/trajectory.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "core/errors.hpp"
+
+namespace mabdi {
+
+Isometry3d lookAt(const Vec3d& eye, const Vec3d& target, const Vec3d& up) {
+  const Vec3d z = target - eye;
+  if (z.norm() < 1e-12) throw ConfigError("lookAt: the eye and the target coincide; expected distinct points");
+  const Vec3d zn = z.normalized();
+  Vec3d x = zn.cross(up);
+  if (x.norm() < 1e-9)
+    throw ConfigError("lookAt: view direction is parallel to the up vector; expected a tilted view");
+  x.normalize();
+  const Vec3d y = zn.cross(x);  // points to the bottom of the image (y down)
+  Isometry3d T = Isometry3d::Identity();
+  T.linear().col(0) = x;
+  T.linear().col(1) = y;
+  T.linear().col(2) = zn;
+  T.translation() = eye;
+  return T;
+}
+
+std::vector<StampedPose> helixTrajectory(const HelixParams& p, const Aabb& b, int frames, double fps) {
+  if (frames < 1) throw ConfigError("helix trajectory: frames = " + std::to_string(frames) + "; expected at least 1");
+  if (b.empty()) throw ConfigError("helix trajectory: the scene has no objects inside its bounds; expected at least one");
+  const double xd = (b.max_W.x() - b.min_W.x()) + p.extent_pad_m;
+  const double zd = (b.max_W.z() - b.min_W.z()) + p.extent_pad_m;
+  const double rx = (xd + p.pad_x_m) / 2.0, rz = (zd + p.pad_z_m) / 2.0;
+  std::vector<StampedPose> out;
+  out.reserve(frames);
+  for (int i = 0; i < frames; ++i) {
+    const double t = frames > 1 ? static_cast<double>(i) / (frames - 1) : 0.0;
+    const double a = p.turns * 2.0 * M_PI * t;
+    const Vec3d eye(rx * std::sin(a), p.y0_m + (p.y1_m - p.y0_m) * t, rz * std::cos(a));
+    const Vec3d target(0.0, p.look_y0_m + (p.look_y1_m - p.look_y0_m) * t, 0.0);
+    out.push_back({i / fps, lookAt(eye, target, Vec3d::UnitY())});
+  }
+  return out;
+}
+
+std::vector<StampedPose> lineTrajectory(const Vec3d& s, const Vec3d& e, const Vec3d& look, int frames, double fps) {
+  if (frames < 1) throw ConfigError("line trajectory: frames = " + std::to_string(frames) + "; expected at least 1");
+  std::vector<StampedPose> out;
+  for (int i = 0; i < frames; ++i) {
+    const double t = frames > 1 ? static_cast<double>(i) / (frames - 1) : 0.0;
+    out.push_back({i / fps, lookAt(s + (e - s) * t, look, Vec3d::UnitY())});
+  }
+  return out;
+}
+
+bool poseFromTum(const double v[7], Isometry3d& T, std::string& why) {
+  for (int i = 0; i < 7; ++i)
+    if (!std::isfinite(v[i])) {
+      why = "a non-finite value";
+      return false;
+    }
+  const Eigen::Quaterniond q(v[6], v[3], v[4], v[5]);
+  const double n = q.norm();
+  if (std::abs(n - 1.0) > 1e-3) {
+    why = "a quaternion of norm " + std::to_string(n) + " (expected unit norm within 1e-3)";
+    return false;
+  }
+  T = Isometry3d::Identity();
+  T.linear() = q.normalized().toRotationMatrix();
+  T.translation() = Vec3d(v[0], v[1], v[2]);
+  return true;
+}
+
+std::vector<StampedPose> readTumTrajectory(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw IoError(path + (std::filesystem::exists(path) ? ": cannot be read" : ": trajectory file not found"));
+  std::vector<StampedPose> out;
+  std::string line;
+  int lineno = 0;
+  while (std::getline(in, line)) {
+    ++lineno;
+    const auto first = line.find_first_not_of(" \t\r");
+    if (first == std::string::npos || line[first] == '#') continue;
+    std::istringstream ss(line);
+    double ts = 0, v[7];
+    if (!(ss >> ts >> v[0] >> v[1] >> v[2] >> v[3] >> v[4] >> v[5] >> v[6]))
+      throw ConfigError(path, "line " + std::to_string(lineno), "\"" + line + "\"",
+                        "'timestamp tx ty tz qx qy qz qw' (8 numbers)");
+    StampedPose p;
+    p.timestamp_s = ts;
+    std::string why;
+    if (!poseFromTum(v, p.T_W_C, why))
+      throw ConfigError(path, "line " + std::to_string(lineno), why, "a finite pose with a unit quaternion");
+    out.push_back(p);
+  }
+  if (out.empty()) throw ConfigError(path + ": no poses; expected rows 'timestamp tx ty tz qx qy qz qw'");
+  return out;
+}
+
+std::string tumRow(const StampedPose& p) {
+  const Eigen::Quaterniond q(p.T_W_C.linear());
+  const Vec3d t = p.T_W_C.translation();
+  char buf[256];
+  std::snprintf(buf, sizeof buf, "%.6f %.9f %.9f %.9f %.9f %.9f %.9f %.9f", p.timestamp_s, t.x(), t.y(), t.z(),
+                q.x(), q.y(), q.z(), q.w());
+  return buf;
+}
+
+void writeTumTrajectory(const std::string& path, const std::vector<StampedPose>& poses) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    if (!out) throw IoError(tmp + ": cannot be written");
+    out << "# ground truth trajectory (camera-to-world), written by mabdi-bench\n"
+        << "# timestamp tx ty tz qx qy qz qw\n";
+    for (const auto& p : poses) out << tumRow(p) << '\n';
+  }
+  std::filesystem::rename(tmp, path);
+}
+
+}  // namespace mabdi

@@ -1,0 +1,12 @@
+include(GoogleTest)
+set(MABDI_TEST_SOURCES
+  test_core.cpp
+  test_sensor.cpp
+  test_scene.cpp)
+foreach(src ${MABDI_TEST_SOURCES})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  target_link_libraries(${name} PRIVATE mabdi_harness GTest::gtest_main mabdi_warnings)
+  target_compile_definitions(${name} PRIVATE MABDI_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+endforeach()

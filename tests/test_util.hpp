@@ -1,0 +1,34 @@
+#pragma once
+// Small analytic scenes and cameras shared by the tests.
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <unistd.h>
+
+#include "core/types.hpp"
+#include "sensor/trajectory.hpp"
+
+namespace mabdi::test {
+
+inline Intrinsics smallCamera(int w = 64, int h = 48, double vfov_deg = 60.0) {
+  return Intrinsics::fromVerticalFov(w, h, vfov_deg, 0.8, 4.0);
+}
+
+/// Camera at `eye` looking along world -z (x right = world +x, y down = world -y).
+inline Isometry3d lookingDownMinusZ(const Vec3d& eye) {
+  return lookAt(eye, eye + Vec3d(0, 0, -1), Vec3d::UnitY());
+}
+
+/// A fresh temporary folder for one test.
+inline std::string tempDir(const std::string& name) {
+  const auto p = std::filesystem::temp_directory_path() / ("mabdi_test_" + name + "_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(p);
+  std::filesystem::create_directories(p);
+  return p.string();
+}
+
+inline void writeText(const std::string& path, const std::string& text) {
+  std::ofstream(path) << text;
+}
+
+}  // namespace mabdi::test

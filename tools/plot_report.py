@@ -1,0 +1,114 @@
+#!/usr/bin/env python3
+"""Draw the plots of mabdi-bench reports (matplotlib, Agg backend).
+
+usage: plot_report.py DIR   -- DIR is a run folder (DIR/report.json) or a suite folder
+                               (DIR/*/report.json). Each run folder receives:
+  mesh_progression.png  faces of the global map against frame, all methods, events marked
+  map_memory.png        map memory (MB) against frame
+  frame_time.png        method time per frame (ms, log scale) against frame
+  stale_faces.png       stale faces against frame (when the report has them)
+  quality.png           F-score against frame (when quality was sampled over time)
+Files are written under a temporary name and renamed into place.
+"""
+import json
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def save(fig, path):
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def series(method, key, scale=1.0):
+    xs, ys = [], []
+    for f in method.get("frames", []):
+        v = f.get(key)
+        if v is None:
+            continue
+        xs.append(f["frame"])
+        ys.append(v * scale)
+    return xs, ys
+
+
+def mark_events(ax, report):
+    for k in report.get("run", {}).get("events", []) or []:
+        ax.axvline(k, color="grey", linestyle="--", linewidth=1)
+        ax.annotate("event", (k, ax.get_ylim()[1]), textcoords="offset points", xytext=(3, -12),
+                    fontsize=8, color="grey")
+
+
+def plot_metric(report, out_dir, key, ylabel, title, fname, scale=1.0, logy=False):
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    drawn = False
+    for label, m in report.get("methods", {}).items():
+        xs, ys = series(m, key, scale)
+        if not xs:
+            continue
+        style = "-o" if len(xs) < 80 else "-"
+        status = m.get("status", "ok")
+        ax.plot(xs, ys, style, markersize=3, label=label + ("" if status == "ok" else " (%s)" % status))
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return False
+    ax.set_xlabel("frame")
+    ax.set_ylabel(ylabel)
+    if logy:
+        ax.set_yscale("log")
+    ax.set_title("%s: %s" % (report["run"]["name"], title))
+    ax.grid(True, alpha=0.3)
+    mark_events(ax, report)
+    ax.legend()
+    save(fig, os.path.join(out_dir, fname))
+    return True
+
+
+def plot_run(run_dir):
+    with open(os.path.join(run_dir, "report.json")) as f:
+        report = json.load(f)
+    if not report.get("methods"):
+        return 0
+    n = 0
+    n += plot_metric(report, run_dir, "faces", "faces in the global map", "mesh progression", "mesh_progression.png")
+    n += plot_metric(report, run_dir, "map_bytes", "map memory (MB)", "map memory", "map_memory.png",
+                     scale=1.0 / (1024 * 1024))
+    n += plot_metric(report, run_dir, "frame_ms", "method time per frame (ms)", "frame time", "frame_time.png",
+                     logy=True)
+    n += plot_metric(report, run_dir, "stale_faces", "stale faces (> 2 cm from the final scene)", "stale faces",
+                     "stale_faces.png")
+    n += plot_metric(report, run_dir, "fscore", "F-score at the first tau", "quality over time", "quality.png")
+    return n
+
+
+def main():
+    if len(sys.argv) != 2:
+        print(__doc__)
+        return 2
+    root = sys.argv[1]
+    runs = []
+    if os.path.exists(os.path.join(root, "report.json")):
+        runs.append(root)
+    else:
+        for name in sorted(os.listdir(root)):
+            if os.path.exists(os.path.join(root, name, "report.json")):
+                runs.append(os.path.join(root, name))
+    if not runs:
+        print("plot_report.py: no report.json under %s" % root, file=sys.stderr)
+        return 1
+    total = 0
+    for r in runs:
+        total += plot_run(r)
+    print("drew %d plots in %d run folder(s)" % (total, len(runs)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
