@@ -6,6 +6,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
 
 #include <algorithm>
 #include <chrono>
@@ -38,13 +39,6 @@ void initOpenVdb() {
   std::call_once(once, [] { openvdb::initialize(); });
 }
 
-struct CoordLess {
-  bool operator()(const Coord& a, const Coord& b) const {
-    if (a.x() != b.x()) return a.x() < b.x();
-    if (a.y() != b.y()) return a.y() < b.y();
-    return a.z() < b.z();
-  }
-};
 
 }  // namespace
 
@@ -55,6 +49,8 @@ struct TsdfMapper::Impl {
   TriangleMesh last_mesh;
   bool mesh_current = false;
   int frames = 0;
+  std::vector<float> ray_len;
+  double ray_len_fx = 0, ray_len_fy = 0;
 
   void reset(const TsdfParams& p) {
     const double trunc_m = p.truncation_vox * p.voxel_size_m;
@@ -114,11 +110,22 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   const Vec3d o_W = frame.T_W_C.translation();
   const double inv_vs = 1.0 / vs;
   const int stride = params_.alloc_stride_px;
+  // Samples along [d - trunc, d + trunc] no farther apart than half a block.
   const int n_samples = std::max(2, static_cast<int>(std::ceil(2.0 * trunc / (0.5 * kLeafDim * vs))) + 1);
-  tbb::enumerable_thread_specific<std::vector<Coord>> tl_keys;
+  auto packKey = [](int x, int y, int z) {
+    return (static_cast<std::uint64_t>(static_cast<std::uint32_t>(x >> kLeafLog2) & 0x1FFFFFu) << 42) |
+           (static_cast<std::uint64_t>(static_cast<std::uint32_t>(y >> kLeafLog2) & 0x1FFFFFu) << 21) |
+           (static_cast<std::uint64_t>(static_cast<std::uint32_t>(z >> kLeafLog2) & 0x1FFFFFu));
+  };
+  auto unpackKey = [](std::uint64_t k) {
+    auto sext = [](std::uint64_t v) { return static_cast<int>(static_cast<std::int32_t>(static_cast<std::uint32_t>(v << 11)) >> 11); };
+    return Coord(sext((k >> 42) & 0x1FFFFFu) * kLeafDim, sext((k >> 21) & 0x1FFFFFu) * kLeafDim, sext(k & 0x1FFFFFu) * kLeafDim);
+  };
+  tbb::enumerable_thread_specific<std::vector<std::uint64_t>> tl_keys;
   tbb::parallel_for(tbb::blocked_range<int>(0, (H + stride - 1) / stride, 8), [&](const tbb::blocked_range<int>& rr) {
     auto& keys = tl_keys.local();
-    Coord last(std::numeric_limits<int>::min());
+    std::uint64_t recent[4] = {~0ull, ~0ull, ~0ull, ~0ull};
+    int slot = 0;
     for (int ri = rr.begin(); ri < rr.end(); ++ri) {
       const int row = ri * stride;
       for (int col = 0; col < W; col += stride) {
@@ -132,21 +139,22 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
           const double dist = s_surf - trunc + (2.0 * trunc) * s / (n_samples - 1);
           if (dist <= 0) continue;
           const Vec3d p = (o_W + u_W * dist) * inv_vs;
-          const Coord c(static_cast<int>(std::floor(p.x() + 0.5)) & ~(kLeafDim - 1),
-                        static_cast<int>(std::floor(p.y() + 0.5)) & ~(kLeafDim - 1),
-                        static_cast<int>(std::floor(p.z() + 0.5)) & ~(kLeafDim - 1));
-          if (c != last) {
-            keys.push_back(c);
-            last = c;
-          }
+          const std::uint64_t key = packKey(static_cast<int>(std::floor(p.x() + 0.5)), static_cast<int>(std::floor(p.y() + 0.5)),
+                                            static_cast<int>(std::floor(p.z() + 0.5)));
+          if (key == recent[0] || key == recent[1] || key == recent[2] || key == recent[3]) continue;
+          recent[slot] = key;
+          slot = (slot + 1) & 3;
+          keys.push_back(key);
         }
       }
     }
   });
-  std::vector<Coord> blocks;
-  for (auto& k : tl_keys) blocks.insert(blocks.end(), k.begin(), k.end());
-  std::sort(blocks.begin(), blocks.end(), CoordLess());
-  blocks.erase(std::unique(blocks.begin(), blocks.end()), blocks.end());
+  std::vector<std::uint64_t> keys;
+  for (auto& k : tl_keys) keys.insert(keys.end(), k.begin(), k.end());
+  tbb::parallel_sort(keys.begin(), keys.end());
+  keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+  std::vector<Coord> blocks(keys.size());
+  for (std::size_t i = 0; i < keys.size(); ++i) blocks[i] = unpackKey(keys[i]);
 
   // Space carving also visits the existing blocks in front of the band.
   const std::size_t n_band_blocks = blocks.size();
@@ -156,7 +164,7 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
     std::vector<Coord> extra;
     for (auto it = impl_->tsdf->tree().cbeginLeaf(); it; ++it) {
       const Coord o = it->origin();
-      if (std::binary_search(blocks.begin(), blocks.begin() + n_band_blocks, o, CoordLess())) continue;
+      if (std::binary_search(keys.begin(), keys.end(), packKey(o.x(), o.y(), o.z()))) continue;
       const Vec3d c_W = (Vec3d(o.x(), o.y(), o.z()) + Vec3d::Constant(0.5 * (kLeafDim - 1))) * vs;
       const Vec3d c_C = T_C_W * c_W;
       if (c_C.z() <= K.min_depth_m * 0.5) continue;
@@ -171,10 +179,12 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   // Allocate serially (the tree is not safe for concurrent structural writes); the leaves are
   // then updated in parallel, each leaf by exactly one task.
   std::vector<FloatLeaf*> tsdf_leaves(blocks.size()), weight_leaves(blocks.size());
+  std::vector<std::uint8_t> was_new(blocks.size(), 0);
   {
     auto ta = impl_->tsdf->getAccessor();
     auto wa = impl_->weight->getAccessor();
     for (std::size_t i = 0; i < blocks.size(); ++i) {
+      was_new[i] = ta.probeLeaf(blocks[i]) == nullptr;
       tsdf_leaves[i] = ta.touchLeaf(blocks[i]);
       weight_leaves[i] = wa.touchLeaf(blocks[i]);
     }
@@ -184,50 +194,81 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   // ---- 2. Projective update of every voxel of those blocks -----------------------------------
   t0 = Clock::now();
   const Isometry3d T_C_W = frame.T_W_C.inverse();
-  const Eigen::Matrix3d R_CW = T_C_W.linear();
-  const Vec3d t_CW = T_C_W.translation();
-  const Vec3d dx = R_CW.col(0) * vs, dy = R_CW.col(1) * vs, dz = R_CW.col(2) * vs;
+  const Eigen::Matrix3f R_CW = T_C_W.linear().cast<float>();
+  const Eigen::Vector3f t_CW = T_C_W.translation().cast<float>();
+  const float vsf = static_cast<float>(vs);
+  const Eigen::Vector3f dx = R_CW.col(0) * vsf, dy = R_CW.col(1) * vsf, dz = R_CW.col(2) * vsf;
   const bool carve = params_.space_carving;
   const bool depth_weight = params_.weighting == "depth";
-  const double wref = params_.weight_ref_depth_m;
+  const float wref = static_cast<float>(params_.weight_ref_depth_m);
   const float max_w = static_cast<float>(params_.max_weight);
-  const double fx = K.fx, fy = K.fy, cx = K.cx, cy = K.cy;
+  const float fx = static_cast<float>(K.fx), fy = static_cast<float>(K.fy);
+  const float cx = static_cast<float>(K.cx) + 0.5f, cy = static_cast<float>(K.cy) + 0.5f;  // +0.5: round by truncation
+  // Ray length per unit depth of every pixel: converts depth differences to distances along the ray.
+  if (impl_->ray_len.size() != K.numPixels() || impl_->ray_len_fx != K.fx || impl_->ray_len_fy != K.fy) {
+    impl_->ray_len.resize(K.numPixels());
+    for (int row = 0; row < H; ++row)
+      for (int col = 0; col < W; ++col)
+        impl_->ray_len[static_cast<std::size_t>(row) * W + col] = static_cast<float>(K.ray_C(col, row).norm());
+    impl_->ray_len_fx = K.fx;
+    impl_->ray_len_fy = K.fy;
+  }
+  const float* ray_len = impl_->ray_len.data();
+  const float* depth = D.depth_m.data();
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks.size(), 16), [&](const tbb::blocked_range<std::size_t>& br) {
     for (std::size_t b = br.begin(); b < br.end(); ++b) {
       FloatLeaf& tl = *tsdf_leaves[b];
       FloatLeaf& wl = *weight_leaves[b];
+      float* tv = tl.buffer().data();
+      float* wv = wl.buffer().data();
       const Coord o = blocks[b];
-      const Vec3d base = R_CW * (Vec3d(o.x(), o.y(), o.z()) * vs) + t_CW;
+      const Eigen::Vector3f base = R_CW * (Eigen::Vector3f(static_cast<float>(o.x()), static_cast<float>(o.y()), static_cast<float>(o.z())) * vsf) + t_CW;
       for (int i = 0; i < kLeafDim; ++i) {
         for (int j = 0; j < kLeafDim; ++j) {
-          Vec3d p = base + dx * i + dy * j;
+          Eigen::Vector3f p = base + dx * static_cast<float>(i) + dy * static_cast<float>(j);
           for (int k = 0; k < kLeafDim; ++k, p += dz) {
-            const double zc = p.z();
-            if (zc <= 1e-6) continue;
-            const double u = fx * p.x() / zc + cx, v = fy * p.y() / zc + cy;
-            const int col = static_cast<int>(std::floor(u + 0.5)), row = static_cast<int>(std::floor(v + 0.5));
-            if (col < 0 || row < 0 || col >= W || row >= H) continue;
-            const float d = D.depth_m[static_cast<std::size_t>(row) * W + col];
+            const float zc = p.z();
+            if (zc <= 1e-4f) continue;
+            const float inv_z = 1.0f / zc;
+            const float u = fx * p.x() * inv_z + cx, v = fy * p.y() * inv_z + cy;
+            if (!(u >= 0.0f && v >= 0.0f && u < static_cast<float>(W) && v < static_cast<float>(H))) continue;
+            const std::size_t px = static_cast<std::size_t>(static_cast<int>(v)) * W + static_cast<int>(u);
+            const float d = depth[px];
             if (!isValidDepth(d)) continue;
             // Signed distance along the viewing ray: positive in front of the surface.
-            const double sdf = (d - zc) * (p.norm() / zc);
-            if (sdf < -trunc) continue;
-            if (sdf > trunc && !carve) continue;
-            const float val = static_cast<float>(std::min(sdf, trunc));
-            const float wi = depth_weight ? static_cast<float>(std::pow(wref / d, 4.0)) : 1.0f;
+            const float sdf = (d - zc) * ray_len[px];
+            if (sdf < -trunc_f) continue;
+            if (sdf > trunc_f && !carve) continue;
             const openvdb::Index off = static_cast<openvdb::Index>((i << (2 * kLeafLog2)) | (j << kLeafLog2) | k);
-            const float w_old = wl.getValue(off);
-            if (sdf > trunc && w_old <= 0.f) continue;  // carving clears known voxels only
-            const float t_old = w_old > 0.f ? tl.getValue(off) : 0.f;
-            const float w_new = std::min(w_old + wi, max_w);
-            const float t_new = (t_old * w_old + val * wi) / (w_old + wi);
-            tl.setValueOn(off, std::clamp(t_new, -trunc_f, trunc_f));
-            wl.setValueOn(off, w_new);
+            const float w_old = wv[off];
+            if (sdf > trunc_f && w_old <= 0.f) continue;  // carving clears observed voxels only
+            const float val = std::min(sdf, trunc_f);
+            float wi = 1.0f;
+            if (depth_weight) {
+              const float q = wref / d;
+              wi = (q * q) * (q * q);
+            }
+            const float t_old = w_old > 0.f ? tv[off] : 0.f;
+            const float w_sum = w_old + wi;
+            tv[off] = std::clamp((t_old * w_old + val * wi) / w_sum, -trunc_f, trunc_f);
+            wv[off] = std::min(w_sum, max_w);
+            tl.setActiveState(off, true);
+            wl.setActiveState(off, true);
           }
         }
       }
     }
   });
+  // Blocks allocated this frame that no voxel of the band fell into are given back.
+  {
+    auto ta = impl_->tsdf->getAccessor();
+    auto wa = impl_->weight->getAccessor();
+    for (std::size_t i = 0; i < blocks.size(); ++i) {
+      if (!was_new[i] || !tsdf_leaves[i]->isEmpty()) continue;
+      ta.addTile(1, blocks[i], impl_->tsdf->background(), false);
+      wa.addTile(1, blocks[i], 0.0f, false);
+    }
+  }
   r.stage("integrate", msSince(t0));
   impl_->mesh_current = false;
   ++impl_->frames;

@@ -2,7 +2,9 @@ include(GoogleTest)
 set(MABDI_TEST_SOURCES
   test_core.cpp
   test_sensor.cpp
-  test_scene.cpp)
+  test_scene.cpp
+  test_mabdi.cpp
+  test_tsdf.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})

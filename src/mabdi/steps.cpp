@@ -83,51 +83,60 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
   map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t);
 }
 
+namespace {
+template <class F>
+void parallelPixels(std::size_t n, F&& f) {
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t i = r.begin(); i < r.end(); ++i) f(i);
+  });
+}
+std::size_t countSet(const PixelMask& m) {
+  std::size_t n = 0;
+  for (auto v : m) n += v;
+  return n;
+}
+}  // namespace
+
 ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
                         const ClassifyParams& p) {
   const int W = D.width_px, H = D.height_px;
-  const bool have_e = E.size() == D.size();
+  const std::size_t n = D.size();
+  const bool have_e = E.size() == n;
   ClassifyResult r;
-  r.novel.assign(D.size(), 0);
-  r.usable.assign(D.size(), 0);
+  r.novel.assign(n, 0);
+  r.usable.assign(n, 0);
   if (p.mode == "reference") {
-    const double n = K.min_depth_m, f = K.max_depth_m;
-    std::vector<float> dD = detail::zbufferImage(D, n, f);
-    const std::vector<float> dE = have_e ? detail::zbufferImage(E, n, f) : std::vector<float>(D.size(), 1.0f);
+    const double zn = K.min_depth_m, zf = K.max_depth_m, a = zf / (zf - zn);
+    auto zbuf = [&](float z) { return isValidDepth(z) ? static_cast<float>(a * (1.0 - zn / z)) : 1.0f; };
     // Known pixels are pushed to the far plane before the discontinuity test (the 2016 code).
-    for (std::size_t i = 0; i < D.size(); ++i) {
-      const bool valid = isValidDepth(D.depth_m[i]);
-      r.valid_pixels += valid;
-      const bool novel = valid && std::abs(dD[i] - dE[i]) > p.classify_zbuf;
+    std::vector<float> dD(n);
+    parallelPixels(n, [&](std::size_t i) {
+      const float z = D.depth_m[i];
+      const float d = zbuf(z);
+      const float e = have_e ? zbuf(E.depth_m[i]) : 1.0f;
+      const bool novel = isValidDepth(z) && std::abs(d - e) > p.classify_zbuf;
       r.novel[i] = novel;
-      r.novel_pixels += novel;
-      if (!novel) dD[i] = 1.0f;
-    }
+      dD[i] = novel ? d : 1.0f;
+    });
     const PixelMask disc = detail::discontinuities(dD, W, H, p.discontinuity_zbuf, false, false);
-    for (std::size_t i = 0; i < D.size(); ++i) {
-      const bool ok = dD[i] < p.far_plane_zbuf && !disc[i];
-      r.usable[i] = ok;
-      r.usable_pixels += ok;
-    }
+    parallelPixels(n, [&](std::size_t i) { r.usable[i] = dD[i] < p.far_plane_zbuf && !disc[i]; });
   } else if (p.mode == "metric") {
     const PixelMask disc = detail::discontinuities(D.depth_m, W, H, p.discontinuity_m, p.scale_by_z2, true);
-    for (std::size_t i = 0; i < D.size(); ++i) {
+    parallelPixels(n, [&](std::size_t i) {
       const float z = D.depth_m[i];
-      const bool valid = isValidDepth(z);
-      r.valid_pixels += valid;
-      if (!valid) continue;
+      if (!isValidDepth(z)) return;
       const float e = have_e ? E.depth_m[i] : kInvalidDepth;
       const double thr = p.scale_by_z2 ? p.classify_m * z * z : p.classify_m;
       const bool novel = !isValidDepth(e) || std::abs(z - e) > thr;
       r.novel[i] = novel;
-      r.novel_pixels += novel;
-      const bool ok = novel && !disc[i];
-      r.usable[i] = ok;
-      r.usable_pixels += ok;
-    }
+      r.usable[i] = novel && !disc[i];
+    });
   } else {
     throw ConfigError("mabdi", "mode", "\"" + p.mode + "\"", "one of: reference, metric, adaptive");
   }
+  r.valid_pixels = D.countValid();
+  r.novel_pixels = countSet(r.novel);
+  r.usable_pixels = countSet(r.usable);
   return r;
 }
 

@@ -177,6 +177,9 @@ struct RayScene::Impl {
       check("rtcAttachGeometryByID");
     } else {
       obj.child = rtcNewScene(device);
+      // Watertight intersection: MABDI's rays pass exactly through the map's own vertices when a
+      // pose repeats, and must not slip between the triangles that share them.
+      rtcSetSceneFlags(obj.child, RTC_SCENE_FLAG_ROBUST);
       rtcSetSceneBuildQuality(obj.child, rtcQuality());
       rtcAttachGeometry(obj.child, obj.geom);
       rtcCommitScene(obj.child);
@@ -241,6 +244,7 @@ RayScene::RayScene(Layout layout, BuildQuality quality) : impl_(std::make_unique
   rtcSetDeviceErrorFunction(impl_->device, &Impl::onError, impl_.get());
   impl_->scene = rtcNewScene(impl_->device);
   impl_->check("rtcNewScene");
+  rtcSetSceneFlags(impl_->scene, RTC_SCENE_FLAG_ROBUST);
   rtcSetSceneBuildQuality(impl_->scene, layout == Layout::kInstanced ? RTC_BUILD_QUALITY_MEDIUM
                                                                      : impl_->rtcQuality());
 }

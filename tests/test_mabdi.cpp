@@ -1,0 +1,282 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+
+#include "baselines/append_mapper.hpp"
+#include "core/errors.hpp"
+#include "harness/registry.hpp"
+#include "mabdi/mabdi_mapper.hpp"
+#include "mabdi/steps.hpp"
+#include "scene/primitives.hpp"
+#include "sensor/depth_sensor.hpp"
+#include "test_util.hpp"
+
+using namespace mabdi;
+
+namespace {
+
+Frame renderFrame(const RayScene& scene, const Intrinsics& K, const Isometry3d& T, int index = 0) {
+  DepthSensor sensor(scene, K, NoiseParams{}, 1);
+  return sensor.capture(index, {index / 30.0, T});
+}
+
+Frame planeFrame(const Intrinsics& K, double z_m) {
+  Frame f;
+  f.K = K;
+  f.depth = DepthImage(K.width_px, K.height_px, static_cast<float>(z_m));
+  return f;
+}
+
+// Distance from p to an axis-aligned box surface.
+double distToBoxSurface(const Vec3d& p, const Vec3d& lo, const Vec3d& hi) {
+  const Vec3d c = 0.5 * (lo + hi), h = 0.5 * (hi - lo);
+  const Vec3d q = (p - c).cwiseAbs() - h;
+  const double outside = q.cwiseMax(0.0).norm();
+  const double inside = std::min(q.maxCoeff(), 0.0);
+  return std::abs(outside + inside);
+}
+
+}  // namespace
+
+TEST(Triangulate, FullMaskGivesExactly2WminusOneHminusOne) {
+  for (auto [w, h] : {std::pair{64, 48}, std::pair{7, 3}, std::pair{2, 2}}) {
+    const Intrinsics K = test::smallCamera(w, h);
+    const Frame f = planeFrame(K, 2.0);
+    const PixelMask all(f.depth.size(), 1);
+    const TriangleMesh S = triangulateGrid(f.depth, all, K, f.T_W_C);
+    EXPECT_EQ(S.numFaces(), static_cast<std::size_t>(2 * (w - 1) * (h - 1)));
+    EXPECT_EQ(S.numVertices(), static_cast<std::size_t>(w * h));
+  }
+}
+
+TEST(Triangulate, ReferenceTriangleOrderAndBackProjection) {
+  const Intrinsics K = test::smallCamera(4, 3);
+  const Frame f = planeFrame(K, 2.0);
+  const TriangleMesh S = triangulateGrid(f.depth, PixelMask(12, 1), K, f.T_W_C);
+  const int W = 4;
+  auto pixelPoint = [&](int p) -> Vec3f { return backProject_W(K, f.T_W_C, p % W, p / W, 2.0).cast<float>(); };
+  // p = 0: (p, p+1, p+W) then (p+1, p+W+1, p+W).
+  const std::array<int, 6> expect = {0, 1, W, 1, W + 1, W};
+  for (int k = 0; k < 6; ++k)
+    EXPECT_LT((S.vertices_W[S.triangles[k / 3][k % 3]] - pixelPoint(expect[k])).norm(), 1e-6f) << k;
+}
+
+TEST(Triangulate, UnreferencedVerticesAreDroppedAndCornersMustAllBeUsable) {
+  const Intrinsics K = test::smallCamera(6, 5);
+  const Frame f = planeFrame(K, 2.0);
+  PixelMask m(f.depth.size(), 0);
+  m[7] = 1;  // an isolated pixel: no triangle, no vertex
+  TriangleMesh S = triangulateGrid(f.depth, m, K, f.T_W_C);
+  EXPECT_EQ(S.numFaces(), 0u);
+  EXPECT_EQ(S.numVertices(), 0u);
+  m[8] = m[13] = 1;  // (7, 8, 13) is the upper triangle of block 7
+  S = triangulateGrid(f.depth, m, K, f.T_W_C);
+  EXPECT_EQ(S.numFaces(), 1u);
+  EXPECT_EQ(S.numVertices(), 3u);
+}
+
+TEST(Triangulate, NoKeptTriangleSpansADepthJump) {
+  const Intrinsics K = test::smallCamera(32, 24);
+  Frame f = planeFrame(K, 2.0);
+  for (int r = 0; r < K.height_px; ++r)
+    for (int c = 16; c < K.width_px; ++c) f.depth.at(c, r) = 2.5f;  // jump of 0.5 m > 0.01 z^2
+  std::size_t usable = 0;
+  const PixelMask m = validNonDiscontinuous(f.depth, 0.01, true, &usable);
+  const TriangleMesh S = triangulateGrid(f.depth, m, K, f.T_W_C);
+  // Column 15 is flagged (its right neighbour jumps): blocks at columns 14 and 15 are lost.
+  EXPECT_EQ(S.numFaces(), static_cast<std::size_t>(2 * (32 - 1 - 2) * (24 - 1)));
+  for (const auto& t : S.triangles) {
+    float zmin = 1e9f, zmax = -1e9f;
+    for (auto v : t) {
+      const float z = -S.vertices_W[v].z();  // camera at the origin looking along +z of C
+      zmin = std::min(zmin, std::abs(z));
+      zmax = std::max(zmax, std::abs(z));
+    }
+    EXPECT_LT(zmax - zmin, 0.01f * 2.5f * 2.5f);
+  }
+}
+
+TEST(Classify, ReferenceThresholdConvertsToMetresAsDzPrescribes) {
+  const Intrinsics K = test::smallCamera(8, 6);
+  ClassifyParams p;  // reference
+  const DepthImage E(8, 6, 2.0f);
+  // |d(D) - d(E)| > 0.01 with d = f/(f-n)(1 - n/z): at z = 2 the metric threshold is
+  // z(d(2) + 0.01) - 2 = 0.8 / (1 - 0.76 * 0.8) - 2 = 0.040816 m, about 0.01 z^2.
+  const double thr = 0.8 / (1.0 - 0.76 * 0.8) - 2.0;
+  EXPECT_NEAR(thr, 0.01 * 4, 0.001);
+  DepthImage D(8, 6, static_cast<float>(2.0 + thr - 0.0005));
+  EXPECT_EQ(classify(D, E, K, p).novel_pixels, 0u);
+  D = DepthImage(8, 6, static_cast<float>(2.0 + thr + 0.0005));
+  EXPECT_EQ(classify(D, E, K, p).novel_pixels, 48u);
+  // Far plane: d >= 0.99 is invalid, i.e. z >= 0.8 / (1 - 0.99 * 0.8) = 3.846 m.
+  D = DepthImage(8, 6, 3.85f);
+  EXPECT_EQ(classify(D, DepthImage(), K, p).usable_pixels, 0u);
+  D = DepthImage(8, 6, 3.84f);
+  EXPECT_EQ(classify(D, DepthImage(), K, p).usable_pixels, 48u);
+}
+
+TEST(Classify, ReferenceErodesNovelRegionsMetricKeepsThem) {
+  const Intrinsics K = test::smallCamera(20, 16);
+  const DepthImage D(20, 16, 2.0f);  // one continuous surface
+  DepthImage E = D;
+  // The map has a 6 x 5 hole (cols 4..9, rows 3..7): those pixels are novel.
+  for (int r = 3; r < 8; ++r)
+    for (int c = 4; c < 10; ++c) E.at(c, r) = kInvalidDepth;
+  ClassifyParams ref;
+  ClassifyParams met;
+  met.mode = "metric";
+  const ClassifyResult cr = classify(D, E, K, ref), cm = classify(D, E, K, met);
+  EXPECT_EQ(cr.novel_pixels, 30u);
+  EXPECT_EQ(cm.novel_pixels, 30u);
+  const Isometry3d T = Isometry3d::Identity();
+  // Metric: the whole block, 2 (6-1)(5-1). Reference: the right column and bottom row are lost
+  // (their right/lower neighbours were pushed to the far plane), 2 (6-2)(5-2).
+  EXPECT_EQ(triangulateGrid(D, cm.usable, K, T).numFaces(), 2u * 5 * 4);
+  EXPECT_EQ(triangulateGrid(D, cr.usable, K, T).numFaces(), 2u * 4 * 3);
+}
+
+TEST(ExpectedDepth, MatchesTheSensorOnTheSameSurface) {
+  const Intrinsics K = test::smallCamera(64, 48);
+  RayScene world;
+  world.addMesh(makePlane(Vec3d(0, 0, -2.0), Vec3d(0.1, 0.2, 1.0), 20, 20));
+  world.commit();
+  const Frame f = renderFrame(world, K, test::lookingDownMinusZ(Vec3d::Zero()));
+  RayScene map(RayScene::Layout::kInstanced);
+  map.addMesh(triangulateGrid(f.depth, PixelMask(f.depth.size(), 1), K, f.T_W_C));
+  map.commit();
+  RayHits E;
+  expectedDepth(map, f, E, true);
+  int hits = 0;
+  for (std::size_t i = 0; i < E.depth.size(); ++i)
+    if (isValidDepth(E.depth.depth_m[i])) {
+      EXPECT_NEAR(E.depth.depth_m[i], f.depth.depth_m[i], 1e-4);
+      EXPECT_EQ(E.object_id[i], 0u);
+      ++hits;
+    }
+  // Rays through the mesh's own vertices may slip through at its outer border only.
+  EXPECT_GE(hits, (64 - 2) * (48 - 2));
+}
+
+TEST(Mabdi, SecondIdenticalFrameAddsNoFaces) {
+  for (const char* mode : {"reference", "metric"}) {
+    const Intrinsics K = test::smallCamera(64, 48);
+    RayScene world;
+    world.addMesh(makeBox(Vec3d(0.6, 0.6, 0.6), Vec3d(0.1, 0, -2.0)));
+    world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
+    world.commit();
+    const Frame f = renderFrame(world, K, lookAt(Vec3d(0.3, 0.4, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY()));
+    MabdiParams p;
+    p.mode = mode;
+    MabdiMapper m(p);
+    const FrameResult r1 = m.integrate(f);
+    const std::size_t faces1 = *m.stats().faces;
+    EXPECT_GT(faces1, 3000u) << mode;
+    const FrameResult r2 = m.integrate(f);
+    // Bound: rays through the map's outermost vertices can slip past its edge (at most the image
+    // border, 2 (w + h) pixels, each giving at most 6 triangles); in practice zero.
+    EXPECT_LE(*m.stats().faces - faces1, 2u * (64 + 48)) << mode;
+    EXPECT_EQ(r2.stages_ms.size(), 4u);
+  }
+}
+
+TEST(Mabdi, AnObjectThatAppearsAddsFacesOnlyWhereItIs) {
+  const Intrinsics K = test::smallCamera(64, 48);
+  RayScene world;
+  const Vec3d lo(-0.3, -0.3, -2.3), hi(0.3, 0.3, -1.7);
+  const auto box = world.addMesh(makeBox(hi - lo, 0.5 * (lo + hi)));
+  world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
+  world.setEnabled(box, false);
+  world.commit();
+  const Isometry3d T0 = test::lookingDownMinusZ(Vec3d(0, 0, 0));
+  const Isometry3d T1 = lookAt(Vec3d(0.05, 0.02, 0), Vec3d(0, 0, -3), Vec3d::UnitY());
+  MabdiMapper m;
+  m.integrate(renderFrame(world, K, T0, 0));
+  const std::size_t before = *m.stats().faces;
+  world.setEnabled(box, true);
+  world.commit();
+  m.integrate(renderFrame(world, K, T1, 1));
+  const TriangleMesh all = m.extractMesh();
+  ASSERT_GT(all.numFaces(), before + 150);
+  for (std::size_t f = before; f < all.numFaces(); ++f)
+    for (auto v : all.triangles[f]) {
+      const Vec3d p = all.vertices_W[v].cast<double>();
+      const bool on_box = distToBoxSurface(p, lo, hi) < 2e-3;
+      const bool on_plane_near_box = std::abs(p.z() + 3.0) < 2e-3;  // uncovered wall seen anew
+      EXPECT_TRUE(on_box || on_plane_near_box) << p.transpose();
+    }
+}
+
+TEST(Append, KIdenticalFramesGiveKTimesTheFaces) {
+  const Intrinsics K = test::smallCamera(32, 24);
+  RayScene world;
+  world.addMesh(makeBox(Vec3d(0.5, 0.5, 0.5), Vec3d(0, 0, -2.0)));
+  world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
+  world.commit();
+  const Frame f = renderFrame(world, K, lookAt(Vec3d(0.4, 0.3, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY()));
+  AppendMapper a;
+  a.integrate(f);
+  const std::size_t one = *a.stats().faces;
+  EXPECT_GT(one, 500u);
+  EXPECT_LT(one, 2u * 31 * 23);  // the box silhouette cuts triangles
+  for (int k = 2; k <= 5; ++k) {
+    a.integrate(f);
+    EXPECT_EQ(*a.stats().faces, k * one);
+  }
+  EXPECT_GT(a.stats().map_bytes, 5 * one * 12);
+}
+
+TEST(Mappers, ContractOverEveryRegisteredMapper) {
+  const Intrinsics K = test::smallCamera(48, 36);
+  RayScene world;
+  world.addMesh(makeBox(Vec3d(0.5, 0.5, 0.5), Vec3d(0, 0, -2.0)));
+  world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
+  world.commit();
+  Frame empty = planeFrame(K, 0.0);  // all invalid
+  const std::string dir = test::tempDir("contract");
+  for (const auto& name : mapperNames()) {
+    auto m = makeMapper(name, json::object());
+    EXPECT_EQ(m->name(), name);
+    EXPECT_TRUE(m->params().is_object());
+    m->integrate(empty);
+    m->finish();
+    EXPECT_EQ(m->stats().faces.value_or(0), 0u) << name;
+    std::size_t last = 0;
+    for (int k = 0; k < 3; ++k) {
+      const Isometry3d T = lookAt(Vec3d(0.2 * k, 0.3, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
+      m->integrate(renderFrame(world, K, T, k));
+      m->finish();
+      const std::size_t faces = m->stats().faces.value_or(0);
+      if (name != "tsdf") EXPECT_GE(faces, last) << name;  // mesh methods never lose faces
+      last = faces;
+    }
+    EXPECT_GT(last, 0u) << name;
+    const std::string ply = dir + "/" + name + ".ply";
+    m->exportPly(ply);
+    const TriangleMesh back = readMeshFile(ply);
+    EXPECT_EQ(back.numFaces(), m->stats().faces.value_or(0)) << name;
+    EXPECT_EQ(back.numVertices(), m->stats().vertices.value_or(0)) << name;
+    m->reset();
+    EXPECT_EQ(m->stats().faces.value_or(0), 0u) << name;
+    EXPECT_EQ(m->extractMesh().numFaces(), 0u) << name;
+  }
+}
+
+TEST(Registry, UnknownNamesAndParametersListTheValidOnes) {
+  try {
+    makeMapper("octomap", json::object());
+    FAIL();
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("mabdi, append, tsdf"), std::string::npos) << e.what();
+  }
+  try {
+    makeMapper("mabdi", json{{"treshold", 1}}, "suite.json");
+    FAIL();
+  } catch (const ConfigError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("treshold"), std::string::npos) << m;
+    EXPECT_NE(m.find("classify_zbuf"), std::string::npos) << m;
+  }
+  EXPECT_THROW(makeMapper("mabdi", json{{"mode", "fast"}}), ConfigError);
+  EXPECT_THROW(makeMapper("mabdi", json{{"classify_zbuf", -0.1}}), ConfigError);
+}
