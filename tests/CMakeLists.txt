@@ -4,7 +4,8 @@ set(MABDI_TEST_SOURCES
   test_sensor.cpp
   test_scene.cpp
   test_mabdi.cpp
-  test_tsdf.cpp)
+  test_tsdf.cpp
+  test_harness.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
@@ -12,3 +13,5 @@ foreach(src ${MABDI_TEST_SOURCES})
   target_compile_definitions(${name} PRIVATE MABDI_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endforeach()
+
+add_test(NAME cli_end_to_end COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:mabdi-bench> ${CMAKE_CURRENT_SOURCE_DIR}/data)

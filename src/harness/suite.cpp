@@ -99,6 +99,14 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
     if (r.has("scene") == r.has("dataset")) r.fail("scene", "exactly one of 'scene' (a simulated scene) or 'dataset' (a recorded sequence)");
     run.scene = r.string("scene", "");
     run.dataset = r.string("dataset", "");
+    // Relative scene files and datasets are found next to the suite file first.
+    auto besideSuite = [&](const std::string& p) {
+      if (p.empty() || fs::path(p).is_absolute()) return p;
+      const fs::path beside = fs::path(file).parent_path() / p;
+      return fs::exists(beside) ? beside.string() : p;
+    };
+    if (run.scene.find('/') != std::string::npos || fs::path(run.scene).extension() == ".json") run.scene = besideSuite(run.scene);
+    run.dataset = besideSuite(run.dataset);
     run.format = r.string("format", "tum");
     run.camera = r.string("camera", "");
     if (run.format != "tum") r.fail("format", "\"tum\" (the TUM RGB-D layout)");
@@ -109,8 +117,9 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
     run.stride = r.integer("stride", 1);
     if (run.stride < 1) r.fail("stride", "an integer >= 1");
     // Noise and seed may be sweeps too.
-    std::vector<json> noises{json(r.string("noise", "none"))};
-    if (r.has("noise") && r.raw("noise").is_array()) noises = r.raw("noise").get<std::vector<json>>();
+    std::vector<json> noises{json("none")};
+    if (r.has("noise")) noises = r.raw("noise").is_array() ? r.raw("noise").get<std::vector<json>>() : std::vector<json>{r.raw("noise")};
+    if (noises.empty()) r.fail("noise", "one of: none, zbuffer, kinect (or a non-empty list of them)");
     for (const auto& n : noises) {
       if (!n.is_string() || (n != "none" && n != "zbuffer" && n != "kinect")) r.fail("noise", "one of: none, zbuffer, kinect (or a list of them)");
     }

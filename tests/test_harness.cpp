@@ -1,0 +1,189 @@
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+
+#include "core/errors.hpp"
+#include "core/json_util.hpp"
+#include "harness/report.hpp"
+#include "harness/runner.hpp"
+#include "harness/suite.hpp"
+#include "test_util.hpp"
+
+using namespace mabdi;
+namespace fs = std::filesystem;
+
+namespace {
+const std::string kData = MABDI_TEST_DATA_DIR;
+
+RunOptions options(const std::string& dir) {
+  RunOptions o;
+  o.out_dir = dir;
+  o.plots = false;
+  return o;
+}
+
+bool anyTmpFile(const std::string& dir) {
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.path().string().find(".tmp") != std::string::npos) return true;
+  return false;
+}
+
+std::string suiteError(const std::string& text) {
+  const std::string dir = test::tempDir("suite_err");
+  test::writeText(dir + "/s.json", text);
+  try {
+    loadSuite(dir + "/s.json");
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+}  // namespace
+
+TEST(Harness, TinySuiteRunsEndToEndAndMatchesTheSchema) {
+  SuiteSpec suite = loadSuite(kData + "/tiny_suite.json");
+  ASSERT_EQ(suite.runs.size(), 2u);
+  const std::string dir = test::tempDir("tiny");
+  EXPECT_EQ(runSuite(suite, options(dir)), 0);
+  for (const char* run : {"static", "noisy"}) {
+    const json rep = readJsonFile(dir + "/" + run + "/report.json");
+    EXPECT_EQ(validateReport(rep), "") << run;
+    EXPECT_EQ(rep["run"]["camera"]["width_px"], 64);
+    for (const char* m : {"mabdi", "append", "tsdf"}) {
+      const json& mj = rep["methods"][m];
+      EXPECT_EQ(mj["status"], "ok") << m;
+      EXPECT_EQ(mj["frames"].size(), rep["run"]["frames"].get<std::size_t>()) << m;
+      EXPECT_TRUE(fs::exists(dir + "/" + run + "/" + m + ".ply")) << m;
+      EXPECT_GT(mj["summary"]["faces"].get<double>(), 0) << m;
+    }
+    EXPECT_TRUE(rep["methods"]["mabdi"]["frames"][0]["voxels"].is_null());
+    EXPECT_TRUE(rep["methods"]["tsdf"]["frames"][0]["faces"].is_null());  // no mesh before frame 2
+    EXPECT_TRUE(rep["methods"]["tsdf"]["frames"][1]["faces"].is_number());
+    EXPECT_GT(rep["methods"]["mabdi"]["frames"][0]["novel_pixels"].get<double>(), 0);
+    EXPECT_EQ(rep["run"]["events"], json::array({2}));
+  }
+  const json summary = readJsonFile(dir + "/summary.json");
+  EXPECT_EQ(summary["runs"].size(), 2u);
+  EXPECT_FALSE(anyTmpFile(dir));
+}
+
+TEST(Harness, SameSuiteAndSeedGiveTheSameCounts) {
+  SuiteSpec suite = loadSuite(kData + "/tiny_suite.json");
+  SuiteOverrides o;
+  o.runs = {"noisy"};
+  applyOverrides(suite, o);
+  const std::string a = test::tempDir("det_a"), b = test::tempDir("det_b");
+  runSuite(suite, options(a));
+  runSuite(suite, options(b));
+  const json ra = readJsonFile(a + "/noisy/report.json"), rb = readJsonFile(b + "/noisy/report.json");
+  for (const char* m : {"mabdi", "append", "tsdf"})
+    for (std::size_t k = 0; k < ra["methods"][m]["frames"].size(); ++k) {
+      EXPECT_EQ(ra["methods"][m]["frames"][k]["faces"], rb["methods"][m]["frames"][k]["faces"]) << m << k;
+      EXPECT_EQ(ra["methods"][m]["frames"][k]["vertices"], rb["methods"][m]["frames"][k]["vertices"]) << m << k;
+    }
+}
+
+TEST(Harness, ABrokenRunKeepsTheOthersAndFails) {
+  const std::string dir = test::tempDir("broken");
+  test::writeText(dir + "/suite.json", R"({"name": "b", "methods": {"mabdi": {}, "append": {}},
+    "runs": [{"name": "bad", "scene": "missing_scene.json", "frames": 2},
+             {"name": "good", "scene": ")" + kData + R"(/tiny_scene.json", "frames": 2}]})");
+  const SuiteSpec suite = loadSuite(dir + "/suite.json");
+  const std::string out = dir + "/out";
+  EXPECT_NE(runSuite(suite, options(out)), 0);
+  const json good = readJsonFile(out + "/good/report.json");
+  EXPECT_EQ(validateReport(good), "");
+  EXPECT_EQ(good["methods"]["mabdi"]["status"], "ok");
+  const json bad = readJsonFile(out + "/bad/report.json");
+  EXPECT_EQ(bad["status"], "failed");
+  EXPECT_NE(bad["error"].get<std::string>().find("missing_scene.json"), std::string::npos);
+  EXPECT_FALSE(anyTmpFile(out));
+}
+
+TEST(Harness, MapBudgetStopsOneMethodAndKeepsItsFrames) {
+  SuiteSpec suite = loadSuite(kData + "/tiny_suite.json");
+  SuiteOverrides o;
+  o.runs = {"static"};
+  o.methods = {"mabdi", "append"};
+  applyOverrides(suite, o);
+  RunOptions opt = options(test::tempDir("budget"));
+  opt.max_map_bytes = 35 * 1000;  // append's map passes this at frame 2, MABDI's at frame 3
+  EXPECT_NE(runSuite(suite, opt), 0);
+  const json rep = readJsonFile(opt.out_dir + "/static/report.json");
+  EXPECT_EQ(validateReport(rep), "");
+  const json& app = rep["methods"]["append"];
+  EXPECT_EQ(app["status"], "budget");
+  EXPECT_NE(app["error"].get<std::string>().find("--max-map-mb"), std::string::npos);
+  EXPECT_EQ(app["frames"].size(), 3u);  // the frames so far are kept, the last one over budget
+  EXPECT_TRUE(app["summary"]["mesh_file"].is_null());
+  EXPECT_EQ(rep["methods"]["mabdi"]["frames"].size(), 4u);  // the other method went on
+}
+
+TEST(Suite, SweepsExpandToOneRunPerValue) {
+  const std::string dir = test::tempDir("sweep");
+  test::writeText(dir + "/s.json", R"({"name": "sw", "methods": {"tsdf": {"voxel_size_m": [0.02, 0.04]}, "mabdi": {}},
+    "runs": [{"name": "r", "scene": "table", "frames": 2, "noise": ["none", "kinect"]}]})");
+  const SuiteSpec s = loadSuite(dir + "/s.json");
+  ASSERT_EQ(s.runs.size(), 4u);
+  EXPECT_EQ(s.runs[0].name, "r-noise=none-tsdf.voxel_size_m=0.02");
+  EXPECT_EQ(s.runs[3].name, "r-noise=kinect-tsdf.voxel_size_m=0.04");
+  const auto& ms = s.runs[1].methods;
+  const auto tsdf = std::find_if(ms.begin(), ms.end(), [](const MethodSpec& m) { return m.label == "tsdf"; });
+  ASSERT_NE(tsdf, ms.end());
+  EXPECT_EQ(tsdf->params["voxel_size_m"], 0.04);
+  EXPECT_EQ(s.runs[2].noise, "kinect");
+}
+
+TEST(Suite, OverridesFilterAndSetParameters) {
+  SuiteSpec s = loadSuite("thesis");
+  ASSERT_EQ(s.runs.size(), 3u);
+  SuiteOverrides o;
+  o.runs = {"table_static"};
+  o.methods = {"mabdi", "tsdf"};
+  o.frames = 3;
+  o.seed = 9;
+  o.sets = {"tsdf.voxel_size_m=0.05", "mabdi.mode=metric"};
+  applyOverrides(s, o);
+  ASSERT_EQ(s.runs.size(), 1u);
+  EXPECT_EQ(s.runs[0].frames, 3);
+  EXPECT_EQ(s.runs[0].seed, 9u);
+  ASSERT_EQ(s.runs[0].methods.size(), 2u);
+  EXPECT_EQ(s.runs[0].methods[1].params["voxel_size_m"], 0.05);
+  EXPECT_EQ(s.runs[0].methods[0].params["mode"], "metric");
+  SuiteOverrides bad;
+  bad.sets = {"tsdf.voxel=1"};
+  EXPECT_THROW(applyOverrides(s, bad), ConfigError);
+  bad.sets = {"nonsense"};
+  EXPECT_THROW(applyOverrides(s, bad), ConfigError);
+}
+
+TEST(Suite, BadSuiteFilesNameFileFieldAndForm) {
+  std::string e = suiteError(R"({"methods": {"mabdi": {}}, "runs": [{"name": "a", "scene": "table"}], "extra": 1})");
+  EXPECT_NE(e.find("s.json: field 'extra'"), std::string::npos) << e;
+  EXPECT_NE(e.find("one of: name, description, methods, runs"), std::string::npos) << e;
+  e = suiteError(R"({"methods": {"voxblox": {}}, "runs": [{"name": "a", "scene": "table"}]})");
+  EXPECT_NE(e.find("methods.voxblox.method"), std::string::npos) << e;
+  e = suiteError(R"({"methods": {"tsdf": {"voxel_size_m": -1}}, "runs": [{"name": "a", "scene": "table"}]})");
+  EXPECT_NE(e.find("voxel_size_m"), std::string::npos) << e;
+  EXPECT_NE(e.find("s.json"), std::string::npos) << e;
+  e = suiteError(R"({"methods": {"mabdi": {}}, "runs": [{"name": "a", "scene": "table", "frames": 0}]})");
+  EXPECT_NE(e.find("runs[0].frames"), std::string::npos) << e;
+  e = suiteError(R"({"methods": {"mabdi": {}}, "runs": [{"name": "a", "scene": "table", "noise": "loud"}]})");
+  EXPECT_NE(e.find("runs[0].noise"), std::string::npos) << e;
+  e = suiteError(R"({"methods": {"mabdi": {}}, "runs": [{"name": "a"}]})");
+  EXPECT_NE(e.find("exactly one of 'scene'"), std::string::npos) << e;
+  e = suiteError("[1, 2]");
+  EXPECT_NE(e.find("a JSON object"), std::string::npos) << e;
+}
+
+TEST(Report, PercentileAndTable) {
+  EXPECT_DOUBLE_EQ(percentile({3, 1, 2}, 0.5), 2.0);
+  EXPECT_DOUBLE_EQ(percentile({1, 2, 3, 4}, 0.5), 2.5);
+  EXPECT_NEAR(percentile({0, 10}, 0.95), 9.5, 1e-12);
+  const json summary = {{"runs", json::array({{{"name", "r"}, {"methods", {{"mabdi", {{"status", "ok"}, {"faces", 10}, {"map_bytes", 1048576}, {"frame_ms_median", 1.5}, {"frame_ms_p95", 2.0}}}}}}})}};
+  const std::string t = formatTable(summary);
+  EXPECT_NE(t.find("mabdi"), std::string::npos);
+  EXPECT_NE(t.find("1.0"), std::string::npos);
+}
