@@ -1,2 +1,4 @@
-add_executable(bench_sensor bench_sensor.cpp)
-target_link_libraries(bench_sensor PRIVATE mabdi_harness benchmark::benchmark mabdi_warnings)
+foreach(name bench_sensor bench_mappers)
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE mabdi_harness benchmark::benchmark mabdi_warnings)
+endforeach()

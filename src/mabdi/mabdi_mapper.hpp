@@ -48,6 +48,8 @@ class MabdiMapper : public Mapper {
   json params() const override { return paramsToJson(params_); }
 
   const OmMesh& mesh() const { return mesh_; }
+  /// The map's ray-cast copy (per-patch Embree scenes under a top-level scene).
+  const RayScene& mapRays() const { return *map_rays_; }
 
  private:
   MabdiParams params_;

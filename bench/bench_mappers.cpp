@@ -1,0 +1,134 @@
+// Microbenchmarks of the MABDI steps and of one frame of each method, over the pre-rendered
+// thesis bunnies sequence (640x480, z-buffer noise). Rates are reported as counters; run with
+// --benchmark_out=FILE --benchmark_out_format=json for JSON.
+#include <benchmark/benchmark.h>
+
+#include <functional>
+#include <memory>
+
+#include "baselines/append_mapper.hpp"
+#include "baselines/tsdf_mapper.hpp"
+#include "bench_common.hpp"
+#include "mabdi/mabdi_mapper.hpp"
+#include "mabdi/steps.hpp"
+
+using namespace mabdi;
+using mabdi::bench::bunniesSequence;
+
+namespace {
+
+// The map grown over the whole sequence, in the mapper's own per-patch Embree layout.
+const MabdiMapper& grownMap() {
+  static std::unique_ptr<MabdiMapper> m = [] {
+    auto mapper = std::make_unique<MabdiMapper>();
+    for (const Frame& f : bunniesSequence().frames) mapper->integrate(f);
+    return mapper;
+  }();
+  return *m;
+}
+
+void setPixelRate(benchmark::State& state, std::size_t frames) {
+  const auto& K = bunniesSequence().spec.K;
+  state.counters["pixels_per_s"] = benchmark::Counter(static_cast<double>(frames) * K.numPixels(), benchmark::Counter::kIsRate);
+}
+
+}  // namespace
+
+static void BM_ExpectedDepthGrownMap(benchmark::State& state) {
+  const auto& seq = bunniesSequence();
+  const RayScene& map = grownMap().mapRays();
+  const ClassifyParams cp;
+  RayHits E;
+  std::size_t k = 0;
+  for (auto _ : state) {
+    expectedDepth(map, seq.frames[k % seq.frames.size()], E, false, &cp);
+    benchmark::DoNotOptimize(E.depth.depth_m.data());
+    ++k;
+  }
+  setPixelRate(state, k);
+  state.counters["map_faces"] = static_cast<double>(map.numTriangles());
+  state.counters["map_patches"] = static_cast<double>(map.numObjects());
+}
+BENCHMARK(BM_ExpectedDepthGrownMap)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+static void BM_Classify(benchmark::State& state) {
+  const auto& seq = bunniesSequence();
+  const RayScene& map = grownMap().mapRays();
+  std::vector<DepthImage> expected;
+  for (const Frame& f : seq.frames) {
+    RayHits E;
+    expectedDepth(map, f, E);
+    expected.push_back(E.depth);
+  }
+  ClassifyParams cp;
+  cp.mode = state.range(0) ? "metric" : "reference";
+  std::size_t k = 0;
+  for (auto _ : state) {
+    const std::size_t i = k % seq.frames.size();
+    const ClassifyResult r = classify(seq.frames[i].depth, expected[i], seq.spec.K, cp);
+    benchmark::DoNotOptimize(r.novel_pixels);
+    ++k;
+  }
+  setPixelRate(state, k);
+}
+BENCHMARK(BM_Classify)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+static void BM_TriangulateFullFrame(benchmark::State& state) {
+  const auto& seq = bunniesSequence();
+  std::vector<PixelMask> masks;
+  for (const Frame& f : seq.frames) masks.push_back(validNonDiscontinuous(f.depth, 0.01, true));
+  std::size_t k = 0, faces = 0;
+  for (auto _ : state) {
+    const std::size_t i = k % seq.frames.size();
+    const TriangleMesh S = triangulateGrid(seq.frames[i].depth, masks[i], seq.spec.K, seq.frames[i].T_W_C);
+    faces += S.numFaces();
+    ++k;
+  }
+  setPixelRate(state, k);
+  state.counters["faces_per_frame"] = static_cast<double>(faces) / std::max<std::size_t>(k, 1);
+}
+BENCHMARK(BM_TriangulateFullFrame)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// One frame of a method: each iteration integrates the next frame of the sequence; at the end of
+// the sequence a fresh mapper is built outside the timed region.
+template <class M>
+static void methodFrames(benchmark::State& state, const std::function<std::unique_ptr<M>()>& make) {
+  const auto& seq = bunniesSequence();
+  std::unique_ptr<M> m = make();
+  std::size_t k = 0, i = 0;
+  for (auto _ : state) {
+    if (i == seq.frames.size()) {
+      state.PauseTiming();
+      m = make();
+      i = 0;
+      state.ResumeTiming();
+    }
+    benchmark::DoNotOptimize(m->integrate(seq.frames[i]));
+    ++i;
+    ++k;
+  }
+  setPixelRate(state, k);
+}
+
+static void BM_MabdiFrame(benchmark::State& state) {
+  methodFrames<MabdiMapper>(state, [] { return std::make_unique<MabdiMapper>(); });
+}
+BENCHMARK(BM_MabdiFrame)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(50)->Repetitions(3)->ReportAggregatesOnly(true);
+
+static void BM_AppendFrame(benchmark::State& state) {
+  methodFrames<AppendMapper>(state, [] { return std::make_unique<AppendMapper>(); });
+}
+BENCHMARK(BM_AppendFrame)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(50)->Repetitions(3)->ReportAggregatesOnly(true);
+
+static void BM_TsdfIntegrate(benchmark::State& state) {
+  methodFrames<TsdfMapper>(state, [] {
+    TsdfParams p;
+    p.voxel_size_m = 0.01;
+    p.truncation_vox = 4;
+    p.extract_every = 0;  // integration only; extraction is timed by the harness
+    return std::make_unique<TsdfMapper>(p);
+  });
+}
+BENCHMARK(BM_TsdfIntegrate)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(50)->Repetitions(3)->ReportAggregatesOnly(true);
+
+BENCHMARK_MAIN();
