@@ -55,7 +55,8 @@ class TumFrameSource : public FrameSource {
     for (const auto& s : seq_.skipped()) skipped.push_back({{"timestamp_s", s.timestamp_s}, {"file", s.depth_file}, {"reason", s.reason}});
     return {{"scene", nullptr}, {"dataset", seq_.dir()}, {"format", "tum"}, {"noise", "recorded"},
             {"camera", cameraJson(seq_.intrinsics(), seq_.depthScale())},
-            {"frames_skipped", seq_.skipped().size()}, {"skipped", skipped}};
+            {"frames_skipped", seq_.skipped().size()}, {"skipped", skipped},
+            {"poses_rejected", seq_.rejectedPoses().size()}, {"rejected_poses", seq_.rejectedPoses()}};
   }
 
  private:

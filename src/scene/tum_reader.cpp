@@ -17,8 +17,9 @@ Intrinsics tumSensorIntrinsics(const std::string& name) {
   Intrinsics K;
   K.width_px = 640;
   K.height_px = 480;
-  K.min_depth_m = 0.1;
-  K.max_depth_m = 10.0;
+  // The Kinect v1's useful range; it also sets the z-buffer range of MABDI's reference mode.
+  K.min_depth_m = 0.5;
+  K.max_depth_m = 4.0;
   if (name == "fr1") {
     K.fx = 517.3; K.fy = 516.5; K.cx = 318.6; K.cy = 255.3;
   } else if (name == "fr2") {
@@ -127,15 +128,16 @@ TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(d
       ++lineno;
       const auto first = line.find_first_not_of(" \t\r");
       if (first == std::string::npos || line[first] == '#') continue;
-      std::istringstream ss(line);
-      double t, v[7];
-      if (!(ss >> t >> v[0] >> v[1] >> v[2] >> v[3] >> v[4] >> v[5] >> v[6]))
+      double row[8];
+      if (!parseNumbers(line, row, 8))
         throw ConfigError(gt.string(), "line " + std::to_string(lineno), "\"" + line + "\"", "'timestamp tx ty tz qx qy qz qw'");
       StampedPose p;
-      p.timestamp_s = t;
+      p.timestamp_s = row[0];
       std::string why;
-      if (!poseFromTum(v, p.T_W_C, why)) {
-        // An unusable pose is left out; frames near it fall back to other poses or are skipped.
+      if (!poseFromTum(row + 1, p.T_W_C, why)) {
+        // An unusable pose is left out (counted); frames near it use another pose within the
+        // tolerance or are skipped.
+        rejected_poses_.push_back(gt.string() + " line " + std::to_string(lineno) + ": " + why);
         continue;
       }
       poses.push_back(p);

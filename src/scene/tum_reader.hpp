@@ -44,6 +44,8 @@ class TumSequence {
   const std::vector<TumFrameEntry>& frames() const { return frames_; }
   /// Depth frames dropped because no pose lay within the tolerance (counted, reported).
   const std::vector<TumSkip>& skipped() const { return skipped_; }
+  /// Ground-truth rows left out for a NaN or non-unit quaternion ("file line N: why").
+  const std::vector<std::string>& rejectedPoses() const { return rejected_poses_; }
   /// Reads frame i (index into frames()); throws IoError for a missing, 8-bit, colour or
   /// wrongly-sized PNG.
   Frame read(int i) const;
@@ -54,9 +56,11 @@ class TumSequence {
   double scale_ = 5000.0;
   std::vector<TumFrameEntry> frames_;
   std::vector<TumSkip> skipped_;
+  std::vector<std::string> rejected_poses_;
 };
 
-/// The TUM RGB-D benchmark's published intrinsics for its Kinect sensors (640x480).
+/// The TUM RGB-D benchmark's published intrinsics for its Kinect sensors (640x480), with the
+/// Kinect v1's useful range 0.5-4.0 m.
 Intrinsics tumSensorIntrinsics(const std::string& name);
 /// Nearest pose in time (poses sorted by time); returns the index or -1 if none within tol.
 int nearestPose(const std::vector<StampedPose>& poses, double t, double tol_s);

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -73,6 +74,17 @@ bool poseFromTum(const double v[7], Isometry3d& T, std::string& why) {
   return true;
 }
 
+bool parseNumbers(const std::string& line, double* out, int n) {
+  const char* p = line.c_str();
+  for (int i = 0; i < n; ++i) {
+    char* end = nullptr;
+    out[i] = std::strtod(p, &end);
+    if (end == p) return false;
+    p = end;
+  }
+  return true;
+}
+
 std::vector<StampedPose> readTumTrajectory(const std::string& path) {
   std::ifstream in(path);
   if (!in) throw IoError(path + (std::filesystem::exists(path) ? ": cannot be read" : ": trajectory file not found"));
@@ -83,15 +95,14 @@ std::vector<StampedPose> readTumTrajectory(const std::string& path) {
     ++lineno;
     const auto first = line.find_first_not_of(" \t\r");
     if (first == std::string::npos || line[first] == '#') continue;
-    std::istringstream ss(line);
-    double ts = 0, v[7];
-    if (!(ss >> ts >> v[0] >> v[1] >> v[2] >> v[3] >> v[4] >> v[5] >> v[6]))
+    double row[8];
+    if (!parseNumbers(line, row, 8))
       throw ConfigError(path, "line " + std::to_string(lineno), "\"" + line + "\"",
                         "'timestamp tx ty tz qx qy qz qw' (8 numbers)");
     StampedPose p;
-    p.timestamp_s = ts;
+    p.timestamp_s = row[0];
     std::string why;
-    if (!poseFromTum(v, p.T_W_C, why))
+    if (!poseFromTum(row + 1, p.T_W_C, why))
       throw ConfigError(path, "line " + std::to_string(lineno), why, "a finite pose with a unit quaternion");
     out.push_back(p);
   }

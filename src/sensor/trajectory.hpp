@@ -42,6 +42,9 @@ std::vector<StampedPose> lineTrajectory(const Vec3d& start_W, const Vec3d& end_W
 /// ConfigError naming the file and line for malformed rows or non-unit / NaN quaternions.
 std::vector<StampedPose> readTumTrajectory(const std::string& path);
 void writeTumTrajectory(const std::string& path, const std::vector<StampedPose>& poses);
+/// Parses the first `n` whitespace-separated numbers of `line` (strtod: accepts nan and inf);
+/// false if there are fewer.
+bool parseNumbers(const std::string& line, double* out, int n);
 /// One TUM row (no newline).
 std::string tumRow(const StampedPose& pose);
 /// Parses a quaternion (qx qy qz qw) + translation; returns false with `why` on bad input.

@@ -1,0 +1,197 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+
+#include "core/errors.hpp"
+#include "core/png_io.hpp"
+#include "harness/export.hpp"
+#include "harness/report.hpp"
+#include "harness/runner.hpp"
+#include "harness/suite.hpp"
+#include "scene/scene.hpp"
+#include "scene/tum_reader.hpp"
+#include "sensor/depth_sensor.hpp"
+#include "test_util.hpp"
+
+using namespace mabdi;
+namespace fs = std::filesystem;
+
+namespace {
+const std::string kData = MABDI_TEST_DATA_DIR;
+const std::string kTum = kData + "/tum_fr1_xyz_3";
+
+TumOptions fr1() {
+  TumOptions o;
+  o.camera = "fr1";
+  return o;
+}
+
+// A copy of the shipped sequence that a test may break.
+std::string copyOfTum(const std::string& name) {
+  const std::string dir = test::tempDir(name) + "/seq";
+  fs::copy(kTum, dir, fs::copy_options::recursive);
+  return dir;
+}
+}  // namespace
+
+TEST(Tum, ReadsTheShippedFramesSizeValidPixelsAndPose) {
+  TumSequence seq(kTum, fr1());
+  ASSERT_EQ(seq.frames().size(), 3u);
+  EXPECT_EQ(seq.name(), "tum_fr1_xyz_3");
+  EXPECT_DOUBLE_EQ(seq.intrinsics().fx, 517.3);
+  const Frame f = seq.read(1);  // 1305031102.194330
+  EXPECT_EQ(f.depth.width_px, 640);
+  EXPECT_EQ(f.depth.height_px, 480);
+  EXPECT_EQ(f.depth.countValid(), 230226u);
+  EXPECT_NEAR(f.depth.at(320, 240), 5222 / 5000.0, 1e-6);
+  EXPECT_NEAR(f.timestamp_s, 1305031102.194330, 1e-6);
+  // Nearest ground-truth row: 1305031102.1958 1.3352 0.6261 1.6519 0.6564 0.6139 -0.2963 -0.3231.
+  EXPECT_NEAR(seq.frames()[1].pose.timestamp_s, 1305031102.1958, 1e-6);
+  EXPECT_LT((f.T_W_C.translation() - Vec3d(1.3352, 0.6261, 1.6519)).norm(), 1e-9);
+  const Eigen::Quaterniond q(f.T_W_C.linear());
+  const Eigen::Quaterniond expect(-0.3231, 0.6564, 0.6139, -0.2963);
+  EXPECT_NEAR(std::abs(q.dot(expect.normalized())), 1.0, 1e-6);
+}
+
+TEST(Tum, AssociationPicksTheNearestPoseWithinTolerance) {
+  std::vector<StampedPose> poses;
+  for (double t : {0.0, 0.1, 0.2, 0.35}) poses.push_back({t, Isometry3d::Identity()});
+  EXPECT_EQ(nearestPose(poses, 0.04, 0.05), 0);
+  EXPECT_EQ(nearestPose(poses, 0.06, 0.05), 1);
+  EXPECT_EQ(nearestPose(poses, 0.19, 0.05), 2);
+  EXPECT_EQ(nearestPose(poses, 0.28, 0.05), -1);  // 0.08 from 0.2 and 0.07 from 0.35
+  EXPECT_EQ(nearestPose(poses, 0.33, 0.05), 3);
+  EXPECT_EQ(nearestPose(poses, 9.0, 0.05), -1);
+}
+
+TEST(Tum, FramesWithoutAPoseAreSkippedAndCounted) {
+  const std::string dir = copyOfTum("tum_skip");
+  std::ofstream(dir + "/depth.txt", std::ios::app) << "1305031109.000000 depth/1305031102.226738.png\n";
+  TumSequence seq(dir, fr1());
+  EXPECT_EQ(seq.frames().size(), 3u);
+  ASSERT_EQ(seq.skipped().size(), 1u);
+  EXPECT_NE(seq.skipped()[0].reason.find("no valid pose"), std::string::npos);
+}
+
+TEST(Tum, BadQuaternionsAreCountedNotUsed) {
+  const std::string dir = copyOfTum("tum_quat");
+  std::ofstream(dir + "/groundtruth.txt", std::ios::app) << "1305031102.1600 1 2 3 0.9 0.9 0.9 0.9\n"
+                                                          << "1305031102.1601 1 2 3 nan 0 0 1\n";
+  TumSequence seq(dir, fr1());
+  EXPECT_EQ(seq.rejectedPoses().size(), 2u);
+  EXPECT_NE(seq.rejectedPoses()[0].find("unit norm"), std::string::npos) << seq.rejectedPoses()[0];
+  EXPECT_GT((seq.frames()[0].pose.T_W_C.translation() - Vec3d(1, 2, 3)).norm(), 0.1);
+}
+
+TEST(Tum, MissingFilesAndWrongImagesAreClearErrors) {
+  auto message = [](const std::function<void()>& f) -> std::string {
+    try {
+      f();
+    } catch (const Error& e) {
+      return e.what();
+    }
+    return "";
+  };
+  EXPECT_NE(message([] { TumSequence("/nonexistent/seq", fr1()); }).find("dataset folder not found"), std::string::npos);
+  const std::string nocam = copyOfTum("tum_nocam");
+  EXPECT_NE(message([&] { TumSequence s(nocam); }).find("camera.json"), std::string::npos);
+  const std::string nogt = copyOfTum("tum_nogt");
+  fs::remove(nogt + "/groundtruth.txt");
+  EXPECT_NE(message([&] { TumSequence(nogt, fr1()); }).find("groundtruth.txt"), std::string::npos);
+  // An 8-bit or colour PNG, and a frame of another size.
+  const std::string bad = copyOfTum("tum_badpng");
+  writePngRgb8(bad + "/depth/1305031102.194330.png", 640, 480, std::vector<std::uint8_t>(640 * 480 * 3, 9));
+  Gray16Image small;
+  small.width_px = 320;
+  small.height_px = 240;
+  small.pixels.assign(320 * 240, 5000);
+  writePng16(bad + "/depth/1305031102.226738.png", small);
+  TumSequence seq(bad, fr1());
+  EXPECT_NE(message([&] { seq.read(1); }).find("expected a 16-bit single-channel"), std::string::npos);
+  EXPECT_NE(message([&] { seq.read(2); }).find("expected 640x480"), std::string::npos);
+  EXPECT_NO_THROW(seq.read(0));
+}
+
+TEST(Tum, SimulateExportRoundTripsPosesDepthAndCounts) {
+  const SceneSpec spec = loadScene(kData + "/tiny_scene.json");
+  const int n = 4;
+  const auto poses = spec.poses(n);
+  SimScene scene(spec, n);
+  NoiseParams np;
+  np.model = NoiseModel::kKinect;
+  DepthSensor sensor(scene.rays(), spec.K, np, 5);
+  const std::string dir = test::tempDir("roundtrip");
+  TumWriter writer(dir + "/seq", spec.K);
+  std::vector<Frame> frames;
+  for (int k = 0; k < n; ++k) {
+    scene.setFrame(k);
+    frames.push_back(sensor.capture(k, poses[k]));
+    writer.write(frames.back());
+  }
+  writer.close();
+  TumSequence seq(dir + "/seq");
+  ASSERT_EQ(seq.frames().size(), static_cast<std::size_t>(n));
+  for (int k = 0; k < n; ++k) {
+    const Frame back = seq.read(k);
+    EXPECT_LT((back.T_W_C.matrix() - frames[k].T_W_C.matrix()).cwiseAbs().maxCoeff(), 1e-6);
+    for (std::size_t i = 0; i < back.depth.size(); ++i) {
+      const float a = frames[k].depth.depth_m[i], b = back.depth.depth_m[i];
+      EXPECT_EQ(isValidDepth(a), isValidDepth(b));
+      if (isValidDepth(a)) EXPECT_NEAR(a, b, 0.5 / kTumDepthScale + 1e-6);
+    }
+  }
+  // The same methods on the in-memory frames and on the sequence read back.
+  SuiteSpec mem;
+  mem.name = "mem";
+  RunSpec r;
+  r.name = r.base_name = "mem";
+  r.scene = kData + "/tiny_scene.json";
+  r.frames = n;
+  r.noise = "kinect";
+  r.seed = 5;
+  for (const char* m : {"mabdi", "append", "tsdf"}) r.methods.push_back({m, m, json{{"voxel_size_m", 0.04}}});
+  r.methods[0].params = json::object();
+  r.methods[1].params = json::object();
+  mem.runs.push_back(r);
+  SuiteSpec rec = mem;
+  rec.runs[0].name = "rec";
+  rec.runs[0].scene.clear();
+  rec.runs[0].dataset = dir + "/seq";
+  RunOptions opt;
+  opt.out_dir = dir + "/out";
+  opt.plots = false;
+  ASSERT_EQ(runSuite(mem, opt), 0);
+  ASSERT_EQ(runSuite(rec, opt), 0);
+  const json a = readJsonFile(opt.out_dir + "/mem/report.json"), b = readJsonFile(opt.out_dir + "/rec/report.json");
+  EXPECT_EQ(validateReport(b), "");
+  EXPECT_EQ(b["run"]["dataset"], dir + "/seq");
+  for (const char* m : {"mabdi", "append", "tsdf"}) {
+    const double fa = a["methods"][m]["summary"]["faces"].get<double>(), fb = b["methods"][m]["summary"]["faces"].get<double>();
+    // 0.2 mm quantisation only flips threshold decisions at a few pixels.
+    EXPECT_NEAR(fa, fb, 0.02 * fa) << m;
+  }
+}
+
+TEST(Tum, ShippedSuiteRunsOnTheShippedFrames) {
+  SuiteSpec s = loadSuite("tum_fr1_xyz");
+  ASSERT_EQ(s.runs.size(), 1u);
+  s.runs[0].dataset = kTum;
+  SuiteOverrides o;
+  o.methods = {"mabdi"};
+  o.frames = 2;
+  applyOverrides(s, o);
+  RunOptions opt;
+  opt.out_dir = test::tempDir("tumsuite");
+  opt.plots = false;
+  ASSERT_EQ(runSuite(s, opt), 0);
+  const json rep = readJsonFile(opt.out_dir + "/tum_fr1_xyz/report.json");
+  EXPECT_EQ(validateReport(rep), "");
+  EXPECT_EQ(rep["run"]["frames"], 2);
+  const auto& mf = rep["methods"]["mabdi"]["frames"];
+  EXPECT_GT(mf[0]["faces"].get<double>(), 100000);
+  // The second frame re-observes the same desk 34 ms later: MABDI adds a small fraction of it.
+  EXPECT_LT(mf[1]["faces_added"].get<double>(), 0.5 * mf[0]["faces"].get<double>());
+}
