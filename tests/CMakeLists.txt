@@ -6,7 +6,8 @@ set(MABDI_TEST_SOURCES
   test_mabdi.cpp
   test_tsdf.cpp
   test_harness.cpp
-  test_tum.cpp)
+  test_tum.cpp
+  test_quality.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})

@@ -63,6 +63,13 @@ TEST(Harness, TinySuiteRunsEndToEndAndMatchesTheSchema) {
     EXPECT_TRUE(rep["methods"]["tsdf"]["frames"][1]["faces"].is_number());
     EXPECT_GT(rep["methods"]["mabdi"]["frames"][0]["novel_pixels"].get<double>(), 0);
     EXPECT_EQ(rep["run"]["events"], json::array({2}));
+    // Quality against the observed true surface, at both default taus.
+    const json& q = rep["methods"]["tsdf"]["summary"]["quality"];
+    ASSERT_TRUE(q.is_object());
+    EXPECT_EQ(q["kind"], "ground_truth");
+    EXPECT_EQ(q["per_tau"].size(), 2u);
+    EXPECT_GT(q["per_tau"][1]["fscore"].get<double>(), 0.5);
+    EXPECT_GT(rep["run"]["quality"]["reference_points"].get<double>(), 100);
   }
   const json summary = readJsonFile(dir + "/summary.json");
   EXPECT_EQ(summary["runs"].size(), 2u);

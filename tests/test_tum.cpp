@@ -194,4 +194,9 @@ TEST(Tum, ShippedSuiteRunsOnTheShippedFrames) {
   EXPECT_GT(mf[0]["faces"].get<double>(), 100000);
   // The second frame re-observes the same desk 34 ms later: MABDI adds a small fraction of it.
   EXPECT_LT(mf[1]["faces_added"].get<double>(), 0.5 * mf[0]["faces"].get<double>());
+  // Real data: depth consistency of the final map with the measured frames.
+  const json& q = rep["methods"]["mabdi"]["summary"]["quality"];
+  EXPECT_EQ(q["kind"], "depth_consistency");
+  EXPECT_EQ(q["frames"], 2);
+  EXPECT_GT(q["per_tau"][1]["explained_ratio"].get<double>(), 0.8);
 }

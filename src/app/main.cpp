@@ -71,7 +71,8 @@ int main(int argc, char** argv) {
   long long seed = -1;
   double max_map_mb = 0;
   std::vector<std::string> sets;
-  bool no_plots = false;
+  bool no_plots = false, no_quality = false;
+  int quality_every = -1;
   run->add_option("suite", suite_name, "Suite JSON file or built-in suite name")->capture_default_str();
   run->add_option("--out", out_dir, "Output folder (default results/<suite>)");
   run->add_option("--runs", runs_csv, "Only these runs, comma-separated");
@@ -85,6 +86,8 @@ int main(int argc, char** argv) {
   run->add_option("--format", format, "Dataset format")->capture_default_str();
   run->add_option("--camera", camera, "Dataset intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
   run->add_flag("--no-plots", no_plots, "Do not draw plots");
+  run->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
+  run->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)");
 
   // ---- simulate ----
   auto* sim = app.add_subcommand("simulate", "Export a simulated sequence in the TUM RGB-D layout");
@@ -143,6 +146,8 @@ int main(int argc, char** argv) {
     ov.frames = frames;
     ov.seed = seed;
     ov.sets = sets;
+    ov.quality_every = quality_every;
+    ov.no_quality = no_quality;
     applyOverrides(suite, ov);
     if (max_map_mb < 0) throw ConfigError("--max-map-mb", "--max-map-mb", std::to_string(max_map_mb), "a positive budget in MB");
     if (threads < 0) throw ConfigError("--threads", "--threads", std::to_string(threads), "a thread count >= 1 (0: all cores)");

@@ -34,6 +34,7 @@ class SimFrameSource : public FrameSource {
   }
   std::vector<int> eventFrames() const override { return scene_->eventFrames(); }
   bool simulated() const override { return true; }
+  TriangleMesh surfaceAt(int k) const override { return scene_->surfaceAt(k); }
 
  private:
   SceneSpec spec_;

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "core/json_util.hpp"
+#include "core/mesh.hpp"
 #include "core/types.hpp"
 
 namespace mabdi {
@@ -24,6 +25,8 @@ class FrameSource {
   virtual json describe() const = 0;
   virtual std::vector<int> eventFrames() const { return {}; }
   virtual bool simulated() const { return false; }
+  /// The true surface present at frame k (simulated sources; empty otherwise).
+  virtual TriangleMesh surfaceAt(int k) const { return {}; }
 };
 
 /// Builds the source of a run: throws (IoError / ConfigError) on a bad scene or dataset.

@@ -50,8 +50,8 @@ std::string num(const json& v, const char* fmt) {
 std::string formatTable(const json& summary) {
   std::ostringstream os;
   char line[512];
-  std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s\n", "run", "method", "status", "faces",
-                "map MB", "median ms", "p95 ms");
+  std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s %8s %8s\n", "run", "method", "status", "faces",
+                "map MB", "median ms", "p95 ms", "F-score", "complete");
   os << line;
   for (const auto& run : summary["runs"]) {
     if (run["methods"].empty()) {
@@ -62,10 +62,19 @@ std::string formatTable(const json& summary) {
     for (auto it = run["methods"].begin(); it != run["methods"].end(); ++it) {
       const json& m = it.value();
       const json mb = m["map_bytes"].is_null() ? json(nullptr) : json(m["map_bytes"].get<double>() / (1024.0 * 1024.0));
-      std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s\n", run["name"].get<std::string>().c_str(),
+      // Quality at the first tau: F-score and completion (simulated), or the fraction of measured
+      // pixels the map explains (recorded data, shown under "complete").
+      json fscore = nullptr, complete = nullptr;
+      const json q = m.value("quality", json(nullptr));
+      if (q.is_object() && q.contains("per_tau") && !q["per_tau"].empty()) {
+        const json& t0 = q["per_tau"][0];
+        if (t0.contains("fscore")) fscore = t0["fscore"];
+        complete = t0.contains("completion_ratio") ? t0["completion_ratio"] : t0.value("explained_ratio", json(nullptr));
+      }
+      std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s %8s %8s\n", run["name"].get<std::string>().c_str(),
                     it.key().c_str(), m["status"].get<std::string>().c_str(), num(m["faces"], "%.0f").c_str(),
                     num(mb, "%.1f").c_str(), num(m["frame_ms_median"], "%.2f").c_str(),
-                    num(m["frame_ms_p95"], "%.2f").c_str());
+                    num(m["frame_ms_p95"], "%.2f").c_str(), num(fscore, "%.3f").c_str(), num(complete, "%.3f").c_str());
       os << line;
     }
   }

@@ -16,6 +16,8 @@
 
 #include "core/errors.hpp"
 #include "harness/frame_source.hpp"
+#include "harness/quality.hpp"
+#include "sensor/ray_scene.hpp"
 #include "harness/registry.hpp"
 #include "harness/report.hpp"
 #include "harness/sysinfo.hpp"
@@ -42,6 +44,7 @@ struct MethodRun {
   double finish_ms = 0;
   MapStats last;
   std::string mesh_file;
+  json quality = nullptr;
 };
 
 std::string fmtSeconds(double s) {
@@ -81,10 +84,15 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
 
   std::vector<double> sensor_ms;
   const bool tty = opt.progress;
+  const QualityParams& qp = run.quality;
+  const bool sim_quality = qp.enabled && source->simulated();
+  ReferenceCloud cloud(qp.spacing_m());
+  std::vector<Vec3f> truth_points;
   for (int k = 0; k < n; ++k) {
     auto t0 = Clock::now();
-    const Frame frame = source->frame(k, nullptr);
+    const Frame frame = source->frame(k, sim_quality ? &truth_points : nullptr);
     sensor_ms.push_back(msSince(t0));
+    if (sim_quality) cloud.add(truth_points);
     for (auto& mr : methods) {
       if (mr.status != "ok") continue;
       if (tty) {
@@ -128,10 +136,34 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
         mr.mapper.reset();
       }
     }
+    // Quality over time: every K frames, each map against what has been observed so far.
+    if (sim_quality && qp.every > 0 && (k + 1) % qp.every == 0 && k + 1 < n) {
+      const TriangleMesh truth = source->surfaceAt(k);
+      const std::vector<Vec3f> ref = cloud.onSurface(truth);
+      for (auto& mr : methods) {
+        if (mr.status != "ok" || mr.frames.empty()) continue;
+        try {
+          const json q = meshQuality(mr.mapper->extractMesh(), truth, ref, qp);
+          json& rec = mr.frames.back();
+          rec["fscore"] = q["per_tau"][0]["fscore"];
+          rec["completion_ratio"] = q["per_tau"][0]["completion_ratio"];
+          rec["accuracy_mean_m"] = q["accuracy"]["mean_m"];
+        } catch (const std::exception& e) {
+          mr.status = "failed";
+          mr.error = "quality at frame " + std::to_string(k) + ": " + e.what();
+        }
+      }
+    }
   }
   if (tty) std::fprintf(stderr, "\r\033[K");
 
-  // Finish (the TSDF extracts its final mesh), export meshes.
+  // Finish (the TSDF extracts its final mesh), export meshes, measure quality.
+  TriangleMesh truth_end;
+  std::vector<Vec3f> ref_end;
+  if (sim_quality) {
+    truth_end = source->surfaceAt(n - 1);
+    ref_end = cloud.onSurface(truth_end);
+  }
   for (auto& mr : methods) {
     if (mr.status != "ok") continue;
     try {
@@ -139,14 +171,39 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
       mr.mapper->finish();
       mr.finish_ms = msSince(t0);
       mr.last = mr.mapper->stats();
+      const TriangleMesh mesh = mr.mapper->extractMesh();
       const std::string ply = mr.spec.label + ".ply";
-      mr.mapper->exportPly((run_dir / ply).string());
+      writePlyBinary(mesh, (run_dir / ply).string());
       mr.mesh_file = ply;
+      if (qp.enabled) {
+        if (tty) std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s quality", run_index + 1, run_count, run.name.c_str(), mr.spec.label.c_str());
+        t0 = Clock::now();
+        if (sim_quality) {
+          mr.quality = meshQuality(mesh, truth_end, ref_end, qp);
+        } else {
+          DepthConsistencyAccumulator acc;
+          acc.taus_m = qp.taus_m;
+          RayScene rs(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
+          rs.addMesh(mesh);
+          rs.commit();
+          RayHits hits;
+          for (int k = 0; k < n; ++k) {
+            const Frame f = source->frame(k, nullptr);
+            rs.render(f.K, f.T_W_C, hits, false, true);
+            acc.add(f.depth, hits.depth);
+          }
+          mr.quality = acc.result();
+          mr.quality["kind"] = "depth_consistency";
+        }
+        mr.quality["time_s"] = msSince(t0) / 1000.0;
+        if (sim_quality) mr.quality["kind"] = "ground_truth";
+      }
     } catch (const std::exception& e) {
       mr.status = "failed";
       mr.error = std::string("finish: ") + e.what();
     }
   }
+  if (tty) std::fprintf(stderr, "\r\033[K");
 
   json report;
   report["schema"] = kReportSchema;
@@ -155,6 +212,8 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   run_block["frames"] = n;
   run_block["seed"] = run.seed;
   run_block["events"] = source->eventFrames();
+  run_block["quality"] = {{"enabled", qp.enabled}, {"taus_m", qp.taus_m}, {"every", qp.every},
+                          {"reference_points", ref_end.size()}};
   report["run"] = run_block;
   report["context"] = reportContext(opt.threads);
   report["sensor"] = {{"frame_ms_median", percentile(sensor_ms, 0.5)},
@@ -172,7 +231,8 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                     {"total_s", (mr.total_ms + mr.finish_ms) / 1000.0},
                     {"finish_ms", mr.finish_ms},
                     {"frames_done", mr.frame_ms.size()},
-                    {"mesh_file", mr.mesh_file.empty() ? json(nullptr) : json(mr.mesh_file)}};
+                    {"mesh_file", mr.mesh_file.empty() ? json(nullptr) : json(mr.mesh_file)},
+                    {"quality", mr.quality}};
     json params = mr.mapper ? mr.mapper->params() : mr.spec.params;
     mj[mr.spec.label] = {{"method", mr.spec.method},
                          {"params", params},

@@ -78,20 +78,42 @@ std::vector<Variant> expandSweeps(const std::vector<MethodSpec>& methods) {
   return vars;
 }
 
+QualityParams parseQuality(const JsonObject& q, QualityParams p) {
+  q.allowOnly({"taus_m", "every", "max_samples", "seed", "enabled"});
+  if (q.has("taus_m")) {
+    const json& t = q.raw("taus_m");
+    if (!t.is_array() || t.empty()) q.fail("taus_m", "a non-empty array of positive distances in metres");
+    p.taus_m.clear();
+    for (const auto& v : t) {
+      if (!v.is_number() || !(v.get<double>() > 0)) q.fail("taus_m", "a non-empty array of positive distances in metres");
+      p.taus_m.push_back(v.get<double>());
+    }
+  }
+  p.every = q.integer("every", p.every);
+  if (p.every < 0) q.fail("every", "a frame count >= 0 (0: final mesh only)");
+  const int ms = q.integer("max_samples", static_cast<int>(p.max_samples));
+  if (ms < 1000) q.fail("max_samples", "an integer >= 1000");
+  p.max_samples = static_cast<std::size_t>(ms);
+  p.enabled = q.boolean("enabled", p.enabled);
+  return p;
+}
+
 }  // namespace
 
 SuiteSpec parseSuite(const json& j, const std::string& file) {
   const JsonObject top(j, file, "");
-  top.allowOnly({"name", "description", "methods", "runs"});
+  top.allowOnly({"name", "description", "methods", "runs", "quality"});
   SuiteSpec s;
   s.file = file;
   s.name = top.string("name", fs::path(file).stem().string());
   const std::vector<MethodSpec> suite_methods = parseMethods(top, "methods");
+  QualityParams suite_quality;
+  if (top.has("quality")) suite_quality = parseQuality(top.object("quality"), suite_quality);
   const auto runs = top.objects("runs");
   if (runs.empty()) top.fail("runs", "a non-empty array of runs");
   std::set<std::string> names;
   for (const auto& r : runs) {
-    r.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods"});
+    r.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "quality"});
     RunSpec run;
     run.name = r.string("name");
     if (run.name.empty() || run.name.find('/') != std::string::npos)
@@ -107,6 +129,7 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
     };
     if (run.scene.find('/') != std::string::npos || fs::path(run.scene).extension() == ".json") run.scene = besideSuite(run.scene);
     run.dataset = besideSuite(run.dataset);
+    run.quality = r.has("quality") ? parseQuality(r.object("quality"), suite_quality) : suite_quality;
     run.format = r.string("format", "tum");
     run.camera = r.string("camera", "");
     if (run.format != "tum") r.fail("format", "\"tum\" (the TUM RGB-D layout)");
@@ -202,6 +225,8 @@ void applyOverrides(SuiteSpec& suite, const SuiteOverrides& o) {
       r.methods = kept;
     }
     if (o.frames > 0) r.frames = o.frames;
+    if (o.quality_every >= 0) r.quality.every = o.quality_every;
+    if (o.no_quality) r.quality.enabled = false;
     if (o.seed >= 0) r.seed = static_cast<std::uint64_t>(o.seed);
     for (const auto& set : o.sets) {
       const auto dot = set.find('.'), eq = set.find('=');

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "core/json_util.hpp"
+#include "harness/quality.hpp"
 
 namespace mabdi {
 
@@ -28,6 +29,7 @@ struct RunSpec {
   std::string noise = "none";
   std::uint64_t seed = 1;
   std::vector<MethodSpec> methods;
+  QualityParams quality;
 };
 
 struct SuiteSpec {
@@ -51,6 +53,8 @@ struct SuiteOverrides {
   int frames = -1;
   long long seed = -1;
   std::vector<std::string> sets;     // "LABEL.PARAM=VALUE"
+  int quality_every = -1;            // -1: as the suite says
+  bool no_quality = false;
 };
 void applyOverrides(SuiteSpec& suite, const SuiteOverrides& o);
 

@@ -1,0 +1,156 @@
+#include "harness/quality.hpp"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "harness/report.hpp"
+#include "sensor/ray_scene.hpp"
+
+namespace mabdi {
+
+double QualityParams::spacing_m() const {
+  return 0.5 * *std::min_element(taus_m.begin(), taus_m.end());
+}
+
+void ReferenceCloud::add(const std::vector<Vec3f>& pts) {
+  const double inv = 1.0 / spacing_m_;
+  for (const Vec3f& p : pts) {
+    const auto cell = [&](int a) { return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(p[a] * inv)) & 0x1FFFFF); };
+    const std::uint64_t key = (cell(0) << 42) | (cell(1) << 21) | cell(2);
+    if (cells_.insert(key).second) points_.push_back(p);
+  }
+}
+
+std::vector<Vec3f> ReferenceCloud::onSurface(const TriangleMesh& surface, float tol_m) const {
+  const std::vector<double> d = distancesToMesh(points_, surface, 1.0f);
+  std::vector<Vec3f> out;
+  for (std::size_t i = 0; i < points_.size(); ++i)
+    if (d[i] <= tol_m) out.push_back(points_[i]);
+  return out;
+}
+
+namespace {
+inline std::uint64_t mix(std::uint64_t x) {
+  x += 0x9E3779B97F4A7C15ull;
+  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
+  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
+  return x ^ (x >> 31);
+}
+inline double uniform(std::uint64_t& state) {
+  state = mix(state);
+  return static_cast<double>(state >> 11) * (1.0 / 9007199254740992.0);
+}
+}  // namespace
+
+std::vector<Vec3f> sampleSurface(const TriangleMesh& mesh, double spacing_m, std::size_t max_samples, std::uint64_t seed) {
+  std::vector<Vec3f> out;
+  if (mesh.empty()) return out;
+  double density = 1.0 / (spacing_m * spacing_m);
+  const double area = mesh.area();
+  if (area * density > static_cast<double>(max_samples)) density = static_cast<double>(max_samples) / area;
+  std::uint64_t state = seed * 0x2545F4914F6CDD1Dull + 1;
+  out.reserve(static_cast<std::size_t>(area * density * 1.05) + 16);
+  for (const auto& t : mesh.triangles) {
+    const Vec3d a = mesh.vertices_W[t[0]].cast<double>(), b = mesh.vertices_W[t[1]].cast<double>(),
+                c = mesh.vertices_W[t[2]].cast<double>();
+    const double expected = 0.5 * (b - a).cross(c - a).norm() * density;
+    // Stochastic rounding keeps the count unbiased for triangles far smaller than the spacing.
+    std::size_t n = static_cast<std::size_t>(expected);
+    if (uniform(state) < expected - static_cast<double>(n)) ++n;
+    for (std::size_t k = 0; k < n; ++k) {
+      double u = uniform(state), v = uniform(state);
+      if (u + v > 1.0) {
+        u = 1.0 - u;
+        v = 1.0 - v;
+      }
+      out.push_back((a + (b - a) * u + (c - a) * v).cast<float>());
+    }
+  }
+  return out;
+}
+
+std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const TriangleMesh& mesh, float cap_m) {
+  std::vector<double> d(points.size(), cap_m);
+  if (mesh.empty() || points.empty()) return d;
+  RayScene scene(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
+  scene.addMesh(mesh);
+  scene.commit();
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t i = r.begin(); i < r.end(); ++i) {
+      const ClosestPoint cp = scene.closestPoint(points[i], cap_m);
+      d[i] = cp.found ? cp.distance_m : cap_m;
+    }
+  });
+  return d;
+}
+
+namespace {
+double mean(const std::vector<double>& v) {
+  return v.empty() ? 0.0 : std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
+}
+double rms(const std::vector<double>& v) {
+  double s = 0;
+  for (double x : v) s += x * x;
+  return v.empty() ? 0.0 : std::sqrt(s / static_cast<double>(v.size()));
+}
+double fractionBelow(const std::vector<double>& v, double tau) {
+  if (v.empty()) return 0.0;
+  std::size_t n = 0;
+  for (double x : v) n += x < tau ? 1 : 0;
+  return static_cast<double>(n) / static_cast<double>(v.size());
+}
+}  // namespace
+
+json meshQuality(const TriangleMesh& recon, const TriangleMesh& truth, const std::vector<Vec3f>& reference,
+                 const QualityParams& p) {
+  const std::vector<Vec3f> samples = sampleSurface(recon, p.spacing_m(), p.max_samples, p.seed);
+  const std::vector<double> acc = distancesToMesh(samples, truth);
+  const std::vector<double> comp = distancesToMesh(reference, recon);
+  json per_tau = json::array();
+  for (double tau : p.taus_m) {
+    const double precision = fractionBelow(acc, tau), recall = fractionBelow(comp, tau);
+    const double f = precision + recall > 0 ? 2 * precision * recall / (precision + recall) : 0.0;
+    per_tau.push_back({{"tau_m", tau}, {"precision", precision}, {"recall", recall}, {"fscore", f}, {"completion_ratio", recall}});
+  }
+  return {{"reference_points", reference.size()},
+          {"samples", samples.size()},
+          {"sample_spacing_m", p.spacing_m()},
+          {"accuracy", {{"mean_m", mean(acc)}, {"median_m", percentile(acc, 0.5)}, {"p90_m", percentile(acc, 0.9)}, {"rms_m", rms(acc)}}},
+          {"completeness", {{"mean_m", mean(comp)}, {"median_m", percentile(comp, 0.5)}, {"p90_m", percentile(comp, 0.9)}}},
+          {"chamfer_l1_m", 0.5 * (mean(acc) + mean(comp))},
+          {"per_tau", per_tau}};
+}
+
+void DepthConsistencyAccumulator::add(const DepthImage& D, const DepthImage& R) {
+  if (explained.size() != taus_m.size()) explained.assign(taus_m.size(), 0);
+  ++frames;
+  for (std::size_t i = 0; i < D.size(); ++i) {
+    const float d = D.depth_m[i];
+    if (!isValidDepth(d)) continue;
+    ++measured;
+    const float r = i < R.size() ? R.depth_m[i] : kInvalidDepth;
+    if (!isValidDepth(r)) continue;
+    const double e = std::abs(static_cast<double>(d) - r);
+    l1_sum += e;
+    ++both;
+    for (std::size_t t = 0; t < taus_m.size(); ++t) explained[t] += e < taus_m[t] ? 1 : 0;
+  }
+}
+
+json DepthConsistencyAccumulator::result() const {
+  json per_tau = json::array();
+  for (std::size_t t = 0; t < taus_m.size(); ++t)
+    per_tau.push_back({{"tau_m", taus_m[t]},
+                       {"explained_ratio", measured ? static_cast<double>(t < explained.size() ? explained[t] : 0) / measured : 0.0}});
+  return {{"frames", frames},
+          {"measured_pixels", measured},
+          {"valid_in_both", both},
+          {"depth_l1_m", both ? l1_sum / static_cast<double>(both) : 0.0},
+          {"per_tau", per_tau}};
+}
+
+}  // namespace mabdi

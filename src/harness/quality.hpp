@@ -1,0 +1,72 @@
+#pragma once
+// Reconstruction quality.
+//   Simulated runs: the reference surface is what the sensor observed (the noise-free hit points of
+//   all frames, voxel down-sampled at tau_min/2, kept only where the scene's surface is at the end);
+//   reconstructions are sampled uniformly by area at the same density. Accuracy: distances from
+//   reconstruction samples to the true surface. Completeness: distances from reference points to
+//   the reconstruction. Precision, recall and F-score at each tau (Tanks and Temples), Chamfer-L1.
+//   Nearest distances are Embree point queries against the triangles (RayScene::closestPoint).
+//   Real runs: depth consistency (the final mesh rendered at every input pose against the measured
+//   depth).
+#include <cstdint>
+#include <unordered_set>
+#include <vector>
+
+#include "core/json_util.hpp"
+#include "core/mesh.hpp"
+#include "core/types.hpp"
+
+namespace mabdi {
+
+struct QualityParams {
+  std::vector<double> taus_m = {0.01, 0.05};
+  int every = 0;                   // also sample quality every K frames (0: final mesh only)
+  std::size_t max_samples = 1000000;  // cap on reconstruction samples (uniformly thinned beyond)
+  std::uint64_t seed = 1;
+  bool enabled = true;
+  double spacing_m() const;        // tau_min / 2
+};
+
+/// Noise-free observed points, voxel down-sampled as they arrive.
+class ReferenceCloud {
+ public:
+  explicit ReferenceCloud(double spacing_m) : spacing_m_(spacing_m) {}
+  void add(const std::vector<Vec3f>& points_W);
+  /// The points (first arrival per voxel).
+  const std::vector<Vec3f>& points() const { return points_; }
+  /// Only the points within `tol_m` of `surface` (the scene as it is at the end).
+  std::vector<Vec3f> onSurface(const TriangleMesh& surface, float tol_m = 1e-3f) const;
+
+ private:
+  double spacing_m_;
+  std::unordered_set<std::uint64_t> cells_;
+  std::vector<Vec3f> points_;
+};
+
+/// Uniform area samples, about one per spacing^2 (at most max_samples, thinned uniformly);
+/// deterministic for a seed.
+std::vector<Vec3f> sampleSurface(const TriangleMesh& mesh, double spacing_m, std::size_t max_samples,
+                                 std::uint64_t seed);
+
+/// Distance from each point to the nearest triangle of `mesh` (capped at cap_m), in parallel.
+std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const TriangleMesh& mesh, float cap_m = 10.0f);
+
+/// {"reference_points", "samples", "accuracy": {"mean_m","median_m","p90_m","rms_m"},
+///  "completeness": {"mean_m","median_m","p90_m"}, "chamfer_l1_m",
+///  "per_tau": [{"tau_m","precision","recall","fscore","completion_ratio"}]}
+json meshQuality(const TriangleMesh& recon, const TriangleMesh& truth, const std::vector<Vec3f>& reference,
+                 const QualityParams& p);
+
+/// Depth consistency of a mesh over recorded frames: {"frames", "depth_l1_m" (mean |D - R| over
+/// pixels valid in both), "valid_in_both", "per_tau": [{"tau_m", "explained_ratio"}]} where the
+/// explained ratio is the fraction of measured pixels whose rendered depth is within tau.
+struct DepthConsistencyAccumulator {
+  std::vector<double> taus_m;
+  double l1_sum = 0;
+  std::size_t both = 0, measured = 0, frames = 0;
+  std::vector<std::size_t> explained;
+  void add(const DepthImage& measured_depth, const DepthImage& rendered);
+  json result() const;
+};
+
+}  // namespace mabdi
