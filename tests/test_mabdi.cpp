@@ -280,3 +280,134 @@ TEST(Registry, UnknownNamesAndParametersListTheValidOnes) {
   EXPECT_THROW(makeMapper("mabdi", json{{"mode", "fast"}}), ConfigError);
   EXPECT_THROW(makeMapper("mabdi", json{{"classify_zbuf", -0.1}}), ConfigError);
 }
+
+TEST(Blobs, KeepLargeBlobsCountsFourConnectedComponents) {
+  const int W = 8, H = 6;
+  PixelMask m(W * H, 0);
+  for (int c = 1; c < 4; ++c) m[1 * W + c] = 1;  // a 3-pixel bar
+  m[4 * W + 6] = 1;                              // an isolated pixel
+  m[5 * W + 7] = 1;                              // diagonal to it: not 4-connected
+  const PixelMask keep3 = detail::keepLargeBlobs(m, W, H, 3);
+  EXPECT_EQ(std::count(keep3.begin(), keep3.end(), 1), 3);
+  EXPECT_EQ(keep3[4 * W + 6], 0);
+  const PixelMask keep1 = detail::keepLargeBlobs(m, W, H, 1);
+  EXPECT_EQ(keep1, m);
+  // Opening by one pixel removes a one-pixel-wide line but keeps a 3x3 block.
+  PixelMask line(W * H, 0), block(W * H, 0);
+  for (int c = 0; c < W; ++c) line[2 * W + c] = 1;
+  for (int r = 1; r < 4; ++r)
+    for (int c = 2; c < 5; ++c) block[r * W + c] = 1;
+  const PixelMask ol = detail::openMask(line, W, H, 1), ob = detail::openMask(block, W, H, 1);
+  EXPECT_EQ(std::count(ol.begin(), ol.end(), 1), 0);
+  EXPECT_EQ(std::count(ob.begin(), ob.end(), 1), 5);  // 4-neighbourhood: the centre and its cross
+}
+
+TEST(Adaptive, FourSetsFromExpectedAndMeasuredDepth) {
+  const Intrinsics K = test::smallCamera(32, 24);
+  DepthImage E(32, 24, 2.0f), D(32, 24, 2.0f);
+  for (int r = 0; r < 24; ++r)
+    for (int c = 0; c < 8; ++c) E.at(c, r) = kInvalidDepth;  // unseen strip
+  for (int r = 4; r < 14; ++r)
+    for (int c = 10; c < 20; ++c) D.at(c, r) = 1.5f;  // something new in front: 100 px
+  for (int r = 16; r < 24; ++r)
+    for (int c = 20; c < 30; ++c) D.at(c, r) = 3.0f;  // the known surface is gone: 80 px
+  D.at(25, 2) = 2.5f;                                 // one noisy pixel
+  AdaptiveParams p;
+  p.min_blob_px = 20;
+  p.removal_erode_px = 0;
+  const AdaptiveClassification ac = classifyAdaptive(D, E, K, p);
+  EXPECT_EQ(ac.unseen, 8u * 24);
+  EXPECT_EQ(ac.new_object, 100u);
+  EXPECT_EQ(ac.removed, 80u);
+  EXPECT_EQ(ac.supporting, 32u * 24 - 8 * 24 - 100 - 80);  // the noisy pixel is supporting
+}
+
+namespace {
+// A wall at z = -3 with a box in front of it, seen from a few poses.
+struct BoxWall {
+  RayScene world;
+  std::uint32_t box;
+  Vec3d lo{-0.3, -0.3, -2.3}, hi{0.3, 0.3, -1.7};
+  BoxWall() {
+    box = world.addMesh(makeBox(hi - lo, 0.5 * (lo + hi)));
+    world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
+    world.commit();
+  }
+};
+MabdiParams adaptiveParams() {
+  MabdiParams p;
+  p.mode = "adaptive";
+  p.min_blob_px = 10;
+  return p;
+}
+}  // namespace
+
+TEST(Adaptive, RemovedBoxLeavesNoFacesAndTheWallBehindIsMeshed) {
+  const Intrinsics K = test::smallCamera(64, 48);
+  BoxWall s;
+  MabdiMapper m(adaptiveParams());
+  const Isometry3d T0 = lookAt(Vec3d(0.1, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
+  const Isometry3d T1 = lookAt(Vec3d(-0.1, 0.05, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
+  m.integrate(renderFrame(s.world, K, T0, 0));
+  auto countNear = [&](const TriangleMesh& mesh, bool box) {
+    int n = 0;
+    for (const auto& t : mesh.triangles) {
+      const Vec3d c = ((mesh.vertices_W[t[0]] + mesh.vertices_W[t[1]] + mesh.vertices_W[t[2]]) / 3.0f).cast<double>();
+      const bool on_box = distToBoxSurface(c, s.lo, s.hi) < 0.01;
+      const bool behind_box = std::abs(c.z() + 3.0) < 0.01 && std::abs(c.x()) < 0.25 && std::abs(c.y()) < 0.25;
+      n += box ? on_box : behind_box;
+    }
+    return n;
+  };
+  const TriangleMesh before = m.extractMesh();
+  ASSERT_GT(countNear(before, true), 200);
+  EXPECT_EQ(countNear(before, false), 0);  // hidden by the box
+  s.world.setEnabled(s.box, false);
+  s.world.commit();
+  const FrameResult r = m.integrate(renderFrame(s.world, K, T1, 1));
+  const TriangleMesh after = m.extractMesh();
+  EXPECT_EQ(countNear(after, true), 0);
+  EXPECT_GT(countNear(after, false), 60);
+  double removed = 0, removed_px = 0;
+  for (const auto& c : r.counters) {
+    if (c.first == "faces_removed") removed = c.second;
+    if (c.first == "pixels_removed") removed_px = c.second;
+  }
+  EXPECT_GT(removed, 200);
+  EXPECT_GT(removed_px, 50);
+  EXPECT_EQ(*m.stats().faces, after.numFaces());
+  EXPECT_EQ(*m.stats().vertices, after.numVertices());
+}
+
+TEST(Adaptive, NoiseBelowTheBlobSizeRemovesNothing) {
+  const Intrinsics K = test::smallCamera(64, 48);
+  BoxWall s;
+  MabdiMapper m(adaptiveParams());
+  const Isometry3d T = lookAt(Vec3d(0.1, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
+  Frame f = renderFrame(s.world, K, T, 0);
+  m.integrate(f);
+  const std::size_t faces = *m.stats().faces;
+  // Push scattered pixels (isolated, and a 3x3 patch below the 10-pixel blob size) far behind.
+  Frame g = f;
+  for (int k = 0; k < 40; ++k) g.depth.depth_m[(k * 97) % g.depth.size()] += 0.5f;
+  for (int r = 20; r < 23; ++r)
+    for (int c = 30; c < 33; ++c) g.depth.at(c, r) += 0.5f;
+  const FrameResult r = m.integrate(g);
+  for (const auto& c : r.counters)
+    if (c.first == "faces_removed") EXPECT_EQ(c.second, 0.0);
+  EXPECT_GE(*m.stats().faces, faces);
+}
+
+TEST(Adaptive, StaticSceneMatchesReference) {
+  const Intrinsics K = test::smallCamera(64, 48);
+  BoxWall s;
+  MabdiMapper ref, ada(adaptiveParams());
+  for (int k = 0; k < 4; ++k) {
+    const Isometry3d T = lookAt(Vec3d(0.15 * k - 0.2, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
+    const Frame f = renderFrame(s.world, K, T, k);
+    ref.integrate(f);
+    ada.integrate(f);
+  }
+  const double a = static_cast<double>(*ada.stats().faces), b = static_cast<double>(*ref.stats().faces);
+  EXPECT_NEAR(a, b, 0.05 * b);
+}

@@ -55,7 +55,14 @@ std::size_t omMeshBytes(const OmMesh& mesh) {
 TriangleMesh toTriangleMesh(const OmMesh& mesh) {
   TriangleMesh out;
   out.vertices_W.reserve(mesh.n_vertices());
+  // Deleted vertices (awaiting garbage collection) are skipped and the rest renumbered.
+  const bool has_status = mesh.has_vertex_status();
+  std::vector<std::uint32_t> remap(has_status ? mesh.n_vertices() : 0);
   for (const auto vh : mesh.all_vertices()) {
+    if (has_status) {
+      if (mesh.status(vh).deleted()) continue;
+      remap[vh.idx()] = static_cast<std::uint32_t>(out.vertices_W.size());
+    }
     const auto& p = mesh.point(vh);
     out.vertices_W.emplace_back(p[0], p[1], p[2]);
   }
@@ -64,7 +71,7 @@ TriangleMesh toTriangleMesh(const OmMesh& mesh) {
     std::array<std::uint32_t, 3> t{};
     int k = 0;
     for (const auto vh : mesh.fv_range(fh)) {
-      if (k < 3) t[k] = static_cast<std::uint32_t>(vh.idx());
+      if (k < 3) t[k] = has_status ? remap[vh.idx()] : static_cast<std::uint32_t>(vh.idx());
       ++k;
     }
     if (k == 3) out.triangles.push_back(t);

@@ -1,6 +1,8 @@
 #include "harness/runner.hpp"
 
+#include <tbb/blocked_range.h>
 #include <tbb/global_control.h>
+#include <tbb/parallel_for.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -88,6 +90,14 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   const bool sim_quality = qp.enabled && source->simulated();
   ReferenceCloud cloud(qp.spacing_m());
   std::vector<Vec3f> truth_points;
+  // Stale faces are measured against the scene as it is at the end of the run.
+  const bool stale = run.stale_faces && source->simulated();
+  std::unique_ptr<RayScene> final_scene;
+  if (stale) {
+    final_scene = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
+    final_scene->addMesh(source->surfaceAt(n - 1));
+    final_scene->commit();
+  }
   for (int k = 0; k < n; ++k) {
     auto t0 = Clock::now();
     const Frame frame = source->frame(k, sim_quality ? &truth_points : nullptr);
@@ -134,6 +144,36 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
         mr.status = "failed";
         mr.error = "frame " + std::to_string(k) + ": " + e.what();
         mr.mapper.reset();
+      }
+    }
+    if (stale) {
+      for (auto& mr : methods) {
+        if (mr.status != "ok" || mr.frames.empty()) continue;
+        try {
+          const auto t0s = Clock::now();
+          const TriangleMesh mesh = mr.mapper->extractMesh();
+          const std::size_t F = mesh.numFaces();
+          const std::size_t step = std::max<std::size_t>(1, (F + run.stale_max_samples - 1) / run.stale_max_samples);
+          std::vector<std::size_t> ids;
+          for (std::size_t f = 0; f < F; f += step) ids.push_back(f);
+          std::vector<int> far(ids.size(), 0);
+          const float dist = static_cast<float>(run.stale_distance_m);
+          tbb::parallel_for(tbb::blocked_range<std::size_t>(0, ids.size(), 512), [&](const tbb::blocked_range<std::size_t>& br) {
+            for (std::size_t i = br.begin(); i < br.end(); ++i) {
+              const auto& t = mesh.triangles[ids[i]];
+              const Vec3f c = (mesh.vertices_W[t[0]] + mesh.vertices_W[t[1]] + mesh.vertices_W[t[2]]) / 3.0f;
+              far[i] = final_scene->closestPoint(c, dist).found ? 0 : 1;
+            }
+          });
+          const double n_far = std::accumulate(far.begin(), far.end(), 0.0);
+          json& rec = mr.frames.back();
+          rec["stale_faces"] = ids.empty() ? 0.0 : std::round(n_far * static_cast<double>(F) / ids.size());
+          rec["stale_faces_tested"] = ids.size();
+          rec["stale_ms"] = msSince(t0s);
+        } catch (const std::exception& e) {
+          mr.status = "failed";
+          mr.error = "stale faces at frame " + std::to_string(k) + ": " + e.what();
+        }
       }
     }
     // Quality over time: every K frames, each map against what has been observed so far.
@@ -212,6 +252,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   run_block["frames"] = n;
   run_block["seed"] = run.seed;
   run_block["events"] = source->eventFrames();
+  run_block["stale_faces"] = {{"enabled", stale}, {"distance_m", run.stale_distance_m}, {"max_samples", run.stale_max_samples}};
   run_block["quality"] = {{"enabled", qp.enabled}, {"taus_m", qp.taus_m}, {"every", qp.every},
                           {"reference_points", ref_end.size()}};
   report["run"] = run_block;

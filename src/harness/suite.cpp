@@ -113,7 +113,7 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
   if (runs.empty()) top.fail("runs", "a non-empty array of runs");
   std::set<std::string> names;
   for (const auto& r : runs) {
-    r.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "quality"});
+    r.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "quality", "stale_faces"});
     RunSpec run;
     run.name = r.string("name");
     if (run.name.empty() || run.name.find('/') != std::string::npos)
@@ -130,6 +130,20 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
     if (run.scene.find('/') != std::string::npos || fs::path(run.scene).extension() == ".json") run.scene = besideSuite(run.scene);
     run.dataset = besideSuite(run.dataset);
     run.quality = r.has("quality") ? parseQuality(r.object("quality"), suite_quality) : suite_quality;
+    if (r.has("stale_faces")) {
+      const json& sf = r.raw("stale_faces");
+      if (sf.is_boolean()) {
+        run.stale_faces = sf.get<bool>();
+      } else {
+        const JsonObject so = r.object("stale_faces");
+        so.allowOnly({"enabled", "distance_m", "max_samples"});
+        run.stale_faces = so.boolean("enabled", true);
+        run.stale_distance_m = so.number("distance_m", run.stale_distance_m);
+        if (!(run.stale_distance_m > 0)) so.fail("distance_m", "a positive distance in metres");
+        run.stale_max_samples = so.integer("max_samples", run.stale_max_samples);
+        if (run.stale_max_samples < 1000) so.fail("max_samples", "an integer >= 1000");
+      }
+    }
     run.format = r.string("format", "tum");
     run.camera = r.string("camera", "");
     if (run.format != "tum") r.fail("format", "\"tum\" (the TUM RGB-D layout)");

@@ -30,6 +30,11 @@ struct RunSpec {
   std::uint64_t seed = 1;
   std::vector<MethodSpec> methods;
   QualityParams quality;
+  // Stale faces: map faces farther than stale_distance_m from the scene as it is at the end of the
+  // run, counted every frame (simulated runs). Off unless the suite asks for it.
+  bool stale_faces = false;
+  double stale_distance_m = 0.02;
+  int stale_max_samples = 200000;  // faces tested per frame (uniform stride; exact below this)
 };
 
 struct SuiteSpec {

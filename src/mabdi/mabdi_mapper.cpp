@@ -1,6 +1,8 @@
 #include "mabdi/mabdi_mapper.hpp"
 
+#include <algorithm>
 #include <chrono>
+#include <limits>
 
 #include "core/errors.hpp"
 
@@ -16,8 +18,11 @@ void MabdiParams::validate() const {
   auto bad = [](const char* field, double v, const char* expected) {
     throw ConfigError("mabdi params", field, std::to_string(v), expected);
   };
-  if (mode != "reference" && mode != "metric")
-    throw ConfigError("mabdi params", "mode", "\"" + mode + "\"", "one of: reference, metric");
+  if (mode != "reference" && mode != "metric" && mode != "adaptive")
+    throw ConfigError("mabdi params", "mode", "\"" + mode + "\"", "one of: reference, metric, adaptive");
+  if (min_blob_px < 1) bad("min_blob_px", min_blob_px, "a blob size >= 1 pixel");
+  if (removal_erode_px < 0 || removal_erode_px > 8) bad("removal_erode_px", removal_erode_px, "an integer in [0, 8]");
+  if (!(gc_fraction > 0 && gc_fraction <= 1)) bad("gc_fraction", gc_fraction, "a fraction in (0, 1]");
   if (!(classify_zbuf > 0 && classify_zbuf < 1)) bad("classify_zbuf", classify_zbuf, "a z-buffer threshold in (0, 1)");
   if (!(discontinuity_zbuf > 0 && discontinuity_zbuf < 1))
     bad("discontinuity_zbuf", discontinuity_zbuf, "a z-buffer threshold in (0, 1)");
@@ -29,7 +34,7 @@ void MabdiParams::validate() const {
 
 ClassifyParams MabdiParams::classifyParams() const {
   ClassifyParams c;
-  c.mode = mode;
+  c.mode = mode == "adaptive" ? "reference" : mode;
   c.classify_zbuf = classify_zbuf;
   c.discontinuity_zbuf = discontinuity_zbuf;
   c.far_plane_zbuf = far_plane_zbuf;
@@ -47,13 +52,216 @@ MabdiMapper::MabdiMapper(const MabdiParams& params) : params_(params) {
 MabdiMapper::~MabdiMapper() = default;
 
 void MabdiMapper::reset() {
-  mesh_.clear();
-  mesh_.garbage_collection();
+  mesh_ = OmMesh();
+  if (params_.mode == "adaptive") {
+    // Deleting faces needs status flags on every element kind.
+    mesh_.request_face_status();
+    mesh_.request_edge_status();
+    mesh_.request_halfedge_status();
+    mesh_.request_vertex_status();
+  }
   map_rays_ = std::make_unique<RayScene>(RayScene::Layout::kInstanced, RayScene::BuildQuality::kLow);
   map_rays_->commit();
+  patch_faces_.clear();
+  deleted_faces_ = deleted_vertices_ = 0;
+}
+
+std::size_t MabdiMapper::addSurface(const TriangleMesh& S, int width_px) {
+  if (S.empty()) return 0;
+  std::vector<OmMesh::FaceHandle> handles;
+  const std::size_t added = appendSurface(mesh_, S, &handles);
+  // Each patch is its own small Embree scene (a BVH over its triangles only) instanced in the
+  // top-level scene: compact boxes keep rays from wading through overlapping surfaces.
+  for (SurfacePatch& patch : splitByImageTiles(S, tri_pixel_, width_px, params_.patch_px)) {
+    const std::uint32_t id = map_rays_->addMesh(patch.mesh);
+    if (patch_faces_.size() <= id) patch_faces_.resize(id + 1);
+    auto& pf = patch_faces_[id];
+    pf.reserve(patch.source_face.size());
+    for (std::uint32_t f : patch.source_face) pf.push_back(handles[f]);
+  }
+  map_rays_->commit();
+  return added;
+}
+
+float MabdiMapper::effectiveDepth(const Frame& frame, std::size_t px) const {
+  const float z = frame.depth.depth_m[px];
+  if (isValidDepth(z) || !params_.miss_is_free_space) return z;
+  return static_cast<float>(frame.K.max_depth_m);
+}
+
+std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E) {
+  const std::size_t n_px = ac.set.size();
+  const int W = frame.K.width_px, H = frame.K.height_px;
+  const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m, a = zf / (zf - zn);
+  const double t = params_.classify_zbuf;
+  const Isometry3d T_C_W = frame.T_W_C.inverse();
+  std::size_t removed = 0;
+  // A few passes: each removes what the D_r rays hit now (and every triangle of the patches they
+  // hit that lies inside the D_r region, in front of the measurement), then casts those rays again,
+  // so stale layers behind the first one (the far side of a vanished object) go too.
+  for (int pass = 0; pass < 4; ++pass) {
+    std::vector<std::vector<std::uint32_t>> hit(patch_faces_.size());
+    for (std::size_t i = 0; i < n_px; ++i) {
+      if (ac.set[i] != PixelSet::kRemoved) continue;
+      const std::uint32_t obj = E.object_id[i], prim = E.prim_id[i];
+      if (obj < hit.size() && prim < patch_faces_[obj].size()) hit[obj].push_back(prim);
+    }
+    std::size_t removed_pass = 0;
+    for (std::uint32_t obj = 0; obj < hit.size(); ++obj) {
+      if (hit[obj].empty()) continue;
+      std::vector<std::uint8_t> gone(patch_faces_[obj].size(), 0);
+      for (auto prim : hit[obj]) gone[prim] = 1;
+      std::vector<OmMesh::FaceHandle> kept;
+      TriangleMesh rebuilt;
+      for (std::size_t prim = 0; prim < gone.size(); ++prim) {
+        const OmMesh::FaceHandle fh = patch_faces_[obj][prim];
+        OmMesh::VertexHandle vs[3];
+        int k = 0;
+        for (const auto vh : mesh_.fv_range(fh))
+          if (k < 3) vs[k++] = vh;
+        if (!gone[prim] && k == 3) {
+          // Inside the D_r region and in front of the measured depth: stale as well.
+          Vec3d c = Vec3d::Zero();
+          for (int j = 0; j < 3; ++j) {
+            const auto& p = mesh_.point(vs[j]);
+            c += Vec3d(p[0], p[1], p[2]) / 3.0;
+          }
+          const Vec3d c_C = T_C_W * c;
+          if (c_C.z() > 1e-6) {
+            const int col = static_cast<int>(std::floor(frame.K.fx * c_C.x() / c_C.z() + frame.K.cx + 0.5));
+            const int row = static_cast<int>(std::floor(frame.K.fy * c_C.y() / c_C.z() + frame.K.cy + 0.5));
+            if (col >= 0 && row >= 0 && col < W && row < H) {
+              const std::size_t px = static_cast<std::size_t>(row) * W + col;
+              const float z = effectiveDepth(frame, px);
+              if (ac.set[px] == PixelSet::kRemoved && isValidDepth(z) &&
+                  a * (1.0 - zn / c_C.z()) < a * (1.0 - zn / z) - t)
+                gone[prim] = 1;
+            }
+          }
+        }
+        if (gone[prim]) {
+          mesh_.delete_face(fh, true);
+          ++removed_pass;
+          ++deleted_faces_;
+          for (int j = 0; j < k; ++j)
+            if (mesh_.status(vs[j]).deleted() && !mesh_.status(vs[j]).tagged()) {
+              mesh_.status(vs[j]).set_tagged(true);  // counted once
+              ++deleted_vertices_;
+            }
+          continue;
+        }
+        kept.push_back(fh);
+        const auto base = static_cast<std::uint32_t>(rebuilt.vertices_W.size());
+        for (int j = 0; j < 3; ++j) {
+          const auto& p = mesh_.point(vs[j]);
+          rebuilt.vertices_W.emplace_back(p[0], p[1], p[2]);
+        }
+        rebuilt.triangles.push_back({base, base + 1, base + 2});
+      }
+      // Only this patch's acceleration structure is rebuilt, never the whole map.
+      map_rays_->replaceMesh(obj, rebuilt);
+      patch_faces_[obj] = std::move(kept);
+    }
+    removed += removed_pass;
+    if (removed_pass == 0) break;
+    map_rays_->commit();
+    // Cast the D_r pixels again against the updated map and classify them anew.
+    std::vector<float> max_t(n_px, 0.0f);
+    for (std::size_t i = 0; i < n_px; ++i)
+      if (ac.set[i] == PixelSet::kRemoved)
+        max_t[i] = isValidDepth(frame.depth.depth_m[i]) ? std::numeric_limits<float>::infinity() : static_cast<float>(frame.K.max_depth_m);
+    RayHits again;
+    map_rays_->render(frame.K, frame.T_W_C, again, true, false, &max_t);
+    std::size_t still = 0;
+    for (std::size_t i = 0; i < n_px; ++i) {
+      if (ac.set[i] != PixelSet::kRemoved) continue;
+      const float e = again.depth.depth_m[i], z = effectiveDepth(frame, i);
+      E.depth.depth_m[i] = e;
+      E.object_id[i] = again.object_id[i];
+      E.prim_id[i] = again.prim_id[i];
+      const bool measured = isValidDepth(frame.depth.depth_m[i]);
+      if (!isValidDepth(e)) {
+        ac.set[i] = measured ? PixelSet::kUnseen : PixelSet::kInvalid;
+        continue;
+      }
+      const double ch = a * (1.0 - zn / e) - a * (1.0 - zn / z);
+      if (ch < -t) {
+        ++still;  // another stale layer: the next pass removes it
+      } else if (!measured) {
+        ac.set[i] = PixelSet::kInvalid;
+      } else {
+        ac.set[i] = ch > t ? PixelSet::kNew : PixelSet::kSupporting;
+      }
+    }
+    if (still == 0) break;
+  }
+  // Pixels still behind a stale layer after the last pass wait for the next frame.
+  for (std::size_t i = 0; i < n_px; ++i)
+    if (ac.set[i] == PixelSet::kRemoved)
+      ac.set[i] = isValidDepth(frame.depth.depth_m[i]) ? PixelSet::kSupporting : PixelSet::kInvalid;
+  return removed;
+}
+
+void MabdiMapper::collectGarbageIfDue() {
+  if (deleted_faces_ == 0 || static_cast<double>(deleted_faces_) < params_.gc_fraction * mesh_.n_faces()) return;
+  // Amortised: the handles the patches hold are updated in place.
+  std::vector<OmMesh::VertexHandle*> vh;
+  std::vector<OmMesh::HalfedgeHandle*> hh;
+  std::vector<OmMesh::FaceHandle*> fh;
+  for (auto& pf : patch_faces_)
+    for (auto& f : pf) fh.push_back(&f);
+  mesh_.garbage_collection(vh, hh, fh, true, true, true);
+  deleted_faces_ = deleted_vertices_ = 0;
+}
+
+FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
+  FrameResult r;
+  const AdaptiveParams ap{params_.classify_zbuf, params_.min_blob_px, params_.removal_erode_px, params_.miss_is_free_space};
+  auto t0 = Clock::now();
+  // Unbounded rays with hit ids: D_n (E behind D) must be told from D_u (no hit), and D_r
+  // pixels must name the triangles they hit.
+  expectedDepth(*map_rays_, frame, expected_, true, nullptr, params_.miss_is_free_space);
+  r.stage("expected", msSince(t0));
+
+  t0 = Clock::now();
+  AdaptiveClassification ac = classifyAdaptive(frame.depth, expected_.depth, frame.K, AdaptiveParams(ap));
+  const std::size_t n_removed_px = ac.removed, n_new_px = ac.new_object, n_unseen_px = ac.unseen,
+                    n_support_px = ac.supporting;
+  r.stage("classify", msSince(t0));
+
+  t0 = Clock::now();
+  std::size_t removed = 0;
+  if (ac.removed > 0) removed = removeHitFaces(frame, ac, expected_);
+  collectGarbageIfDue();
+  r.stage("remove", msSince(t0));
+
+  t0 = Clock::now();
+  PixelMask novel(frame.depth.size(), 0);
+  for (std::size_t i = 0; i < novel.size(); ++i)
+    novel[i] = ac.set[i] == PixelSet::kUnseen || ac.set[i] == PixelSet::kNew;
+  const PixelMask usable = detail::referenceUsable(frame.depth, novel, frame.K, params_.classifyParams());
+  const TriangleMesh S = triangulateGrid(frame.depth, usable, frame.K, frame.T_W_C, &tri_pixel_);
+  r.stage("triangulate", msSince(t0));
+
+  t0 = Clock::now();
+  const std::size_t added = addSurface(S, frame.K.width_px);
+  r.stage("append", msSince(t0));
+
+  r.counter("valid_pixels", static_cast<double>(frame.depth.countValid()));
+  r.counter("pixels_unseen", static_cast<double>(n_unseen_px));
+  r.counter("pixels_supporting", static_cast<double>(n_support_px));
+  r.counter("pixels_new", static_cast<double>(n_new_px));
+  r.counter("pixels_removed", static_cast<double>(n_removed_px));
+  r.counter("novel_pixels", static_cast<double>(std::count(novel.begin(), novel.end(), 1)));
+  r.counter("faces_added", static_cast<double>(added));
+  r.counter("faces_removed", static_cast<double>(removed));
+  r.counter("vertices_added", static_cast<double>(S.numVertices()));
+  r.counter("surfaces", static_cast<double>(map_rays_->numObjects()));
+  return r;
 }
 
 FrameResult MabdiMapper::integrate(const Frame& frame) {
+  if (params_.mode == "adaptive") return integrateAdaptive(frame);
   FrameResult r;
   auto t0 = Clock::now();
   const ClassifyParams cp = params_.classifyParams();
@@ -69,14 +277,7 @@ FrameResult MabdiMapper::integrate(const Frame& frame) {
   r.stage("triangulate", msSince(t0));
 
   t0 = Clock::now();
-  const std::size_t added = appendSurface(mesh_, S);
-  if (!S.empty()) {
-    // Each patch is its own small Embree scene (a BVH over its triangles only) instanced in the
-    // top-level scene: compact boxes keep rays from wading through overlapping surfaces.
-    for (const SurfacePatch& patch : splitByImageTiles(S, tri_pixel_, frame.K.width_px, params_.patch_px))
-      map_rays_->addMesh(patch.mesh);
-    map_rays_->commit();
-  }
+  const std::size_t added = addSurface(S, frame.K.width_px);
   r.stage("append", msSince(t0));
 
   r.counter("valid_pixels", static_cast<double>(c.valid_pixels));
@@ -90,8 +291,8 @@ FrameResult MabdiMapper::integrate(const Frame& frame) {
 
 MapStats MabdiMapper::stats() const {
   MapStats s;
-  s.vertices = mesh_.n_vertices();
-  s.faces = mesh_.n_faces();
+  s.vertices = mesh_.n_vertices() - deleted_vertices_;
+  s.faces = mesh_.n_faces() - deleted_faces_;
   s.map_bytes = omMeshBytes(mesh_);
   return s;
 }

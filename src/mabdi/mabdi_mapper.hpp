@@ -11,7 +11,9 @@
 namespace mabdi {
 
 struct MabdiParams {
-  std::string mode = "reference";  // reference | metric
+  /// reference | metric | adaptive. adaptive = reference's additions plus the 2013 proposal's
+  /// removals: D_u and D_n are triangulated and appended, the map triangles behind D_r removed.
+  std::string mode = "reference";
   double classify_zbuf = 0.01;
   double discontinuity_zbuf = 0.01;
   double far_plane_zbuf = 0.99;
@@ -19,6 +21,10 @@ struct MabdiParams {
   double discontinuity_m = 0.01;
   bool scale_by_z2 = true;
   int patch_px = 32;  // novel surfaces enter the map's BVH as patches of patch_px^2 image pixels
+  int min_blob_px = 50;       // adaptive: smaller D_n / D_r regions count as supporting
+  int removal_erode_px = 1;   // adaptive: D_r is opened by this many pixels before blob analysis
+  double gc_fraction = 0.1;   // adaptive: garbage-collect OpenMesh when this share of faces is deleted
+  bool miss_is_free_space = false;  // adaptive: a pixel with no measurement is free space to the far limit
 
   template <class V>
   void forEachField(V&& v) {
@@ -30,6 +36,10 @@ struct MabdiParams {
     v("discontinuity_m", discontinuity_m);
     v("scale_by_z2", scale_by_z2);
     v("patch_px", patch_px);
+    v("min_blob_px", min_blob_px);
+    v("removal_erode_px", removal_erode_px);
+    v("gc_fraction", gc_fraction);
+    v("miss_is_free_space", miss_is_free_space);
   }
   /// Throws ConfigError naming the field and the expected range.
   void validate() const;
@@ -52,11 +62,24 @@ class MabdiMapper : public Mapper {
   const RayScene& mapRays() const { return *map_rays_; }
 
  private:
+  /// Adds S to the mesh and its patches to the ray-cast map; returns faces added.
+  std::size_t addSurface(const TriangleMesh& S, int width_px);
+  /// Deletes the faces that the rays of the D_r pixels hit (and the faces of those patches that
+  /// project inside the D_r region in front of the measurement), rebuilding only the patches that
+  /// lost triangles; re-casts the D_r pixels and reclassifies them. Returns faces removed.
+  std::size_t removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E);
+  void collectGarbageIfDue();
+  /// The measured depth, or the far limit for a pixel without one when misses are free space.
+  float effectiveDepth(const Frame& frame, std::size_t px) const;
+  FrameResult integrateAdaptive(const Frame& frame);
+
   MabdiParams params_;
   OmMesh mesh_;
   std::unique_ptr<RayScene> map_rays_;
   RayHits expected_;
   std::vector<std::uint32_t> tri_pixel_;
+  std::vector<std::vector<OmMesh::FaceHandle>> patch_faces_;  // per map object: its faces, by primitive id
+  std::size_t deleted_faces_ = 0, deleted_vertices_ = 0;      // awaiting garbage collection
 };
 
 }  // namespace mabdi

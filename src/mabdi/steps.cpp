@@ -51,10 +51,25 @@ PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t,
   return out;
 }
 
+PixelMask referenceUsable(const DepthImage& D, const PixelMask& novel, const Intrinsics& K, const ClassifyParams& p) {
+  const std::size_t n = D.size();
+  const double zn = K.min_depth_m, zf = K.max_depth_m, a = zf / (zf - zn);
+  // Known pixels are pushed to the far plane before the discontinuity test (the 2016 code).
+  std::vector<float> dD(n);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t i = r.begin(); i < r.end(); ++i)
+      dD[i] = novel[i] && isValidDepth(D.depth_m[i]) ? static_cast<float>(a * (1.0 - zn / D.depth_m[i])) : 1.0f;
+  });
+  const PixelMask disc = discontinuities(dD, D.width_px, D.height_px, p.discontinuity_zbuf, false, false);
+  PixelMask usable(n, 0);
+  for (std::size_t i = 0; i < n; ++i) usable[i] = dD[i] < p.far_plane_zbuf && !disc[i];
+  return usable;
+}
+
 }  // namespace detail
 
 void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool want_ids,
-                   const ClassifyParams* cp) {
+                   const ClassifyParams* cp, bool cast_unmeasured) {
   const std::size_t n = frame.depth.size();
   if (map.numObjects() == 0) {
     E.depth = DepthImage(frame.K.width_px, frame.K.height_px);
@@ -70,7 +85,10 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
   const double near_m = frame.K.min_depth_m, far_m = frame.K.max_depth_m;
   for (std::size_t i = 0; i < n; ++i) {
     const float z = frame.depth.depth_m[i];
-    if (!isValidDepth(z)) continue;
+    if (!isValidDepth(z)) {
+      if (cast_unmeasured) max_t[i] = static_cast<float>(far_m);
+      continue;
+    }
     double t = std::numeric_limits<double>::infinity();
     if (cp && cp->mode == "reference") {
       const double d_lim = zbufferFromMetricDepth(z, near_m, far_m) + cp->classify_zbuf;
@@ -108,18 +126,12 @@ ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsi
   if (p.mode == "reference") {
     const double zn = K.min_depth_m, zf = K.max_depth_m, a = zf / (zf - zn);
     auto zbuf = [&](float z) { return isValidDepth(z) ? static_cast<float>(a * (1.0 - zn / z)) : 1.0f; };
-    // Known pixels are pushed to the far plane before the discontinuity test (the 2016 code).
-    std::vector<float> dD(n);
     parallelPixels(n, [&](std::size_t i) {
       const float z = D.depth_m[i];
-      const float d = zbuf(z);
       const float e = have_e ? zbuf(E.depth_m[i]) : 1.0f;
-      const bool novel = isValidDepth(z) && std::abs(d - e) > p.classify_zbuf;
-      r.novel[i] = novel;
-      dD[i] = novel ? d : 1.0f;
+      r.novel[i] = isValidDepth(z) && std::abs(zbuf(z) - e) > p.classify_zbuf;
     });
-    const PixelMask disc = detail::discontinuities(dD, W, H, p.discontinuity_zbuf, false, false);
-    parallelPixels(n, [&](std::size_t i) { r.usable[i] = dD[i] < p.far_plane_zbuf && !disc[i]; });
+    r.usable = detail::referenceUsable(D, r.novel, K, p);
   } else if (p.mode == "metric") {
     const PixelMask disc = detail::discontinuities(D.depth_m, W, H, p.discontinuity_m, p.scale_by_z2, true);
     parallelPixels(n, [&](std::size_t i) {
@@ -137,6 +149,116 @@ ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsi
   r.valid_pixels = D.countValid();
   r.novel_pixels = countSet(r.novel);
   r.usable_pixels = countSet(r.usable);
+  return r;
+}
+
+void AdaptiveClassification::recount() {
+  unseen = supporting = new_object = removed = 0;
+  for (PixelSet s : set) {
+    unseen += s == PixelSet::kUnseen;
+    supporting += s == PixelSet::kSupporting;
+    new_object += s == PixelSet::kNew;
+    removed += s == PixelSet::kRemoved;
+  }
+}
+
+namespace detail {
+
+PixelMask keepLargeBlobs(const PixelMask& mask, int W, int H, int min_px, const PixelMask* core) {
+  PixelMask out(mask.size(), 0);
+  std::vector<std::uint8_t> seen(mask.size(), 0);
+  std::vector<std::uint32_t> stack, blob;
+  for (std::size_t s = 0; s < mask.size(); ++s) {
+    if (!mask[s] || seen[s]) continue;
+    stack.assign(1, static_cast<std::uint32_t>(s));
+    blob.clear();
+    seen[s] = 1;
+    while (!stack.empty()) {
+      const std::uint32_t p = stack.back();
+      stack.pop_back();
+      blob.push_back(p);
+      const int col = static_cast<int>(p % W), row = static_cast<int>(p / W);
+      const std::uint32_t nb[4] = {p - 1, p + 1, p - static_cast<std::uint32_t>(W), p + static_cast<std::uint32_t>(W)};
+      const bool ok[4] = {col > 0, col + 1 < W, row > 0, row + 1 < H};
+      for (int k = 0; k < 4; ++k)
+        if (ok[k] && mask[nb[k]] && !seen[nb[k]]) {
+          seen[nb[k]] = 1;
+          stack.push_back(nb[k]);
+        }
+    }
+    int count = static_cast<int>(blob.size());
+    if (core) {
+      count = 0;
+      for (auto p : blob) count += (*core)[p] ? 1 : 0;
+    }
+    if (count >= min_px)
+      for (auto p : blob) out[p] = 1;
+  }
+  return out;
+}
+
+PixelMask openMask(const PixelMask& mask, int W, int H, int r) {
+  PixelMask cur = mask;
+  auto step = [&](const PixelMask& in, bool erode) {
+    PixelMask o(in.size(), 0);
+    for (int row = 0; row < H; ++row)
+      for (int col = 0; col < W; ++col) {
+        const std::size_t p = static_cast<std::size_t>(row) * W + col;
+        const bool l = col > 0 && in[p - 1], rr = col + 1 < W && in[p + 1], u = row > 0 && in[p - W],
+                   d = row + 1 < H && in[p + W];
+        o[p] = erode ? (in[p] && l && rr && u && d) : (in[p] || l || rr || u || d);
+      }
+    return o;
+  };
+  for (int i = 0; i < r; ++i) cur = step(cur, true);
+  for (int i = 0; i < r; ++i) cur = step(cur, false);
+  for (std::size_t i = 0; i < cur.size(); ++i) cur[i] = cur[i] && mask[i];
+  return cur;
+}
+
+}  // namespace detail
+
+AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
+                                        const AdaptiveParams& p) {
+  const int W = D.width_px, H = D.height_px;
+  const std::size_t n = D.size();
+  const bool have_e = E.size() == n;
+  const double zn = K.min_depth_m, zf = K.max_depth_m, a = zf / (zf - zn);
+  AdaptiveClassification r;
+  r.set.assign(n, PixelSet::kInvalid);
+  PixelMask is_new(n, 0), is_removed(n, 0);
+  const float far_z = static_cast<float>(zf);
+  for (std::size_t i = 0; i < n; ++i) {
+    float z = D.depth_m[i];
+    const float e = have_e ? E.depth_m[i] : kInvalidDepth;
+    if (!isValidDepth(z)) {
+      // Free space up to the far limit: only a removal can follow from it.
+      if (p.miss_is_free_space && isValidDepth(e) && e < far_z && a * (1.0 - zn / e) < 1.0 - p.classify_zbuf) is_removed[i] = 1;
+      continue;
+    }
+    if (!isValidDepth(e)) {
+      r.set[i] = PixelSet::kUnseen;
+      continue;
+    }
+    const double c = a * (1.0 - zn / e) - a * (1.0 - zn / z);  // C = E - D in z-buffer units
+    if (c > p.classify_zbuf) {
+      is_new[i] = 1;
+    } else if (c < -p.classify_zbuf) {
+      is_removed[i] = 1;
+    }
+    r.set[i] = PixelSet::kSupporting;
+  }
+  const PixelMask big_new = detail::keepLargeBlobs(is_new, W, H, p.min_blob_px);
+  // D_r regions count by their core after an opening (thin strips along silhouettes have none),
+  // and are kept whole.
+  const PixelMask opened = p.removal_erode_px > 0 ? detail::openMask(is_removed, W, H, p.removal_erode_px) : is_removed;
+  const PixelMask big_removed = detail::keepLargeBlobs(is_removed, W, H, p.min_blob_px, &opened);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (big_new[i]) r.set[i] = PixelSet::kNew;
+    if (big_removed[i]) r.set[i] = PixelSet::kRemoved;
+    else if (r.set[i] == PixelSet::kInvalid) continue;
+  }
+  r.recount();
   return r;
 }
 
@@ -243,7 +365,8 @@ std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::ve
   return out;
 }
 
-std::size_t appendSurface(OmMesh& M, const TriangleMesh& S) {
+std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces) {
+  if (faces) faces->clear();
   if (S.empty()) return 0;
   // OpenMesh prints every refused add_face; the fallback below handles them, so keep it quiet.
   static const bool quiet = [] {
@@ -266,6 +389,7 @@ std::size_t appendSurface(OmMesh& M, const TriangleMesh& S) {
       f = M.add_face(c[0], c[1], c[2]);
     }
     added += f.is_valid() ? 1 : 0;
+    if (faces) faces->push_back(f);
   }
   return added;
 }

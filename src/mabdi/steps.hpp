@@ -49,6 +49,9 @@ std::vector<float> zbufferImage(const DepthImage& D, double near_m, double far_m
 /// not compared (metric mode); otherwise every value is compared (reference mode on d images).
 PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t, bool scale_by_z2,
                           bool valid_only);
+/// The reference's corners: the image with every pixel outside `novel` pushed to the far plane,
+/// then usable = d < far_plane_zbuf and no right/lower jump above discontinuity_zbuf.
+PixelMask referenceUsable(const DepthImage& D, const PixelMask& novel, const Intrinsics& K, const ClassifyParams& p);
 }  // namespace detail
 
 /// Step 1: ray-cast the map with the frame's camera, one ray per pixel that has a measurement
@@ -57,12 +60,47 @@ PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t,
 /// beyond that is reported as no hit, which classifies the pixel exactly as that surface would
 /// (novel), so the result of classify() is unchanged and rays stop early. Without `cp`, rays are
 /// unbounded. Object/primitive ids are filled when asked.
+/// With `cast_unmeasured`, pixels without a measurement get a ray too, ending at max_depth_m
+/// (adaptive mode's free-space removals).
 void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool want_ids = false,
-                   const ClassifyParams* cp = nullptr);
+                   const ClassifyParams* cp = nullptr, bool cast_unmeasured = false);
 
 /// Step 2. `E` may be empty (no map yet: every valid pixel is novel).
 ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
                         const ClassifyParams& p);
+
+// ---- adaptive mode (the 2013 proposal): four sets and removals --------------------------------
+
+enum class PixelSet : std::uint8_t { kInvalid = 0, kUnseen, kSupporting, kNew, kRemoved };
+
+struct AdaptiveParams {
+  double classify_zbuf = 0.01;   // |dD - dE| above this (z-buffer units, as the reference) is a change
+  int min_blob_px = 50;          // connected D_n / D_r regions smaller than this count as supporting
+  int removal_erode_px = 1;      // D_r is opened by this many pixels first (drops thin silhouette strips)
+  /// A pixel without a measurement is free space up to the far limit (true for the simulator; a
+  /// real sensor also fails on dark or specular surfaces): map surface in front of it is D_r.
+  bool miss_is_free_space = false;
+};
+
+struct AdaptiveClassification {
+  std::vector<PixelSet> set;     // per pixel
+  std::size_t unseen = 0, supporting = 0, new_object = 0, removed = 0;
+  void recount();
+};
+
+namespace detail {
+/// Keep only the 4-connected components of `mask` with at least `min_px` pixels; with `core`, the
+/// pixels counted are those of the component that are also in `core` (whole components are kept).
+PixelMask keepLargeBlobs(const PixelMask& mask, int W, int H, int min_px, const PixelMask* core = nullptr);
+/// Morphological opening (erode then dilate, 4-neighbourhood) by `r` pixels, within `mask`.
+PixelMask openMask(const PixelMask& mask, int W, int H, int r);
+}  // namespace detail
+
+/// The proposal's four sets for the valid pixels of D, from E: D_u (no hit), D_s (|dD - dE| within
+/// the threshold), D_n (E behind D: something new in front), D_r (E in front of D: the known
+/// surface is gone). Blob analysis demotes small D_n / D_r regions to D_s.
+AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
+                                        const AdaptiveParams& p);
 
 /// Usable corners for the append-everything baseline: valid pixels off discontinuities
 /// (metric test on D).
@@ -87,7 +125,8 @@ std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::ve
                                             int width_px, int tile_px);
 
 /// Step 4: append S to M; returns the number of faces added (always S's face count: a face that
-/// OpenMesh cannot link non-manifoldly is added on its own copies of its vertices).
-std::size_t appendSurface(OmMesh& M, const TriangleMesh& S);
+/// OpenMesh cannot link non-manifoldly is added on its own copies of its vertices). `faces`, if
+/// given, receives the handle of each triangle of S.
+std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces = nullptr);
 
 }  // namespace mabdi
