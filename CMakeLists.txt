@@ -54,6 +54,9 @@ if(_om_inc)
   set_target_properties(OpenMeshCore PROPERTIES INTERFACE_SYSTEM_INCLUDE_DIRECTORIES "${_om_inc}")
 endif()
 target_compile_definitions(mabdi_core PUBLIC _USE_MATH_DEFINES)
+# GCC 12 reports a false -Wmaybe-uninitialized inside OpenMesh's property templates (inlined
+# from its headers into mesh.cpp); it is the dependency's, not ours.
+set_source_files_properties(src/core/mesh.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
 
 # ---- sensor: the Embree wrapper (only includer of embree3/), noise, trajectories, sensor ----
 add_library(mabdi_sensor

@@ -199,6 +199,8 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   const float vsf = static_cast<float>(vs);
   const Eigen::Vector3f dx = R_CW.col(0) * vsf, dy = R_CW.col(1) * vsf, dz = R_CW.col(2) * vsf;
   const bool carve = params_.space_carving;
+  const bool carve_misses = carve && params_.carve_misses;
+  const float far_m = static_cast<float>(K.max_depth_m);
   const bool depth_weight = params_.weighting == "depth";
   const float wref = static_cast<float>(params_.weight_ref_depth_m);
   const float max_w = static_cast<float>(params_.max_weight);
@@ -233,12 +235,17 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
             const float u = fx * p.x() * inv_z + cx, v = fy * p.y() * inv_z + cy;
             if (!(u >= 0.0f && v >= 0.0f && u < static_cast<float>(W) && v < static_cast<float>(H))) continue;
             const std::size_t px = static_cast<std::size_t>(static_cast<int>(v)) * W + static_cast<int>(u);
-            const float d = depth[px];
-            if (!isValidDepth(d)) continue;
+            float d = depth[px];
+            const bool measured = isValidDepth(d);
+            if (!measured) {
+              if (!carve_misses) continue;
+              d = far_m;  // free space up to the far limit: only carving can follow
+            }
             // Signed distance along the viewing ray: positive in front of the surface.
             const float sdf = (d - zc) * ray_len[px];
             if (sdf < -trunc_f) continue;
             if (sdf > trunc_f && !carve) continue;
+            if (!measured && sdf <= trunc_f) continue;  // no surface at the far limit
             const openvdb::Index off = static_cast<openvdb::Index>((i << (2 * kLeafLog2)) | (j << kLeafLog2) | k);
             const float w_old = wv[off];
             if (sdf > trunc_f && w_old <= 0.f) continue;  // carving clears observed voxels only

@@ -18,6 +18,7 @@ struct TsdfParams {
   double max_weight = 1000.0;       // running weight is clamped here
   double min_weight = 0.5;          // a voxel is meshed only where all 8 cell corners reach this
   bool space_carving = false;       // clear free space in front of the band in existing blocks
+  bool carve_misses = false;        // carving: a pixel with no measurement is free space to the far limit
   int extract_every = 10;           // extract the mesh every K frames (0: only at the end)
   int alloc_stride_px = 2;          // pixel stride when finding the blocks the band touches
 
@@ -30,6 +31,7 @@ struct TsdfParams {
     v("max_weight", max_weight);
     v("min_weight", min_weight);
     v("space_carving", space_carving);
+    v("carve_misses", carve_misses);
     v("extract_every", extract_every);
     v("alloc_stride_px", alloc_stride_px);
   }
