@@ -116,7 +116,14 @@ json meshQuality(const TriangleMesh& recon, const TriangleMesh& truth, const std
     const double f = precision + recall > 0 ? 2 * precision * recall / (precision + recall) : 0.0;
     per_tau.push_back({{"tau_m", tau}, {"precision", precision}, {"recall", recall}, {"fscore", f}, {"completion_ratio", recall}});
   }
+  // Vertex accuracy (the figure VDBFusion's authors quote): distances of mesh vertices to the true
+  // surface, every k-th vertex so at most max_samples are tested.
+  std::vector<Vec3f> verts;
+  const std::size_t stride = std::max<std::size_t>(1, (recon.vertices_W.size() + p.max_samples - 1) / p.max_samples);
+  for (std::size_t i = 0; i < recon.vertices_W.size(); i += stride) verts.push_back(recon.vertices_W[i]);
+  const std::vector<double> vd = distancesToMesh(verts, truth);
   return {{"reference_points", reference.size()},
+          {"vertex_accuracy", {{"median_m", percentile(vd, 0.5)}, {"p95_m", percentile(vd, 0.95)}, {"tested", verts.size()}}},
           {"samples", samples.size()},
           {"sample_spacing_m", p.spacing_m()},
           {"accuracy", {{"mean_m", mean(acc)}, {"median_m", percentile(acc, 0.5)}, {"p90_m", percentile(acc, 0.9)}, {"rms_m", rms(acc)}}},

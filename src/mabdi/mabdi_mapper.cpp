@@ -28,6 +28,8 @@ void MabdiParams::validate() const {
     bad("discontinuity_zbuf", discontinuity_zbuf, "a z-buffer threshold in (0, 1)");
   if (!(far_plane_zbuf > 0 && far_plane_zbuf <= 1)) bad("far_plane_zbuf", far_plane_zbuf, "a z-buffer value in (0, 1]");
   if (!(classify_m > 0)) bad("classify_m", classify_m, "a positive threshold (m, or m per m^2 when scale_by_z2)");
+  if (bvh_quality != "low" && bvh_quality != "medium" && bvh_quality != "high")
+    throw ConfigError("mabdi params", "bvh_quality", "\"" + bvh_quality + "\"", "one of: low, medium, high");
   if (patch_px < 2 || patch_px > 4096) bad("patch_px", patch_px, "an image tile size in [2, 4096] pixels");
   if (!(discontinuity_m > 0)) bad("discontinuity_m", discontinuity_m, "a positive threshold (m, or m per m^2 when scale_by_z2)");
 }
@@ -60,7 +62,10 @@ void MabdiMapper::reset() {
     mesh_.request_halfedge_status();
     mesh_.request_vertex_status();
   }
-  map_rays_ = std::make_unique<RayScene>(RayScene::Layout::kInstanced, RayScene::BuildQuality::kLow);
+  const auto quality = params_.bvh_quality == "high"     ? RayScene::BuildQuality::kHigh
+                       : params_.bvh_quality == "medium" ? RayScene::BuildQuality::kMedium
+                                                         : RayScene::BuildQuality::kLow;
+  map_rays_ = std::make_unique<RayScene>(RayScene::Layout::kInstanced, quality);
   map_rays_->commit();
   patch_faces_.clear();
   deleted_faces_ = deleted_vertices_ = 0;

@@ -21,6 +21,7 @@ struct MabdiParams {
   double discontinuity_m = 0.01;
   bool scale_by_z2 = true;
   int patch_px = 32;  // novel surfaces enter the map's BVH as patches of patch_px^2 image pixels
+  std::string bvh_quality = "medium";  // Embree build quality of the patches: low | medium | high
   int min_blob_px = 50;       // adaptive: smaller D_n / D_r regions count as supporting
   int removal_erode_px = 1;   // adaptive: D_r is opened by this many pixels before blob analysis
   double gc_fraction = 0.1;   // adaptive: garbage-collect OpenMesh when this share of faces is deleted
@@ -36,6 +37,7 @@ struct MabdiParams {
     v("discontinuity_m", discontinuity_m);
     v("scale_by_z2", scale_by_z2);
     v("patch_px", patch_px);
+    v("bvh_quality", bvh_quality);
     v("min_blob_px", min_blob_px);
     v("removal_erode_px", removal_erode_px);
     v("gc_fraction", gc_fraction);
