@@ -200,6 +200,7 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   const Eigen::Vector3f dx = R_CW.col(0) * vsf, dy = R_CW.col(1) * vsf, dz = R_CW.col(2) * vsf;
   const bool carve = params_.space_carving;
   const bool carve_misses = carve && params_.carve_misses;
+  const bool interp = params_.interpolate_depth;
   const float far_m = static_cast<float>(K.max_depth_m);
   const bool depth_weight = params_.weighting == "depth";
   const float wref = static_cast<float>(params_.weight_ref_depth_m);
@@ -236,6 +237,22 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
             if (!(u >= 0.0f && v >= 0.0f && u < static_cast<float>(W) && v < static_cast<float>(H))) continue;
             const std::size_t px = static_cast<std::size_t>(static_cast<int>(v)) * W + static_cast<int>(u);
             float d = depth[px];
+            if (interp && isValidDepth(d)) {
+              // Bilinear depth between the four nearest pixel centres where they form one smooth
+              // surface (spread under half the truncation); the nearest pixel elsewhere.
+              const float uc = u - 0.5f, vc = v - 0.5f;
+              const int x0 = static_cast<int>(std::floor(uc)), y0 = static_cast<int>(std::floor(vc));
+              if (x0 >= 0 && y0 >= 0 && x0 + 1 < W && y0 + 1 < H) {
+                const float* r0 = depth + static_cast<std::size_t>(y0) * W + x0;
+                const float d00 = r0[0], d10 = r0[1], d01 = r0[W], d11 = r0[W + 1];
+                const float lo = std::min(std::min(d00, d10), std::min(d01, d11));
+                const float hi = std::max(std::max(d00, d10), std::max(d01, d11));
+                if (lo > 0.0f && hi - lo < 0.5f * trunc_f) {
+                  const float ax = uc - static_cast<float>(x0), ay = vc - static_cast<float>(y0);
+                  d = (d00 * (1 - ax) + d10 * ax) * (1 - ay) + (d01 * (1 - ax) + d11 * ax) * ay;
+                }
+              }
+            }
             const bool measured = isValidDepth(d);
             if (!measured) {
               if (!carve_misses) continue;

@@ -21,6 +21,7 @@ struct TsdfParams {
   bool carve_misses = false;        // carving: a pixel with no measurement is free space to the far limit
   int extract_every = 10;           // extract the mesh every K frames (0: only at the end)
   int alloc_stride_px = 2;          // pixel stride when finding the blocks the band touches
+  bool interpolate_depth = false;   // bilinear depth between pixel centres on smooth surfaces
 
   template <class V>
   void forEachField(V&& v) {
@@ -34,6 +35,7 @@ struct TsdfParams {
     v("carve_misses", carve_misses);
     v("extract_every", extract_every);
     v("alloc_stride_px", alloc_stride_px);
+    v("interpolate_depth", interpolate_depth);
   }
   void validate() const;
 };

@@ -244,7 +244,8 @@ RayScene::RayScene(Layout layout, BuildQuality quality) : impl_(std::make_unique
   rtcSetDeviceErrorFunction(impl_->device, &Impl::onError, impl_.get());
   impl_->scene = rtcNewScene(impl_->device);
   impl_->check("rtcNewScene");
-  rtcSetSceneFlags(impl_->scene, RTC_SCENE_FLAG_ROBUST);
+  // Watertight traversal where rays may pass through the scene's own vertices (MABDI's map).
+  if (layout == Layout::kInstanced) rtcSetSceneFlags(impl_->scene, RTC_SCENE_FLAG_ROBUST);
   rtcSetSceneBuildQuality(impl_->scene, layout == Layout::kInstanced ? RTC_BUILD_QUALITY_MEDIUM
                                                                      : impl_->rtcQuality());
 }
