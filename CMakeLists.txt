@@ -29,7 +29,10 @@ find_package(OpenVDB REQUIRED)
 
 # Warnings for the project's own targets only; dependency headers come in as SYSTEM includes.
 add_library(mabdi_warnings INTERFACE)
-target_compile_options(mabdi_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
+# -Wno-maybe-uninitialized: GCC 12 reports false positives inside OpenMesh's property templates
+# (std::vector<VectorT>::push_back inlined from its headers into every unit that grows a mesh).
+target_compile_options(mabdi_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter
+                       -Wno-maybe-uninitialized)
 
 # Git revision and compiler for report context.
 execute_process(COMMAND git rev-parse --short HEAD WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
@@ -54,9 +57,7 @@ if(_om_inc)
   set_target_properties(OpenMeshCore PROPERTIES INTERFACE_SYSTEM_INCLUDE_DIRECTORIES "${_om_inc}")
 endif()
 target_compile_definitions(mabdi_core PUBLIC _USE_MATH_DEFINES)
-# GCC 12 reports a false -Wmaybe-uninitialized inside OpenMesh's property templates (inlined
-# from its headers into mesh.cpp); it is the dependency's, not ours.
-set_source_files_properties(src/core/mesh.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
+
 
 # ---- sensor: the Embree wrapper (only includer of embree3/), noise, trajectories, sensor ----
 add_library(mabdi_sensor

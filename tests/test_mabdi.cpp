@@ -247,7 +247,9 @@ TEST(Mappers, ContractOverEveryRegisteredMapper) {
       m->integrate(renderFrame(world, K, T, k));
       m->finish();
       const std::size_t faces = m->stats().faces.value_or(0);
-      if (name != "tsdf") EXPECT_GE(faces, last) << name;  // mesh methods never lose faces
+      if (name != "tsdf") {
+        EXPECT_GE(faces, last) << name;  // mesh methods never lose faces
+      }
       last = faces;
     }
     EXPECT_GT(last, 0u) << name;
@@ -394,7 +396,9 @@ TEST(Adaptive, NoiseBelowTheBlobSizeRemovesNothing) {
     for (int c = 30; c < 33; ++c) g.depth.at(c, r) += 0.5f;
   const FrameResult r = m.integrate(g);
   for (const auto& c : r.counters)
-    if (c.first == "faces_removed") EXPECT_EQ(c.second, 0.0);
+    if (c.first == "faces_removed") {
+      EXPECT_EQ(c.second, 0.0);
+    }
   EXPECT_GE(*m.stats().faces, faces);
 }
 

@@ -145,10 +145,11 @@ TEST(Tsdf, SpaceCarvingRemovesAVanishedObjectWithoutItItStays) {
     world.commit();
     for (int k = 0; k < 12; ++k) m.integrate(render(world, K, T[k % 3], 3 + k));
     const int after = boxVertices(m.extractMesh());
-    if (carve)
+    if (carve) {
       EXPECT_EQ(after, 0);
-    else
+    } else {
       EXPECT_GE(after, before * 9 / 10);
+    }
   }
 }
 

@@ -140,7 +140,9 @@ TEST(Tum, SimulateExportRoundTripsPosesDepthAndCounts) {
     for (std::size_t i = 0; i < back.depth.size(); ++i) {
       const float a = frames[k].depth.depth_m[i], b = back.depth.depth_m[i];
       EXPECT_EQ(isValidDepth(a), isValidDepth(b));
-      if (isValidDepth(a)) EXPECT_NEAR(a, b, 0.5 / kTumDepthScale + 1e-6);
+      if (isValidDepth(a)) {
+        EXPECT_NEAR(a, b, 0.5 / kTumDepthScale + 1e-6);
+      }
     }
   }
   // The same methods on the in-memory frames and on the sequence read back.
