@@ -97,7 +97,8 @@ TEST(Quality, DepthConsistencyOfAPerfectAndAShiftedMap) {
   shifted.addMesh(makePlane(Vec3d(0, 0, -2.03), Vec3d::UnitZ(), 20, 20));
   shifted.commit();
   RayHits r;
-  DepthConsistencyAccumulator same{{0.01, 0.05}}, off{{0.01, 0.05}};
+  DepthConsistencyAccumulator same, off;
+  same.taus_m = off.taus_m = {0.01, 0.05};
   world.render(K, T, r, false, true);
   same.add(measured.depth, r.depth);
   shifted.render(K, T, r, false, true);
