@@ -3,14 +3,9 @@
 #include <chrono>
 
 #include "core/errors.hpp"
+#include "core/timing.hpp"
 
 namespace mabdi {
-namespace {
-using Clock = std::chrono::steady_clock;
-double msSince(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
-}  // namespace
 
 void AppendParams::validate() const {
   if (!(discontinuity_m > 0))

@@ -16,14 +16,11 @@
 #include <mutex>
 
 #include "core/errors.hpp"
+#include "core/timing.hpp"
 
 namespace mabdi {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double msSince(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 using FloatGrid = openvdb::FloatGrid;
 using FloatTree = openvdb::FloatTree;

@@ -59,23 +59,4 @@ json cameraJson(const Intrinsics& K, double depth_scale) {
           {"min_depth_m", K.min_depth_m}, {"max_depth_m", K.max_depth_m}};
 }
 
-Intrinsics intrinsicsFromJson(const json& j, const std::string& file, double* depth_scale) {
-  const JsonObject o(j, file, "");
-  o.allowOnly({"width_px", "height_px", "fx", "fy", "cx", "cy", "depth_scale", "min_depth_m", "max_depth_m"});
-  Intrinsics K;
-  K.width_px = o.integer("width_px");
-  K.height_px = o.integer("height_px");
-  K.fx = o.number("fx");
-  K.fy = o.number("fy");
-  K.cx = o.number("cx");
-  K.cy = o.number("cy");
-  K.min_depth_m = o.number("min_depth_m", 0.1);
-  K.max_depth_m = o.number("max_depth_m", 10.0);
-  K.validate(file);
-  const double s = o.number("depth_scale", kTumDepthScale);
-  if (!(s > 0)) o.fail("depth_scale", "a positive number of depth units per metre");
-  if (depth_scale) *depth_scale = s;
-  return K;
-}
-
 }  // namespace mabdi

@@ -34,8 +34,7 @@ class TumWriter {
   std::vector<std::string> depth_rows_;
 };
 
+/// camera.json as `simulate` writes it (read back by scene/tum_reader.hpp's loadCameraFile).
 json cameraJson(const Intrinsics& K, double depth_scale);
-/// Parses camera.json (strict keys); `file` names it in messages.
-Intrinsics intrinsicsFromJson(const json& j, const std::string& file, double* depth_scale);
 
 }  // namespace mabdi

@@ -8,6 +8,7 @@
 #include <numeric>
 
 #include "harness/report.hpp"
+#include "sensor/noise.hpp"
 #include "sensor/ray_scene.hpp"
 
 namespace mabdi {
@@ -34,14 +35,8 @@ std::vector<Vec3f> ReferenceCloud::onSurface(const TriangleMesh& surface, float 
 }
 
 namespace {
-inline std::uint64_t mix(std::uint64_t x) {
-  x += 0x9E3779B97F4A7C15ull;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
-}
 inline double uniform(std::uint64_t& state) {
-  state = mix(state);
+  state = detail::splitmix64(state);
   return static_cast<double>(state >> 11) * (1.0 / 9007199254740992.0);
 }
 }  // namespace

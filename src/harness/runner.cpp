@@ -17,6 +17,7 @@
 #include <thread>
 
 #include "core/errors.hpp"
+#include "core/timing.hpp"
 #include "harness/frame_source.hpp"
 #include "harness/quality.hpp"
 #include "sensor/ray_scene.hpp"
@@ -28,10 +29,6 @@ namespace mabdi {
 namespace fs = std::filesystem;
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double msSince(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 json optionalCount(const std::optional<std::size_t>& v) { return v ? json(*v) : json(nullptr); }
 

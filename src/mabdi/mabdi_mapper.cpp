@@ -5,14 +5,9 @@
 #include <limits>
 
 #include "core/errors.hpp"
+#include "core/timing.hpp"
 
 namespace mabdi {
-namespace {
-using Clock = std::chrono::steady_clock;
-double msSince(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
-}  // namespace
 
 void MabdiParams::validate() const {
   auto bad = [](const char* field, double v, const char* expected) {

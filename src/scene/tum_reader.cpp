@@ -49,8 +49,7 @@ int nearestPose(const std::vector<StampedPose>& poses, double t, double tol_s) {
   return best;
 }
 
-namespace {
-Intrinsics loadCamera(const std::string& path, double* scale) {
+Intrinsics loadCameraFile(const std::string& path, double* scale) {
   const json j = readJsonFile(path);
   const JsonObject o(j, path, "");
   o.allowOnly({"width_px", "height_px", "fx", "fy", "cx", "cy", "depth_scale", "min_depth_m", "max_depth_m"});
@@ -70,7 +69,6 @@ Intrinsics loadCamera(const std::string& path, double* scale) {
   }
   return K;
 }
-}  // namespace
 
 TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(dir), scale_(opt.depth_scale) {
   if (!fs::is_directory(dir)) throw IoError(dir + ": dataset folder not found (expected a TUM RGB-D sequence folder)");
@@ -82,7 +80,7 @@ TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(d
     const std::string cam = opt.camera.empty() ? (fs::path(dir) / "camera.json").string() : opt.camera;
     if (!fs::exists(cam))
       throw IoError(cam + ": camera file not found; expected camera.json in the sequence (as `simulate` writes it) or --camera FILE|fr1|fr2|fr3");
-    K_ = loadCamera(cam, &scale_);
+    K_ = loadCameraFile(cam, &scale_);
   }
   // Depth listing.
   std::vector<std::pair<double, std::string>> listing;
@@ -119,30 +117,9 @@ TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(d
   // Poses.
   const fs::path gt = fs::path(dir) / "groundtruth.txt";
   if (!fs::exists(gt)) throw IoError(gt.string() + ": ground-truth trajectory not found (expected camera-to-world poses)");
-  std::vector<StampedPose> poses;
-  {
-    std::ifstream in(gt);
-    std::string line;
-    int lineno = 0;
-    while (std::getline(in, line)) {
-      ++lineno;
-      const auto first = line.find_first_not_of(" \t\r");
-      if (first == std::string::npos || line[first] == '#') continue;
-      double row[8];
-      if (!parseNumbers(line, row, 8))
-        throw ConfigError(gt.string(), "line " + std::to_string(lineno), "\"" + line + "\"", "'timestamp tx ty tz qx qy qz qw'");
-      StampedPose p;
-      p.timestamp_s = row[0];
-      std::string why;
-      if (!poseFromTum(row + 1, p.T_W_C, why)) {
-        // An unusable pose is left out (counted); frames near it use another pose within the
-        // tolerance or are skipped.
-        rejected_poses_.push_back(gt.string() + " line " + std::to_string(lineno) + ": " + why);
-        continue;
-      }
-      poses.push_back(p);
-    }
-  }
+  // Rows with a NaN or non-unit quaternion are left out (counted); frames near them use another
+  // pose within the tolerance or are skipped.
+  std::vector<StampedPose> poses = readTumTrajectory(gt.string(), &rejected_poses_);
   std::sort(poses.begin(), poses.end(), [](const StampedPose& a, const StampedPose& b) { return a.timestamp_s < b.timestamp_s; });
   int kept = 0;
   for (std::size_t i = static_cast<std::size_t>(std::max(0, opt.first_frame)); i < listing.size(); i += opt.stride) {

@@ -59,6 +59,9 @@ class TumSequence {
   std::vector<std::string> rejected_poses_;
 };
 
+/// camera.json: {"width_px","height_px","fx","fy","cx","cy","depth_scale","min_depth_m","max_depth_m"}
+/// (strict keys); `*scale` receives depth_scale when present.
+Intrinsics loadCameraFile(const std::string& path, double* scale);
 /// The TUM RGB-D benchmark's published intrinsics for its Kinect sensors (640x480), with the
 /// Kinect v1's useful range 0.5-4.0 m.
 Intrinsics tumSensorIntrinsics(const std::string& name);

@@ -37,14 +37,6 @@ double noiseSigmaAt(const NoiseParams& p, const Intrinsics& K, double z_m) {
 }
 
 namespace detail {
-namespace {
-inline std::uint64_t splitmix64(std::uint64_t x) {
-  x += 0x9E3779B97F4A7C15ull;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
-}
-}  // namespace
 double gaussian(std::uint64_t seed, std::uint64_t frame, std::uint64_t pixel) {
   double a, b;
   gaussianPair(seed, frame, pixel >> 1, a, b);

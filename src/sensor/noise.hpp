@@ -35,6 +35,13 @@ inline double metricFromZbuffer(double d, double n, double f) { return n / (1.0 
 double noiseSigmaAt(const NoiseParams& p, const Intrinsics& K, double z_m);
 
 namespace detail {
+/// SplitMix64 finaliser: the counter-based hash behind every deterministic draw.
+inline std::uint64_t splitmix64(std::uint64_t x) {
+  x += 0x9E3779B97F4A7C15ull;
+  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
+  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
+  return x ^ (x >> 31);
+}
 /// Standard normal draw from a counter-based hash of (seed, frame, pixel).
 double gaussian(std::uint64_t seed, std::uint64_t frame, std::uint64_t pixel);
 /// Two independent standard normals from one hash of (seed, frame, pair).

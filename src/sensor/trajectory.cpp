@@ -85,7 +85,7 @@ bool parseNumbers(const std::string& line, double* out, int n) {
   return true;
 }
 
-std::vector<StampedPose> readTumTrajectory(const std::string& path) {
+std::vector<StampedPose> readTumTrajectory(const std::string& path, std::vector<std::string>* rejected) {
   std::ifstream in(path);
   if (!in) throw IoError(path + (std::filesystem::exists(path) ? ": cannot be read" : ": trajectory file not found"));
   std::vector<StampedPose> out;
@@ -102,8 +102,11 @@ std::vector<StampedPose> readTumTrajectory(const std::string& path) {
     StampedPose p;
     p.timestamp_s = row[0];
     std::string why;
-    if (!poseFromTum(row + 1, p.T_W_C, why))
-      throw ConfigError(path, "line " + std::to_string(lineno), why, "a finite pose with a unit quaternion");
+    if (!poseFromTum(row + 1, p.T_W_C, why)) {
+      if (!rejected) throw ConfigError(path, "line " + std::to_string(lineno), why, "a finite pose with a unit quaternion");
+      rejected->push_back(path + " line " + std::to_string(lineno) + ": " + why);
+      continue;
+    }
     out.push_back(p);
   }
   if (out.empty()) throw ConfigError(path + ": no poses; expected rows 'timestamp tx ty tz qx qy qz qw'");

@@ -39,8 +39,9 @@ std::vector<StampedPose> lineTrajectory(const Vec3d& start_W, const Vec3d& end_W
                                         const Vec3d& look_at_W, int frames, double fps = 30.0);
 
 /// `timestamp tx ty tz qx qy qz qw` per line (camera-to-world), '#' comments. Throws IoError or
-/// ConfigError naming the file and line for malformed rows or non-unit / NaN quaternions.
-std::vector<StampedPose> readTumTrajectory(const std::string& path);
+/// ConfigError naming the file and line for malformed rows, and for non-unit / NaN quaternions
+/// unless `rejected` is given: then such rows are left out and described there ("file line N: why").
+std::vector<StampedPose> readTumTrajectory(const std::string& path, std::vector<std::string>* rejected = nullptr);
 void writeTumTrajectory(const std::string& path, const std::vector<StampedPose>& poses);
 /// Parses the first `n` whitespace-separated numbers of `line` (strtod: accepts nan and inf);
 /// false if there are fewer.
