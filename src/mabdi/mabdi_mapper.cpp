@@ -69,11 +69,14 @@ void MabdiMapper::reset() {
 std::size_t MabdiMapper::addSurface(const TriangleMesh& S, int width_px) {
   if (S.empty()) return 0;
   std::vector<OmMesh::FaceHandle> handles;
-  const std::size_t added = appendSurface(mesh_, S, &handles);
+  const std::size_t added = appendSurface(mesh_, S, params_.mode == "adaptive" ? &handles : nullptr);
   // Each patch is its own small Embree scene (a BVH over its triangles only) instanced in the
   // top-level scene: compact boxes keep rays from wading through overlapping surfaces.
+  // Only the adaptive mode removes faces, so only it keeps each patch's face handles.
+  const bool track = params_.mode == "adaptive";
   for (SurfacePatch& patch : splitByImageTiles(S, tri_pixel_, width_px, params_.patch_px)) {
     const std::uint32_t id = map_rays_->addMesh(patch.mesh);
+    if (!track) continue;
     if (patch_faces_.size() <= id) patch_faces_.resize(id + 1);
     auto& pf = patch_faces_[id];
     pf.reserve(patch.source_face.size());
