@@ -333,8 +333,10 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
   }
   const Eigen::Matrix3f R = T_W_C.linear().cast<float>();
   const Eigen::Vector3f o = T_W_C.translation().cast<float>();
-  const float fx_inv = static_cast<float>(1.0 / K.fx), fy_inv = static_cast<float>(1.0 / K.fy);
-  const float cx = static_cast<float>(K.cx), cy = static_cast<float>(K.cy);
+  // The world direction of pixel (col, row) is linear in col and row: R ((col - cx)/fx, (row - cy)/fy, 1).
+  const Eigen::Vector3f dir_col = R.col(0) * static_cast<float>(1.0 / K.fx);
+  const Eigen::Vector3f dir_row = R.col(1) * static_cast<float>(1.0 / K.fy);
+  const Eigen::Vector3f dir_c = R.col(2) - dir_col * static_cast<float>(K.cx) - dir_row * static_cast<float>(K.cy);
   const float zmin = static_cast<float>(K.min_depth_m), zmax = static_cast<float>(K.max_depth_m);
   // With range clipping, nothing beyond the far limit can be valid: stop the rays there (a ray
   // that would hit farther reports a miss, which is invalid all the same).
@@ -361,8 +363,7 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
           const float t_end = col < W && row < H ? (max_t ? max_t[static_cast<std::size_t>(row) * W + col] : tfar) : 0.0f;
           const bool in = t_end > 0.0f;
           valid[k] = in ? -1 : 0;
-          const float dcx = (col - cx) * fx_inv, dcy = (row - cy) * fy_inv;
-          const Eigen::Vector3f d = R * Eigen::Vector3f(dcx, dcy, 1.0f);
+          const Eigen::Vector3f d = dir_c + dir_col * static_cast<float>(col) + dir_row * static_cast<float>(row);
           rh.ray.org_x[k] = o.x();
           rh.ray.org_y[k] = o.y();
           rh.ray.org_z[k] = o.z();
