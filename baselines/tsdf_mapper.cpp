@@ -74,7 +74,8 @@ void TsdfParams::validate() const {
   if (!(voxel_size_m > 0) || !std::isfinite(voxel_size_m))
     bad("voxel_size_m", std::to_string(voxel_size_m), "a positive voxel edge length in metres (e.g. 0.01)");
   if (!(truncation_vox >= 1)) bad("truncation_vox", std::to_string(truncation_vox), "a truncation of at least 1 voxel");
-  if (weighting != "constant" && weighting != "depth") bad("weighting", "\"" + weighting + "\"", "one of: constant, depth");
+  if (weighting != "constant" && weighting != "depth" && weighting != "per_ray")
+    bad("weighting", "\"" + weighting + "\"", "one of: constant, depth, per_ray");
   if (!(weight_ref_depth_m > 0)) bad("weight_ref_depth_m", std::to_string(weight_ref_depth_m), "a positive depth in metres");
   if (!(max_weight > 0)) bad("max_weight", std::to_string(max_weight), "a positive weight");
   if (!(min_weight >= 0)) bad("min_weight", std::to_string(min_weight), "a weight >= 0");
@@ -200,6 +201,10 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   const bool interp = params_.interpolate_depth;
   const float far_m = static_cast<float>(K.max_depth_m);
   const bool depth_weight = params_.weighting == "depth";
+  const bool ray_weight = params_.weighting == "per_ray";
+  // per_ray: weight 1 per depth pixel whose ray crosses the voxel, i.e. the voxel's footprint in
+  // pixels, fx fy vs^2 / z^2 (VDBFusion's convention of one observation per ray), at least 1.
+  const float ray_weight_k = static_cast<float>(K.fx * K.fy * vs * vs);
   const float wref = static_cast<float>(params_.weight_ref_depth_m);
   const float max_w = static_cast<float>(params_.max_weight);
   const float fx = static_cast<float>(K.fx), fy = static_cast<float>(K.fy);
@@ -268,6 +273,9 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
             if (depth_weight) {
               const float q = wref / d;
               wi = (q * q) * (q * q);
+            } else if (ray_weight) {
+              // Rays through a voxel-sized patch at the voxel's depth, and at least one per frame.
+              wi = std::max(1.0f, ray_weight_k * inv_z * inv_z);
             }
             const float t_old = w_old > 0.f ? tv[off] : 0.f;
             const float w_sum = w_old + wi;

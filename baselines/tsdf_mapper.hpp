@@ -13,7 +13,9 @@ namespace mabdi {
 struct TsdfParams {
   double voxel_size_m = 0.01;       // voxel edge length
   double truncation_vox = 4.0;      // truncation distance in voxels (>= 1)
-  std::string weighting = "constant";  // constant: 1 per observation; depth: (weight_ref_depth_m / z)^4
+  // constant: 1 per frame that observes the voxel; per_ray: 1 per depth pixel whose ray crosses
+  // it, max(1, fx fy vs^2 / z^2), VDBFusion's one observation per ray; depth: (weight_ref_depth_m / z)^4.
+  std::string weighting = "per_ray";
   double weight_ref_depth_m = 1.0;  // depth weighting: depth at which an observation weighs 1
   double max_weight = 1000.0;       // running weight is clamped here
   double min_weight = 0.5;          // a voxel is meshed only where all 8 cell corners reach this

@@ -24,10 +24,13 @@ double median(std::vector<double> v) {
   return v.empty() ? 1e9 : v[v.size() / 2];
 }
 
+// Geometry tests use one unit of weight per observing frame: the tiny test cameras give voxels a
+// footprint under one pixel, which per-ray weighting (the default) would count as a fraction.
 TsdfParams params(double vs) {
   TsdfParams p;
   p.voxel_size_m = vs;
   p.extract_every = 0;
+  p.weighting = "constant";
   return p;
 }
 
@@ -132,11 +135,13 @@ TEST(Tsdf, SpaceCarvingRemovesAVanishedObjectWithoutItItStays) {
     for (const auto& v : mesh.vertices_W) n += (v.z() > -2.05f) ? 1 : 0;
     return n;
   };
-  for (bool carve : {false, true}) {
+  for (int variant = 0; variant < 4; ++variant) {
+    const bool carve = variant % 2 == 1;
     world.setEnabled(box, true);
     world.commit();
     TsdfParams p = params(0.02);
     p.space_carving = carve;
+    if (variant >= 2) p.weighting = "per_ray";
     TsdfMapper m(p);
     for (int k = 0; k < 3; ++k) m.integrate(render(world, K, T[k], k));
     const int before = boxVertices(m.extractMesh());
@@ -151,6 +156,30 @@ TEST(Tsdf, SpaceCarvingRemovesAVanishedObjectWithoutItItStays) {
       EXPECT_GE(after, before * 9 / 10);
     }
   }
+}
+
+TEST(Tsdf, PerRayWeightIsTheVoxelFootprintInPixels) {
+  const Intrinsics K = test::smallCamera(640, 480);  // 17 rays per 2 cm voxel at 2 m
+  RayScene world;
+  world.addMesh(makePlane(Vec3d(0, 0, -2.0), Vec3d::UnitZ(), 10, 10));
+  world.commit();
+  TsdfParams p = params(0.02);
+  p.weighting = "per_ray";
+  TsdfMapper m(p);
+  m.integrate(render(world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
+  // Voxel (0, 0, -100) sits on the optical axis on the plane, 2 m away: fx fy vs^2 / z^2.
+  float tsdf = 0, w = 0;
+  ASSERT_TRUE(m.voxel(0, 0, -100, &tsdf, &w));
+  EXPECT_NEAR(w, K.fx * K.fy * 0.02 * 0.02 / 4.0, 1e-4);
+  EXPECT_NEAR(tsdf, 0.0, 1e-5);
+  ASSERT_TRUE(m.voxel(0, 0, -99, &tsdf, &w));  // 2 cm in front of the plane, at 1.98 m
+  EXPECT_NEAR(w, K.fx * K.fy * 0.02 * 0.02 / (1.98 * 1.98), 1e-4);
+  EXPECT_NEAR(tsdf, 0.02, 1e-5);
+  // Where a voxel is smaller than a pixel, one observing frame still weighs 1.
+  TsdfMapper coarse(p);
+  coarse.integrate(render(world, test::smallCamera(64, 48), test::lookingDownMinusZ(Vec3d::Zero()), 0));
+  ASSERT_TRUE(coarse.voxel(0, 0, -100, &tsdf, &w));
+  EXPECT_FLOAT_EQ(w, 1.0f);
 }
 
 TEST(Tsdf, BadParametersAreClearErrors) {
