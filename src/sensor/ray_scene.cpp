@@ -356,41 +356,74 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
     alignas(64) RTCRayHit16 rh;
     alignas(64) int valid[16];
+    // Fields that no packet changes are written once per task; Embree only writes tfar and hit.
+    for (int k = 0; k < 16; ++k) {
+      rh.ray.org_x[k] = o.x();
+      rh.ray.org_y[k] = o.y();
+      rh.ray.org_z[k] = o.z();
+      rh.ray.tnear[k] = 0.0f;
+      rh.ray.time[k] = 0.0f;
+      rh.ray.mask[k] = 0xFFFFFFFFu;  // Debian's Embree is built with ray masks
+      rh.ray.id[k] = static_cast<unsigned>(k);
+      rh.ray.flags[k] = 0;
+    }
+    alignas(64) float kc[16], kr[16];  // column and row offsets of the 16 pixels of a tile
+    for (int k = 0; k < 16; ++k) {
+      kc[k] = static_cast<float>(k & 3);
+      kr[k] = static_cast<float>(k >> 2);
+    }
     for (int ty = r.rows().begin(); ty < r.rows().end(); ++ty) {
       for (int tx = r.cols().begin(); tx < r.cols().end(); ++tx) {
+        const int col0 = tx * kTile, row0 = ty * kTile;
+        const bool full = col0 + kTile <= W && row0 + kTile <= H && !max_t;
+        const Eigen::Vector3f d0 = dir_c + dir_col * static_cast<float>(col0) + dir_row * static_cast<float>(row0);
         for (int k = 0; k < 16; ++k) {
-          const int col = tx * kTile + (k & 3), row = ty * kTile + (k >> 2);
-          const float t_end = col < W && row < H ? (max_t ? max_t[static_cast<std::size_t>(row) * W + col] : tfar) : 0.0f;
-          const bool in = t_end > 0.0f;
-          valid[k] = in ? -1 : 0;
-          const Eigen::Vector3f d = dir_c + dir_col * static_cast<float>(col) + dir_row * static_cast<float>(row);
-          rh.ray.org_x[k] = o.x();
-          rh.ray.org_y[k] = o.y();
-          rh.ray.org_z[k] = o.z();
-          rh.ray.dir_x[k] = d.x();
-          rh.ray.dir_y[k] = d.y();
-          rh.ray.dir_z[k] = d.z();
-          rh.ray.tnear[k] = 0.0f;
-          rh.ray.tfar[k] = in ? std::min(t_end, tfar) : 0.0f;
-          rh.ray.time[k] = 0.0f;
-          rh.ray.mask[k] = 0xFFFFFFFFu;  // Debian's Embree is built with ray masks
-          rh.ray.id[k] = static_cast<unsigned>(k);
-          rh.ray.flags[k] = 0;
+          rh.ray.dir_x[k] = d0.x() + dir_col.x() * kc[k] + dir_row.x() * kr[k];
+          rh.ray.dir_y[k] = d0.y() + dir_col.y() * kc[k] + dir_row.y() * kr[k];
+          rh.ray.dir_z[k] = d0.z() + dir_col.z() * kc[k] + dir_row.z() * kr[k];
           rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
           rh.hit.primID[k] = RTC_INVALID_GEOMETRY_ID;
           rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
         }
-        bool any = false;
-        for (int k = 0; k < 16; ++k) any = any || valid[k];
+        bool any = true;
+        if (full) {
+          for (int k = 0; k < 16; ++k) {
+            valid[k] = -1;
+            rh.ray.tfar[k] = tfar;
+          }
+        } else {
+          any = false;
+          for (int k = 0; k < 16; ++k) {
+            const int col = col0 + (k & 3), row = row0 + (k >> 2);
+            const float t_end = col < W && row < H ? (max_t ? max_t[static_cast<std::size_t>(row) * W + col] : tfar) : 0.0f;
+            const bool in = t_end > 0.0f;
+            valid[k] = in ? -1 : 0;
+            rh.ray.tfar[k] = in ? std::min(t_end, tfar) : 0.0f;
+            any = any || in;
+          }
+        }
         if (any) rtcIntersect16(valid, scene, &ctx, &rh);
+        if (full && !obj_ids) {
+          // Whole tile: branch-free depth of the four rows.
+          for (int rr = 0; rr < kTile; ++rr) {
+            float* dst = depth + static_cast<std::size_t>(row0 + rr) * W + col0;
+            for (int cc = 0; cc < kTile; ++cc) {
+              const int k = rr * kTile + cc;
+              const float z = rh.ray.tfar[k];
+              const bool ok = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID && (!clip_to_range || (z >= zmin && z <= zmax));
+              dst[cc] = ok ? z : kInvalidDepth;
+            }
+          }
+          continue;
+        }
         for (int k = 0; k < 16; ++k) {
+          const int col = col0 + (k & 3), row = row0 + (k >> 2);
+          if (col >= W || row >= H) continue;
+          const std::size_t p = static_cast<std::size_t>(row) * W + col;
           if (!valid[k]) {
-            const int col = tx * kTile + (k & 3), row = ty * kTile + (k >> 2);
-            if (col < W && row < H) depth[static_cast<std::size_t>(row) * W + col] = kInvalidDepth;
+            depth[p] = kInvalidDepth;
             continue;
           }
-          const int col = tx * kTile + (k & 3), row = ty * kTile + (k >> 2);
-          const std::size_t p = static_cast<std::size_t>(row) * W + col;
           const bool hit = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
           float z = hit ? rh.ray.tfar[k] : kInvalidDepth;
           if (hit && clip_to_range && (z < zmin || z > zmax)) z = kInvalidDepth;
