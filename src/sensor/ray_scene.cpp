@@ -375,7 +375,7 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
     for (int ty = r.rows().begin(); ty < r.rows().end(); ++ty) {
       for (int tx = r.cols().begin(); tx < r.cols().end(); ++tx) {
         const int col0 = tx * kTile, row0 = ty * kTile;
-        const bool full = col0 + kTile <= W && row0 + kTile <= H && !max_t;
+        const bool full = col0 + kTile <= W && row0 + kTile <= H;
         const Eigen::Vector3f d0 = dir_c + dir_col * static_cast<float>(col0) + dir_row * static_cast<float>(row0);
         for (int k = 0; k < 16; ++k) {
           rh.ray.dir_x[k] = d0.x() + dir_col.x() * kc[k] + dir_row.x() * kr[k];
@@ -386,11 +386,25 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
           rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
         }
         bool any = true;
-        if (full) {
+        if (full && !max_t) {
           for (int k = 0; k < 16; ++k) {
             valid[k] = -1;
             rh.ray.tfar[k] = tfar;
           }
+        } else if (full) {
+          // Per-pixel ray ends; a pixel with none casts no ray.
+          int n_valid = 0;
+          for (int rr = 0; rr < kTile; ++rr) {
+            const float* mt = max_t + static_cast<std::size_t>(row0 + rr) * W + col0;
+            for (int cc = 0; cc < kTile; ++cc) {
+              const int k = rr * kTile + cc;
+              const float t_end = mt[cc];
+              valid[k] = t_end > 0.0f ? -1 : 0;
+              rh.ray.tfar[k] = t_end > 0.0f ? std::min(t_end, tfar) : 0.0f;
+              n_valid += t_end > 0.0f;
+            }
+          }
+          any = n_valid > 0;
         } else {
           any = false;
           for (int k = 0; k < 16; ++k) {
@@ -402,7 +416,14 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
             any = any || in;
           }
         }
-        if (any) rtcIntersect16(valid, scene, &ctx, &rh);
+        if (!any) {
+          for (int k = 0; k < 16; ++k) {
+            const int col = col0 + (k & 3), row = row0 + (k >> 2);
+            if (col < W && row < H) depth[static_cast<std::size_t>(row) * W + col] = kInvalidDepth;
+          }
+          continue;
+        }
+        rtcIntersect16(valid, scene, &ctx, &rh);
         if (full && !obj_ids) {
           // Whole tile: branch-free depth of the four rows.
           for (int rr = 0; rr < kTile; ++rr) {
@@ -410,7 +431,7 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
             for (int cc = 0; cc < kTile; ++cc) {
               const int k = rr * kTile + cc;
               const float z = rh.ray.tfar[k];
-              const bool ok = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID && (!clip_to_range || (z >= zmin && z <= zmax));
+              const bool ok = valid[k] && rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID && (!clip_to_range || (z >= zmin && z <= zmax));
               dst[cc] = ok ? z : kInvalidDepth;
             }
           }
