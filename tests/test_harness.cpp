@@ -194,3 +194,23 @@ TEST(Report, PercentileAndTable) {
   EXPECT_NE(t.find("mabdi"), std::string::npos);
   EXPECT_NE(t.find("1.0"), std::string::npos);
 }
+
+TEST(Harness, StaleFacesAreCountedAgainstTheFinalScene) {
+  const std::string dir = test::tempDir("stale");
+  test::writeText(dir + "/s.json", R"({"name": "st", "quality": {"enabled": false}, "methods": {"mabdi": {}, "adaptive": {"method": "mabdi", "mode": "adaptive",
+      "min_blob_px": 5, "miss_is_free_space": true}},
+    "runs": [{"name": "r", "scene": ")" + kData + R"(/tiny_removed.json", "frames": 5, "stale_faces": true}]})");
+  const SuiteSpec suite = loadSuite(dir + "/s.json");
+  RunOptions opt = options(dir + "/out");
+  ASSERT_EQ(runSuite(suite, opt), 0);
+  const json rep = readJsonFile(opt.out_dir + "/r/report.json");
+  EXPECT_EQ(rep["run"]["stale_faces"]["enabled"], true);
+  const auto& ref = rep["methods"]["mabdi"]["frames"];
+  const auto& ada = rep["methods"]["adaptive"]["frames"];
+  // Before the box vanishes (frames 0-1) its faces are stale with respect to the final scene.
+  EXPECT_GT(ref[1]["stale_faces"].get<double>(), 50);
+  EXPECT_GE(ref[4]["stale_faces"].get<double>(), ref[1]["stale_faces"].get<double>());  // reference keeps them
+  EXPECT_LT(ada[4]["stale_faces"].get<double>(), 0.2 * ada[1]["stale_faces"].get<double>());  // adaptive removes them
+  EXPECT_GT(ada[2]["faces_removed"].get<double>() + ada[3]["faces_removed"].get<double>(), 0);
+  EXPECT_TRUE(ada[2].contains("pixels_removed"));
+}
