@@ -240,8 +240,11 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
 
   t0 = Clock::now();
   PixelMask novel(frame.depth.size(), 0);
-  for (std::size_t i = 0; i < novel.size(); ++i)
+  std::size_t n_novel = 0;
+  for (std::size_t i = 0; i < novel.size(); ++i) {
     novel[i] = ac.set[i] == PixelSet::kUnseen || ac.set[i] == PixelSet::kNew;
+    n_novel += novel[i];
+  }
   const PixelMask usable = detail::referenceUsable(frame.depth, novel, frame.K, params_.classifyParams());
   const TriangleMesh S = triangulateGrid(frame.depth, usable, frame.K, frame.T_W_C, &tri_pixel_);
   r.stage("triangulate", msSince(t0));
@@ -255,7 +258,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   r.counter("pixels_supporting", static_cast<double>(n_support_px));
   r.counter("pixels_new", static_cast<double>(n_new_px));
   r.counter("pixels_removed", static_cast<double>(n_removed_px));
-  r.counter("novel_pixels", static_cast<double>(std::count(novel.begin(), novel.end(), 1)));
+  r.counter("novel_pixels", static_cast<double>(n_novel));
   r.counter("faces_added", static_cast<double>(added));
   r.counter("faces_removed", static_cast<double>(removed));
   r.counter("vertices_added", static_cast<double>(S.numVertices()));

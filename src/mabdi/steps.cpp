@@ -4,6 +4,7 @@
 #include <tbb/parallel_for.h>
 
 #include <OpenMesh/Core/System/omstream.hh>
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -248,15 +249,20 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
     }
     r.set[i] = PixelSet::kSupporting;
   }
-  const PixelMask big_new = detail::keepLargeBlobs(is_new, W, H, p.min_blob_px);
-  // D_r regions count by their core after an opening (thin strips along silhouettes have none),
-  // and are kept whole.
-  const PixelMask opened = p.removal_erode_px > 0 ? detail::openMask(is_removed, W, H, p.removal_erode_px) : is_removed;
-  const PixelMask big_removed = detail::keepLargeBlobs(is_removed, W, H, p.min_blob_px, &opened);
-  for (std::size_t i = 0; i < n; ++i) {
-    if (big_new[i]) r.set[i] = PixelSet::kNew;
-    if (big_removed[i]) r.set[i] = PixelSet::kRemoved;
-    else if (r.set[i] == PixelSet::kInvalid) continue;
+  // Blob analysis only where there is something to analyse (a static scene has next to nothing).
+  auto anySet = [](const PixelMask& m) { return std::find(m.begin(), m.end(), 1) != m.end(); };
+  if (anySet(is_new)) {
+    const PixelMask big_new = detail::keepLargeBlobs(is_new, W, H, p.min_blob_px);
+    for (std::size_t i = 0; i < n; ++i)
+      if (big_new[i]) r.set[i] = PixelSet::kNew;
+  }
+  if (anySet(is_removed)) {
+    // D_r regions count by their core after an opening (thin strips along silhouettes have none),
+    // and are kept whole.
+    const PixelMask opened = p.removal_erode_px > 0 ? detail::openMask(is_removed, W, H, p.removal_erode_px) : is_removed;
+    const PixelMask big_removed = detail::keepLargeBlobs(is_removed, W, H, p.min_blob_px, &opened);
+    for (std::size_t i = 0; i < n; ++i)
+      if (big_removed[i]) r.set[i] = PixelSet::kRemoved;
   }
   r.recount();
   return r;
