@@ -47,7 +47,7 @@ struct TsdfMapper::Impl {
   bool mesh_current = false;
   int frames = 0;
   std::vector<float> ray_len;
-  double ray_len_fx = 0, ray_len_fy = 0;
+  Intrinsics ray_len_K;  // the camera ray_len was computed for
 
   void reset(const TsdfParams& p) {
     const double trunc_m = p.truncation_vox * p.voxel_size_m;
@@ -210,13 +210,14 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   const float fx = static_cast<float>(K.fx), fy = static_cast<float>(K.fy);
   const float cx = static_cast<float>(K.cx) + 0.5f, cy = static_cast<float>(K.cy) + 0.5f;  // +0.5: round by truncation
   // Ray length per unit depth of every pixel: converts depth differences to distances along the ray.
-  if (impl_->ray_len.size() != K.numPixels() || impl_->ray_len_fx != K.fx || impl_->ray_len_fy != K.fy) {
+  const Intrinsics& C = impl_->ray_len_K;
+  if (impl_->ray_len.size() != K.numPixels() || C.width_px != W || C.fx != K.fx || C.fy != K.fy || C.cx != K.cx ||
+      C.cy != K.cy) {
     impl_->ray_len.resize(K.numPixels());
     for (int row = 0; row < H; ++row)
       for (int col = 0; col < W; ++col)
         impl_->ray_len[static_cast<std::size_t>(row) * W + col] = static_cast<float>(K.ray_C(col, row).norm());
-    impl_->ray_len_fx = K.fx;
-    impl_->ray_len_fy = K.fy;
+    impl_->ray_len_K = K;
   }
   const float* ray_len = impl_->ray_len.data();
   const float* depth = D.depth_m.data();

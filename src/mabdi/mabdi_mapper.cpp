@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "core/errors.hpp"
+#include "sensor/noise.hpp"
 #include "core/timing.hpp"
 
 namespace mabdi {
@@ -95,7 +96,7 @@ float MabdiMapper::effectiveDepth(const Frame& frame, std::size_t px) const {
 std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E) {
   const std::size_t n_px = ac.set.size();
   const int W = frame.K.width_px, H = frame.K.height_px;
-  const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m, a = zf / (zf - zn);
+  const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m;
   const double t = params_.classify_zbuf;
   const Isometry3d T_C_W = frame.T_W_C.inverse();
   std::size_t removed = 0;
@@ -137,7 +138,7 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
               const std::size_t px = static_cast<std::size_t>(row) * W + col;
               const float z = effectiveDepth(frame, px);
               if (ac.set[px] == PixelSet::kRemoved && isValidDepth(z) &&
-                  a * (1.0 - zn / c_C.z()) < a * (1.0 - zn / z) - t)
+                  zbufferFromMetric(c_C.z(), zn, zf) < zbufferFromMetric(z, zn, zf) - t)
                 gone[prim] = 1;
             }
           }
@@ -187,7 +188,7 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
         ac.set[i] = measured ? PixelSet::kUnseen : PixelSet::kInvalid;
         continue;
       }
-      const double ch = a * (1.0 - zn / e) - a * (1.0 - zn / z);
+      const double ch = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);
       if (ch < -t) {
         ++still;  // another stale layer: the next pass removes it
       } else if (!measured) {

@@ -9,22 +9,10 @@
 #include <limits>
 
 #include "core/errors.hpp"
+#include "sensor/noise.hpp"
 
 namespace mabdi {
-namespace {
-inline double zbufferFromMetricDepth(double z, double n, double f) { return f / (f - n) * (1.0 - n / z); }
-}  // namespace
 namespace detail {
-
-std::vector<float> zbufferImage(const DepthImage& D, double n, double f) {
-  std::vector<float> d(D.size());
-  const double a = f / (f - n);
-  for (std::size_t i = 0; i < D.size(); ++i) {
-    const float z = D.depth_m[i];
-    d[i] = isValidDepth(z) ? static_cast<float>(a * (1.0 - n / z)) : 1.0f;
-  }
-  return d;
-}
 
 PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t, bool scale_by_z2,
                           bool valid_only) {
@@ -54,12 +42,12 @@ PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t,
 
 PixelMask referenceUsable(const DepthImage& D, const PixelMask& novel, const Intrinsics& K, const ClassifyParams& p) {
   const std::size_t n = D.size();
-  const double zn = K.min_depth_m, zf = K.max_depth_m, a = zf / (zf - zn);
+  const double zn = K.min_depth_m, zf = K.max_depth_m;
   // Known pixels are pushed to the far plane before the discontinuity test (the 2016 code).
   std::vector<float> dD(n);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
     for (std::size_t i = r.begin(); i < r.end(); ++i)
-      dD[i] = novel[i] && isValidDepth(D.depth_m[i]) ? static_cast<float>(a * (1.0 - zn / D.depth_m[i])) : 1.0f;
+      dD[i] = novel[i] && isValidDepth(D.depth_m[i]) ? static_cast<float>(zbufferFromMetric(D.depth_m[i], zn, zf)) : 1.0f;
   });
   const PixelMask disc = discontinuities(dD, D.width_px, D.height_px, p.discontinuity_zbuf, false, false);
   PixelMask usable(n, 0);
@@ -92,8 +80,8 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
     }
     double t = std::numeric_limits<double>::infinity();
     if (cp && cp->mode == "reference") {
-      const double d_lim = zbufferFromMetricDepth(z, near_m, far_m) + cp->classify_zbuf;
-      if (d_lim < 1.0) t = near_m / (1.0 - d_lim * (far_m - near_m) / far_m);  // else: no-hit (d = 1) may be known
+      const double d_lim = zbufferFromMetric(z, near_m, far_m) + cp->classify_zbuf;
+      if (d_lim < 1.0) t = metricFromZbuffer(d_lim, near_m, far_m);  // else: no-hit (d = 1) may be known
     } else if (cp) {
       t = z + (cp->scale_by_z2 ? cp->classify_m * z * z : cp->classify_m);
     }
@@ -125,8 +113,8 @@ ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsi
   r.novel.assign(n, 0);
   r.usable.assign(n, 0);
   if (p.mode == "reference") {
-    const double zn = K.min_depth_m, zf = K.max_depth_m, a = zf / (zf - zn);
-    auto zbuf = [&](float z) { return isValidDepth(z) ? static_cast<float>(a * (1.0 - zn / z)) : 1.0f; };
+    const double zn = K.min_depth_m, zf = K.max_depth_m;
+    auto zbuf = [&](float z) { return isValidDepth(z) ? static_cast<float>(zbufferFromMetric(z, zn, zf)) : 1.0f; };
     parallelPixels(n, [&](std::size_t i) {
       const float z = D.depth_m[i];
       const float e = have_e ? zbuf(E.depth_m[i]) : 1.0f;
@@ -224,7 +212,7 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
   const int W = D.width_px, H = D.height_px;
   const std::size_t n = D.size();
   const bool have_e = E.size() == n;
-  const double zn = K.min_depth_m, zf = K.max_depth_m, a = zf / (zf - zn);
+  const double zn = K.min_depth_m, zf = K.max_depth_m;
   AdaptiveClassification r;
   r.set.assign(n, PixelSet::kInvalid);
   PixelMask is_new(n, 0), is_removed(n, 0);
@@ -234,14 +222,15 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
     const float e = have_e ? E.depth_m[i] : kInvalidDepth;
     if (!isValidDepth(z)) {
       // Free space up to the far limit: only a removal can follow from it.
-      if (p.miss_is_free_space && isValidDepth(e) && e < far_z && a * (1.0 - zn / e) < 1.0 - p.classify_zbuf) is_removed[i] = 1;
+      if (p.miss_is_free_space && isValidDepth(e) && e < far_z && zbufferFromMetric(e, zn, zf) < 1.0 - p.classify_zbuf)
+        is_removed[i] = 1;
       continue;
     }
     if (!isValidDepth(e)) {
       r.set[i] = PixelSet::kUnseen;
       continue;
     }
-    const double c = a * (1.0 - zn / e) - a * (1.0 - zn / z);  // C = E - D in z-buffer units
+    const double c = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);  // C = E - D in z-buffer units
     if (c > p.classify_zbuf) {
       is_new[i] = 1;
     } else if (c < -p.classify_zbuf) {

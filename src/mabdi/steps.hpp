@@ -42,8 +42,6 @@ struct ClassifyResult {
 };
 
 namespace detail {
-/// Normalised z-buffer image of D: invalid pixels get 1.0 (the far plane, as OpenGL's background).
-std::vector<float> zbufferImage(const DepthImage& D, double near_m, double far_m);
 /// Pixels whose absolute difference to the right or lower neighbour exceeds the threshold
 /// (threshold(z) = t, or t z^2 when scaled). With `valid_only`, pairs with an invalid pixel are
 /// not compared (metric mode); otherwise every value is compared (reference mode on d images).

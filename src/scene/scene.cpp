@@ -245,7 +245,6 @@ void SimScene::setFrame(int k) {
   for (std::size_t i = 0; i < spec_.objects.size(); ++i)
     rays_.setEnabled(static_cast<std::uint32_t>(i), spec_.present(i, k, frames_));
   rays_.commit();
-  current_ = k;
 }
 
 std::vector<int> SimScene::eventFrames() const {

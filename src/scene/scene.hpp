@@ -79,7 +79,6 @@ class SimScene {
   SceneSpec spec_;
   int frames_;
   RayScene rays_;
-  int current_ = -1;
 };
 
 }  // namespace mabdi
