@@ -13,7 +13,9 @@ foreach(src ${MABDI_TEST_SOURCES})
   add_executable(${name} ${src})
   target_link_libraries(${name} PRIVATE mabdi_harness GTest::gtest_main mabdi_warnings)
   target_compile_definitions(${name} PRIVATE MABDI_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  # A hung test fails after two minutes instead of stalling CI.
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 endforeach()
 
 add_test(NAME cli_end_to_end COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:mabdi-bench> ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(cli_end_to_end PROPERTIES TIMEOUT 300)

@@ -2,10 +2,12 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 
 #include <OpenMesh/Core/System/omstream.hh>
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 
 #include "core/errors.hpp"
@@ -40,6 +42,34 @@ PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t,
   return out;
 }
 
+namespace {
+// The reference's corners from its z-buffer image dD (known and invalid pixels at the far plane):
+// d < far_plane_zbuf and no jump above discontinuity_zbuf to the right or lower neighbour, in one
+// pass. Returns the number of usable pixels.
+std::size_t usableFromZbuffer(const std::vector<float>& dD, int W, int H, const ClassifyParams& p, PixelMask& usable) {
+  usable.assign(dD.size(), 0);
+  const double t = p.discontinuity_zbuf, far_d = p.far_plane_zbuf;  // compared in double, as before
+  return tbb::parallel_reduce(
+      tbb::blocked_range<int>(0, H, 16), std::size_t{0},
+      [&](const tbb::blocked_range<int>& r, std::size_t acc) {
+        for (int row = r.begin(); row < r.end(); ++row) {
+          const float* d = dD.data() + static_cast<std::size_t>(row) * W;
+          const float* down = row + 1 < H ? d + W : d;  // the last row compares with itself
+          std::uint8_t* u = usable.data() + static_cast<std::size_t>(row) * W;
+          for (int col = 0; col < W; ++col) {
+            const float v = d[col];
+            const float right = col + 1 < W ? d[col + 1] : v;
+            const bool ok = v < far_d && std::abs(v - right) <= t && std::abs(v - down[col]) <= t;
+            u[col] = ok;
+            acc += ok;
+          }
+        }
+        return acc;
+      },
+      std::plus<std::size_t>());
+}
+}  // namespace
+
 PixelMask referenceUsable(const DepthImage& D, const PixelMask& novel, const Intrinsics& K, const ClassifyParams& p) {
   const std::size_t n = D.size();
   const double zn = K.min_depth_m, zf = K.max_depth_m;
@@ -49,9 +79,8 @@ PixelMask referenceUsable(const DepthImage& D, const PixelMask& novel, const Int
     for (std::size_t i = r.begin(); i < r.end(); ++i)
       dD[i] = novel[i] && isValidDepth(D.depth_m[i]) ? static_cast<float>(zbufferFromMetric(D.depth_m[i], zn, zf)) : 1.0f;
   });
-  const PixelMask disc = discontinuities(dD, D.width_px, D.height_px, p.discontinuity_zbuf, false, false);
-  PixelMask usable(n, 0);
-  for (std::size_t i = 0; i < n; ++i) usable[i] = dD[i] < p.far_plane_zbuf && !disc[i];
+  PixelMask usable;
+  usableFromZbuffer(dD, D.width_px, D.height_px, p, usable);
   return usable;
 }
 
@@ -113,14 +142,39 @@ ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsi
   r.novel.assign(n, 0);
   r.usable.assign(n, 0);
   if (p.mode == "reference") {
-    const double zn = K.min_depth_m, zf = K.max_depth_m;
-    auto zbuf = [&](float z) { return isValidDepth(z) ? static_cast<float>(zbufferFromMetric(z, zn, zf)) : 1.0f; };
-    parallelPixels(n, [&](std::size_t i) {
-      const float z = D.depth_m[i];
-      const float e = have_e ? zbuf(E.depth_m[i]) : 1.0f;
-      r.novel[i] = isValidDepth(z) && std::abs(zbuf(z) - e) > p.classify_zbuf;
-    });
-    r.usable = detail::referenceUsable(D, r.novel, K, p);
+    // One pass gives the novel mask, the valid and novel counts, and the z-buffer image with
+    // known pixels pushed to the far plane; a second gives the usable corners.
+    const double zn = K.min_depth_m, zf = K.max_depth_m, thr = p.classify_zbuf;
+    std::vector<float> dD(n);
+    struct Counts {
+      std::size_t valid = 0, novel = 0;
+    };
+    const Counts c = tbb::parallel_reduce(
+        tbb::blocked_range<std::size_t>(0, n, 8192), Counts{},
+        [&](const tbb::blocked_range<std::size_t>& rg, Counts acc) {
+          for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
+            const float z = D.depth_m[i];
+            const bool valid = isValidDepth(z);
+            const float dz = valid ? static_cast<float>(zbufferFromMetric(z, zn, zf)) : 1.0f;
+            const float ez = have_e ? E.depth_m[i] : kInvalidDepth;
+            const float de = isValidDepth(ez) ? static_cast<float>(zbufferFromMetric(ez, zn, zf)) : 1.0f;
+            const bool novel = valid && std::abs(dz - de) > thr;
+            r.novel[i] = novel;
+            dD[i] = novel ? dz : 1.0f;
+            acc.valid += valid;
+            acc.novel += novel;
+          }
+          return acc;
+        },
+        [](Counts x, const Counts& y) {
+          x.valid += y.valid;
+          x.novel += y.novel;
+          return x;
+        });
+    r.valid_pixels = c.valid;
+    r.novel_pixels = c.novel;
+    r.usable_pixels = detail::usableFromZbuffer(dD, W, H, p, r.usable);
+    return r;
   } else if (p.mode == "metric") {
     const PixelMask disc = detail::discontinuities(D.depth_m, W, H, p.discontinuity_m, p.scale_by_z2, true);
     parallelPixels(n, [&](std::size_t i) {
@@ -275,11 +329,19 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
   const int W = D.width_px, H = D.height_px;
   TriangleMesh S;
   if (W < 2 || H < 2) return S;
+  // Rows without a usable pixel are skipped (late MABDI frames have a few novel slivers only).
+  std::vector<std::uint8_t> row_any(H, 0);
+  for (int row = 0; row < H; ++row) {
+    const std::uint8_t* u = usable.data() + static_cast<std::size_t>(row) * W;
+    row_any[row] = std::find(u, u + W, std::uint8_t{1}) != u + W;
+  }
+  auto pairUsable = [&](int row) { return row_any[row] && row_any[row + 1]; };
   // Pass 1: triangles kept and the pixels they reference.
   std::vector<std::uint8_t> tri_ok(static_cast<std::size_t>(W - 1) * (H - 1), 0);  // bit0: upper, bit1: lower
   std::vector<std::uint32_t> vid(D.size(), 0);
   std::size_t n_tris = 0;
   for (int row = 0; row + 1 < H; ++row) {
+    if (!pairUsable(row)) continue;
     const std::uint8_t* u0 = usable.data() + static_cast<std::size_t>(row) * W;
     const std::uint8_t* u1 = u0 + W;
     for (int col = 0; col + 1 < W; ++col) {
@@ -296,22 +358,29 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
   const Eigen::Matrix3d R = T_W_C.linear();
   const Vec3d t_W = T_W_C.translation();
   std::uint32_t next = 0;
-  for (std::size_t p = 0; p < D.size(); ++p)
-    if (vid[p]) vid[p] = ++next;  // 1-based while counting
+  for (int row = 0; row < H; ++row) {
+    if (!row_any[row]) continue;
+    const std::size_t end = static_cast<std::size_t>(row + 1) * W;
+    for (std::size_t p = static_cast<std::size_t>(row) * W; p < end; ++p)
+      if (vid[p]) vid[p] = ++next;  // 1-based while counting
+  }
   S.vertices_W.resize(next);
   S.triangles.reserve(n_tris);
   if (tri_pixel) {
     tri_pixel->clear();
     tri_pixel->reserve(n_tris);
   }
-  for (int row = 0; row < H; ++row)
+  for (int row = 0; row < H; ++row) {
+    if (!row_any[row]) continue;
     for (int col = 0; col < W; ++col) {
       const std::size_t p = static_cast<std::size_t>(row) * W + col;
       if (!vid[p]) continue;
       const double z = D.depth_m[p];
       S.vertices_W[vid[p] - 1] = (R * (K.ray_C(col, row) * z) + t_W).cast<float>();
     }
-  for (int row = 0; row + 1 < H; ++row)
+  }
+  for (int row = 0; row + 1 < H; ++row) {
+    if (!pairUsable(row)) continue;
     for (int col = 0; col + 1 < W; ++col) {
       const std::uint8_t t = tri_ok[static_cast<std::size_t>(row) * (W - 1) + col];
       if (!t) continue;
@@ -323,6 +392,7 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
         if (t & 2) tri_pixel->push_back(static_cast<std::uint32_t>(p));
       }
     }
+  }
   return S;
 }
 

@@ -2,6 +2,8 @@
 #include "sensor/ray_scene.hpp"
 
 #include <embree3/rtcore.h>
+#include <pmmintrin.h>
+#include <xmmintrin.h>
 #include <tbb/blocked_range2d.h>
 #include <tbb/parallel_for.h>
 
@@ -30,7 +32,24 @@ const char* errorName(RTCError code) {
   return "RTC_ERROR_?";
 }
 
-constexpr int kTile = 4;  // 4x4 pixels = one 16-ray packet
+constexpr int kTile = 4;
+
+// Embree asks for "flush to zero" and "denormals are zero" on every thread that traces rays:
+// denormal arithmetic in traversal is many times slower. The guard sets both for the scope of one
+// task and restores the thread's previous mode, so code outside the ray casts is unaffected.
+class DenormalsOffGuard {
+ public:
+  DenormalsOffGuard() : saved_(_mm_getcsr()) {
+    _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
+    _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
+  }
+  ~DenormalsOffGuard() { _mm_setcsr(saved_); }
+  DenormalsOffGuard(const DenormalsOffGuard&) = delete;
+  DenormalsOffGuard& operator=(const DenormalsOffGuard&) = delete;
+
+ private:
+  unsigned int saved_;
+};  // 4x4 pixels = one 16-ray packet
 
 struct Object {
   RTCGeometry geom = nullptr;   // the triangle geometry
@@ -245,7 +264,9 @@ RayScene::RayScene(Layout layout, BuildQuality quality) : impl_(std::make_unique
   impl_->scene = rtcNewScene(impl_->device);
   impl_->check("rtcNewScene");
   // Watertight traversal where rays may pass through the scene's own vertices (MABDI's map).
-  if (layout == Layout::kInstanced) rtcSetSceneFlags(impl_->scene, RTC_SCENE_FLAG_ROBUST);
+  // The instanced top level is recommitted after every change (MABDI: every frame): the dynamic
+  // flag selects Embree's faster rebuild for it (bunnies_noise append stage 5.1 -> 3.8 ms).
+  if (layout == Layout::kInstanced) rtcSetSceneFlags(impl_->scene, RTC_SCENE_FLAG_ROBUST | RTC_SCENE_FLAG_DYNAMIC);
   rtcSetSceneBuildQuality(impl_->scene, layout == Layout::kInstanced ? RTC_BUILD_QUALITY_MEDIUM
                                                                      : impl_->rtcQuality());
 }
@@ -351,6 +372,7 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
 
   tbb::parallel_for(tbb::blocked_range2d<int>(0, tiles_y, 0, tiles_x),
                     [&](const tbb::blocked_range2d<int>& r) {
+    const DenormalsOffGuard denormals_off;
     RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
