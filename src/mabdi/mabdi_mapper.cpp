@@ -18,6 +18,8 @@ void MabdiParams::validate() const {
     throw ConfigError("mabdi params", "mode", "\"" + mode + "\"", "one of: reference, metric, adaptive");
   if (min_blob_px < 1) bad("min_blob_px", min_blob_px, "a blob size >= 1 pixel");
   if (removal_erode_px < 0 || removal_erode_px > 8) bad("removal_erode_px", removal_erode_px, "an integer in [0, 8]");
+  if (removal_memory_frames < 0 || removal_memory_frames > 1000)
+    bad("removal_memory_frames", removal_memory_frames, "a number of frames in [0, 1000]");
   if (!(gc_fraction > 0 && gc_fraction <= 1)) bad("gc_fraction", gc_fraction, "a fraction in (0, 1]");
   if (!(classify_zbuf > 0 && classify_zbuf < 1)) bad("classify_zbuf", classify_zbuf, "a z-buffer threshold in (0, 1)");
   if (!(discontinuity_zbuf > 0 && discontinuity_zbuf < 1))
@@ -61,10 +63,13 @@ void MabdiMapper::reset() {
   const auto quality = params_.bvh_quality == "high"     ? RayScene::BuildQuality::kHigh
                        : params_.bvh_quality == "medium" ? RayScene::BuildQuality::kMedium
                                                          : RayScene::BuildQuality::kLow;
-  map_rays_ = std::make_unique<RayScene>(RayScene::Layout::kInstanced, quality);
+  // Adaptive mode hides removed triangles from the rays instead of rebuilding their patches.
+  map_rays_ = std::make_unique<RayScene>(RayScene::Layout::kInstanced, quality, params_.mode == "adaptive");
   map_rays_->commit();
   patch_faces_.clear();
   deleted_faces_ = deleted_vertices_ = 0;
+  removed_at_.clear();
+  frame_counter_ = 0;
 }
 
 std::size_t MabdiMapper::addSurface(const TriangleMesh& S, int width_px) {
@@ -93,7 +98,8 @@ float MabdiMapper::effectiveDepth(const Frame& frame, std::size_t px) const {
   return static_cast<float>(frame.K.max_depth_m);
 }
 
-std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E) {
+std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E,
+                                        const PixelMask& remembered) {
   const std::size_t n_px = ac.set.size();
   const int W = frame.K.width_px, H = frame.K.height_px;
   const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m;
@@ -105,30 +111,33 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
   // so stale layers behind the first one (the far side of a vanished object) go too.
   for (int pass = 0; pass < 4; ++pass) {
     std::vector<std::vector<std::uint32_t>> hit(patch_faces_.size());
+    std::vector<std::vector<std::uint8_t>> hit_confirmed(patch_faces_.size());
     for (std::size_t i = 0; i < n_px; ++i) {
       if (ac.set[i] != PixelSet::kRemoved) continue;
       const std::uint32_t obj = E.object_id[i], prim = E.prim_id[i];
-      if (obj < hit.size() && prim < patch_faces_[obj].size()) hit[obj].push_back(prim);
+      if (obj < hit.size() && prim < patch_faces_[obj].size()) {
+        hit[obj].push_back(prim);
+        hit_confirmed[obj].push_back(remembered.empty() || !remembered[i]);
+      }
     }
     std::size_t removed_pass = 0;
     for (std::uint32_t obj = 0; obj < hit.size(); ++obj) {
       if (hit[obj].empty()) continue;
-      std::vector<std::uint8_t> gone(patch_faces_[obj].size(), 0);
-      for (auto prim : hit[obj]) gone[prim] = 1;
-      std::vector<OmMesh::FaceHandle> kept;
-      TriangleMesh rebuilt;
-      for (std::size_t prim = 0; prim < gone.size(); ++prim) {
-        const OmMesh::FaceHandle fh = patch_faces_[obj][prim];
-        OmMesh::VertexHandle vs[3];
-        int k = 0;
-        for (const auto vh : mesh_.fv_range(fh))
-          if (k < 3) vs[k++] = vh;
-        if (!gone[prim] && k == 3) {
+      auto& faces = patch_faces_[obj];  // per primitive; invalid once removed
+      const RayScene::MeshView mv = map_rays_->meshView(obj);
+      std::vector<std::uint8_t> gone(faces.size(), 0);  // 1: gone, 2: gone to a confirmed pixel
+      for (std::size_t h = 0; h < hit[obj].size(); ++h)
+        gone[hit[obj][h]] = std::max<std::uint8_t>(gone[hit[obj][h]], hit_confirmed[obj][h] ? 2 : 1);
+      std::size_t confirmed_gone = 0;
+      std::vector<std::uint32_t> hide;
+      for (std::size_t prim = 0; prim < faces.size(); ++prim) {
+        if (!faces[prim].is_valid()) continue;  // removed before
+        if (!gone[prim] && prim < mv.num_triangles) {
           // Inside the D_r region and in front of the measured depth: stale as well.
           Vec3d c = Vec3d::Zero();
           for (int j = 0; j < 3; ++j) {
-            const auto& p = mesh_.point(vs[j]);
-            c += Vec3d(p[0], p[1], p[2]) / 3.0;
+            const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(mv.triangles[3 * prim + j]);
+            c += Vec3d(v[0], v[1], v[2]) / 3.0;
           }
           const Vec3d c_C = T_C_W * c;
           if (c_C.z() > 1e-6) {
@@ -139,32 +148,52 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
               const float z = effectiveDepth(frame, px);
               if (ac.set[px] == PixelSet::kRemoved && isValidDepth(z) &&
                   zbufferFromMetric(c_C.z(), zn, zf) < zbufferFromMetric(z, zn, zf) - t)
-                gone[prim] = 1;
+                gone[prim] = remembered.empty() || !remembered[px] ? 2 : 1;
             }
           }
         }
-        if (gone[prim]) {
-          mesh_.delete_face(fh, true);
-          ++removed_pass;
-          ++deleted_faces_;
-          for (int j = 0; j < k; ++j)
-            if (mesh_.status(vs[j]).deleted() && !mesh_.status(vs[j]).tagged()) {
-              mesh_.status(vs[j]).set_tagged(true);  // counted once
-              ++deleted_vertices_;
-            }
-          continue;
-        }
-        kept.push_back(fh);
-        const auto base = static_cast<std::uint32_t>(rebuilt.vertices_W.size());
-        for (int j = 0; j < 3; ++j) {
-          const auto& p = mesh_.point(vs[j]);
-          rebuilt.vertices_W.emplace_back(p[0], p[1], p[2]);
-        }
-        rebuilt.triangles.push_back({base, base + 1, base + 2});
+        if (!gone[prim]) continue;
+        confirmed_gone += gone[prim] == 2;
+        const OmMesh::FaceHandle fh = faces[prim];
+        OmMesh::VertexHandle vs[3];
+        int k = 0;
+        for (const auto vh : mesh_.fv_range(fh))
+          if (k < 3) vs[k++] = vh;
+        mesh_.delete_face(fh, true);
+        ++removed_pass;
+        ++deleted_faces_;
+        for (int j = 0; j < k; ++j)
+          if (mesh_.status(vs[j]).deleted() && !mesh_.status(vs[j]).tagged()) {
+            mesh_.status(vs[j]).set_tagged(true);  // counted once
+            ++deleted_vertices_;
+          }
+        faces[prim] = OmMesh::FaceHandle();
+        hide.push_back(static_cast<std::uint32_t>(prim));
       }
-      // Only this patch's acceleration structure is rebuilt, never the whole map.
-      map_rays_->replaceMesh(obj, rebuilt);
-      patch_faces_[obj] = std::move(kept);
+      // Removed triangles are hidden from the rays at once (no rebuild); a patch is rebuilt over its
+      // remaining triangles only once half of it is hidden (amortised), never the whole map.
+      map_rays_->hideTriangles(obj, hide);
+      if (2 * map_rays_->numHidden(obj) > mv.num_triangles) {
+        TriangleMesh rebuilt;
+        std::vector<OmMesh::FaceHandle> kept;
+        for (std::size_t prim = 0; prim < faces.size() && prim < mv.num_triangles; ++prim) {
+          if (!faces[prim].is_valid()) continue;
+          kept.push_back(faces[prim]);
+          const auto base = static_cast<std::uint32_t>(rebuilt.vertices_W.size());
+          for (int j = 0; j < 3; ++j) {
+            const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(mv.triangles[3 * prim + j]);
+            rebuilt.vertices_W.emplace_back(v[0], v[1], v[2]);
+          }
+          rebuilt.triangles.push_back({base, base + 1, base + 2});
+        }
+        map_rays_->replaceMesh(obj, rebuilt);
+        faces = std::move(kept);
+      }
+      // A real removal takes a blob's worth of faces from a patch; silhouette noise takes a few.
+      if (confirmed_gone >= static_cast<std::size_t>(params_.min_blob_px)) {
+        if (removed_at_.size() <= obj) removed_at_.resize(obj + 1, -1);
+        removed_at_[obj] = frame_counter_;
+      }
     }
     removed += removed_pass;
     if (removed_pass == 0) break;
@@ -206,6 +235,35 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
   return removed;
 }
 
+std::size_t MabdiMapper::promoteRemembered(const Frame& frame, AdaptiveClassification& ac, const RayHits& E,
+                                           PixelMask& promoted) const {
+  promoted.clear();
+  if (params_.removal_memory_frames <= 0 || removed_at_.empty()) return 0;
+  std::vector<std::uint8_t> remembered(removed_at_.size(), 0);
+  bool any = false;
+  for (std::size_t o = 0; o < removed_at_.size(); ++o) {
+    remembered[o] = removed_at_[o] >= 0 && frame_counter_ - removed_at_[o] <= params_.removal_memory_frames;
+    any = any || remembered[o];
+  }
+  if (!any) return 0;
+  const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m, t = params_.classify_zbuf;
+  std::size_t n = 0;
+  for (std::size_t i = 0; i < ac.set.size(); ++i) {
+    const std::uint32_t obj = E.object_id[i];
+    if (obj >= remembered.size() || !remembered[obj] || ac.set[i] == PixelSet::kRemoved) continue;
+    const float e = E.depth.depth_m[i], z = effectiveDepth(frame, i);
+    if (!isValidDepth(e) || !isValidDepth(z)) continue;
+    if (zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf) < -t) {  // E in front of D
+      if (promoted.empty()) promoted.assign(ac.set.size(), 0);
+      ac.set[i] = PixelSet::kRemoved;
+      promoted[i] = 1;
+      ++n;
+    }
+  }
+  if (n) ac.recount();
+  return n;
+}
+
 void MabdiMapper::collectGarbageIfDue() {
   if (deleted_faces_ == 0 || static_cast<double>(deleted_faces_) < params_.gc_fraction * mesh_.n_faces()) return;
   // Amortised: the handles the patches hold are updated in place.
@@ -213,7 +271,8 @@ void MabdiMapper::collectGarbageIfDue() {
   std::vector<OmMesh::HalfedgeHandle*> hh;
   std::vector<OmMesh::FaceHandle*> fh;
   for (auto& pf : patch_faces_)
-    for (auto& f : pf) fh.push_back(&f);
+    for (auto& f : pf)
+      if (f.is_valid()) fh.push_back(&f);  // removed faces keep their invalid handle
   mesh_.garbage_collection(vh, hh, fh, true, true, true);
   deleted_faces_ = deleted_vertices_ = 0;
 }
@@ -229,13 +288,15 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
 
   t0 = Clock::now();
   AdaptiveClassification ac = classifyAdaptive(frame.depth, expected_.depth, frame.K, AdaptiveParams(ap));
+  PixelMask promoted;
+  const std::size_t n_remembered_px = promoteRemembered(frame, ac, expected_, promoted);
   const std::size_t n_removed_px = ac.removed, n_new_px = ac.new_object, n_unseen_px = ac.unseen,
                     n_support_px = ac.supporting;
   r.stage("classify", msSince(t0));
 
   t0 = Clock::now();
   std::size_t removed = 0;
-  if (ac.removed > 0) removed = removeHitFaces(frame, ac, expected_);
+  if (ac.removed > 0) removed = removeHitFaces(frame, ac, expected_, promoted);
   collectGarbageIfDue();
   r.stage("remove", msSince(t0));
 
@@ -259,11 +320,13 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   r.counter("pixels_supporting", static_cast<double>(n_support_px));
   r.counter("pixels_new", static_cast<double>(n_new_px));
   r.counter("pixels_removed", static_cast<double>(n_removed_px));
+  r.counter("pixels_removed_remembered", static_cast<double>(n_remembered_px));
   r.counter("novel_pixels", static_cast<double>(n_novel));
   r.counter("faces_added", static_cast<double>(added));
   r.counter("faces_removed", static_cast<double>(removed));
   r.counter("vertices_added", static_cast<double>(S.numVertices()));
   r.counter("surfaces", static_cast<double>(map_rays_->numObjects()));
+  ++frame_counter_;
   return r;
 }
 

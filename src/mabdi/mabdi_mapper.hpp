@@ -23,7 +23,11 @@ struct MabdiParams {
   int patch_px = 128;  // novel surfaces enter the map's BVH as patches of patch_px^2 image pixels
   std::string bvh_quality = "medium";  // Embree build quality of the patches: low | medium | high
   int min_blob_px = 50;       // adaptive: smaller D_n / D_r regions count as supporting
-  int removal_erode_px = 1;   // adaptive: D_r is opened by this many pixels before blob analysis
+  int removal_erode_px = 2;   // adaptive: D_r is opened by this many pixels before blob analysis
+  /// adaptive: for this many frames after a patch lost faces to a removal, D_r pixels whose rays hit
+  /// it are removals whatever their blob size (the rest of a vanished object, seen in slivers
+  /// from new poses). 0 disables.
+  int removal_memory_frames = 10;
   double gc_fraction = 0.1;   // adaptive: garbage-collect OpenMesh when this share of faces is deleted
   bool miss_is_free_space = false;  // adaptive: a pixel with no measurement is free space to the far limit
 
@@ -40,6 +44,7 @@ struct MabdiParams {
     v("bvh_quality", bvh_quality);
     v("min_blob_px", min_blob_px);
     v("removal_erode_px", removal_erode_px);
+    v("removal_memory_frames", removal_memory_frames);
     v("gc_fraction", gc_fraction);
     v("miss_is_free_space", miss_is_free_space);
   }
@@ -69,7 +74,12 @@ class MabdiMapper : public Mapper {
   /// Deletes the faces that the rays of the D_r pixels hit (and the faces of those patches that
   /// project inside the D_r region in front of the measurement), rebuilding only the patches that
   /// lost triangles; re-casts the D_r pixels and reclassifies them. Returns faces removed.
-  std::size_t removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E);
+  /// A patch that loses at least min_blob_px faces to pixels of blob-confirmed D_r regions (not
+  /// to `remembered` ones) is remembered for removal_memory_frames.
+  std::size_t removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E, const PixelMask& remembered);
+  /// D_r candidates demoted by the blob analysis whose rays hit a remembered patch become D_r again;
+  /// `promoted` marks them. Returns how many.
+  std::size_t promoteRemembered(const Frame& frame, AdaptiveClassification& ac, const RayHits& E, PixelMask& promoted) const;
   void collectGarbageIfDue();
   /// The measured depth, or the far limit for a pixel without one when misses are free space.
   float effectiveDepth(const Frame& frame, std::size_t px) const;
@@ -82,6 +92,8 @@ class MabdiMapper : public Mapper {
   std::vector<std::uint32_t> tri_pixel_;
   std::vector<std::vector<OmMesh::FaceHandle>> patch_faces_;  // per map object: its faces, by primitive id
   std::size_t deleted_faces_ = 0, deleted_vertices_ = 0;      // awaiting garbage collection
+  std::vector<int> removed_at_;  // per map object: the last frame it lost faces to a removal (-1: never)
+  int frame_counter_ = 0;        // frames integrated since reset
 };
 
 }  // namespace mabdi

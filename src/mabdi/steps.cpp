@@ -271,35 +271,52 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
   r.set.assign(n, PixelSet::kInvalid);
   PixelMask is_new(n, 0), is_removed(n, 0);
   const float far_z = static_cast<float>(zf);
-  for (std::size_t i = 0; i < n; ++i) {
-    float z = D.depth_m[i];
-    const float e = have_e ? E.depth_m[i] : kInvalidDepth;
-    if (!isValidDepth(z)) {
-      // Free space up to the far limit: only a removal can follow from it.
-      if (p.miss_is_free_space && isValidDepth(e) && e < far_z && zbufferFromMetric(e, zn, zf) < 1.0 - p.classify_zbuf)
-        is_removed[i] = 1;
-      continue;
-    }
-    if (!isValidDepth(e)) {
-      r.set[i] = PixelSet::kUnseen;
-      continue;
-    }
-    const double c = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);  // C = E - D in z-buffer units
-    if (c > p.classify_zbuf) {
-      is_new[i] = 1;
-    } else if (c < -p.classify_zbuf) {
-      is_removed[i] = 1;
-    }
-    r.set[i] = PixelSet::kSupporting;
-  }
+  struct Any {
+    bool new_object = false, removed = false;
+  };
+  const Any any = tbb::parallel_reduce(
+      tbb::blocked_range<std::size_t>(0, n, 8192), Any{},
+      [&](const tbb::blocked_range<std::size_t>& rg, Any acc) {
+        for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
+          const float z = D.depth_m[i];
+          const float e = have_e ? E.depth_m[i] : kInvalidDepth;
+          if (!isValidDepth(z)) {
+            // Free space up to the far limit: only a removal can follow from it.
+            if (p.miss_is_free_space && isValidDepth(e) && e < far_z &&
+                zbufferFromMetric(e, zn, zf) < 1.0 - p.classify_zbuf) {
+              is_removed[i] = 1;
+              acc.removed = true;
+            }
+            continue;
+          }
+          if (!isValidDepth(e)) {
+            r.set[i] = PixelSet::kUnseen;
+            continue;
+          }
+          const double c = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);  // C = E - D in z-buffer units
+          if (c > p.classify_zbuf) {
+            is_new[i] = 1;
+            acc.new_object = true;
+          } else if (c < -p.classify_zbuf) {
+            is_removed[i] = 1;
+            acc.removed = true;
+          }
+          r.set[i] = PixelSet::kSupporting;
+        }
+        return acc;
+      },
+      [](Any a, const Any& b) {
+        a.new_object = a.new_object || b.new_object;
+        a.removed = a.removed || b.removed;
+        return a;
+      });
   // Blob analysis only where there is something to analyse (a static scene has next to nothing).
-  auto anySet = [](const PixelMask& m) { return std::find(m.begin(), m.end(), 1) != m.end(); };
-  if (anySet(is_new)) {
+  if (any.new_object) {
     const PixelMask big_new = detail::keepLargeBlobs(is_new, W, H, p.min_blob_px);
     for (std::size_t i = 0; i < n; ++i)
       if (big_new[i]) r.set[i] = PixelSet::kNew;
   }
-  if (anySet(is_removed)) {
+  if (any.removed) {
     // D_r regions count by their core after an opening (thin strips along silhouettes have none),
     // and are kept whole.
     const PixelMask opened = p.removal_erode_px > 0 ? detail::openMask(is_removed, W, H, p.removal_erode_px) : is_removed;

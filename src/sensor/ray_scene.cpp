@@ -53,6 +53,10 @@ class DenormalsOffGuard {
 
 struct Object {
   RTCGeometry geom = nullptr;   // the triangle geometry
+  // Hideable scenes: 1 per hidden primitive (heap-held so the filter's user pointer stays valid
+  // when the object list grows).
+  std::unique_ptr<std::vector<std::uint8_t>> hidden;
+  std::size_t num_hidden = 0;
   RTCScene child = nullptr;     // kInstanced: its own scene
   RTCGeometry inst = nullptr;   // kInstanced: the instance in the top-level scene
   std::size_t num_triangles = 0;
@@ -82,6 +86,18 @@ Vec3f closestOnTriangle(const Vec3f& p, const Vec3f& a, const Vec3f& b, const Ve
   return a + ab * (vb * denom) + ac * (vc * denom);
 }
 
+// Filter function of hideable geometries: hits on hidden primitives are rejected, so the ray
+// goes on to the next surface.
+void hiddenFilter(const RTCFilterFunctionNArguments* args) {
+  const auto* hidden = static_cast<const std::vector<std::uint8_t>*>(args->geometryUserPtr);
+  if (!hidden || hidden->empty()) return;
+  for (unsigned i = 0; i < args->N; ++i) {
+    if (args->valid[i] != -1) continue;
+    const unsigned prim = RTCHitN_primID(args->hit, args->N, i);
+    if (prim < hidden->size() && (*hidden)[prim]) args->valid[i] = 0;
+  }
+}
+
 struct PointQueryState {
   const std::vector<Object>* objects;
   bool instanced;
@@ -94,6 +110,7 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   if (st->instanced) obj_id = args->context->instID[0];
   if (obj_id >= st->objects->size()) return false;
   const Object& obj = (*st->objects)[obj_id];
+  if (obj.hidden && args->primID < obj.hidden->size() && (*obj.hidden)[args->primID]) return false;
   const auto* v = static_cast<const float*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_VERTEX, 0));
   const auto* idx = static_cast<const std::uint32_t*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_INDEX, 0));
   const std::uint32_t* t = idx + 3 * static_cast<std::size_t>(args->primID);
@@ -117,6 +134,7 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
 struct RayScene::Impl {
   Layout layout;
   BuildQuality quality;
+  bool hideable = false;
   RTCDevice device = nullptr;
   RTCScene scene = nullptr;
   std::vector<Object> objects;
@@ -183,13 +201,21 @@ struct RayScene::Impl {
         }
     }
     rtcSetGeometryBuildQuality(g, rtcQuality());
-    rtcCommitGeometry(g);
-    check("rtcCommitGeometry");
     return g;
   }
 
   void build(Object& obj, const TriangleMesh& mesh, std::uint32_t id) {
     obj.geom = makeTriangles(mesh);
+    if (hideable) {
+      if (!obj.hidden) obj.hidden = std::make_unique<std::vector<std::uint8_t>>();
+      obj.hidden->clear();
+      obj.num_hidden = 0;
+      rtcSetGeometryUserData(obj.geom, obj.hidden.get());
+      rtcSetGeometryIntersectFilterFunction(obj.geom, &hiddenFilter);
+      rtcSetGeometryOccludedFilterFunction(obj.geom, &hiddenFilter);
+    }
+    rtcCommitGeometry(obj.geom);
+    check("rtcCommitGeometry");
     obj.num_triangles = mesh.triangles.size();
     if (layout == Layout::kFlat) {
       rtcAttachGeometryByID(scene, obj.geom, id);
@@ -253,9 +279,10 @@ struct RayScene::Impl {
   }
 };
 
-RayScene::RayScene(Layout layout, BuildQuality quality) : impl_(std::make_unique<Impl>()) {
+RayScene::RayScene(Layout layout, BuildQuality quality, bool hideable) : impl_(std::make_unique<Impl>()) {
   impl_->layout = layout;
   impl_->quality = quality;
+  impl_->hideable = hideable;
   impl_->device = rtcNewDevice(nullptr);
   if (!impl_->device)
     throw EmbreeError(std::string("rtcNewDevice failed: ") + errorName(rtcGetDeviceError(nullptr)) +
@@ -302,6 +329,40 @@ void RayScene::replaceMesh(std::uint32_t object_id, const TriangleMesh& mesh) {
   impl_->releaseContent(obj, object_id);
   impl_->build(obj, mesh, object_id);
   impl_->dirty = true;
+}
+
+void RayScene::hideTriangles(std::uint32_t object_id, const std::vector<std::uint32_t>& prims) {
+  if (!impl_->hideable)
+    throw Error("RayScene::hideTriangles on a scene made without hideable = true; hint: construct it hideable");
+  if (object_id >= impl_->objects.size())
+    throw Error("RayScene::hideTriangles: object id " + std::to_string(object_id) + " does not exist (expected an id below " +
+                std::to_string(impl_->objects.size()) + ")");
+  Object& obj = impl_->objects[object_id];
+  auto& h = *obj.hidden;
+  if (h.size() < obj.num_triangles) h.resize(obj.num_triangles, 0);
+  for (std::uint32_t p : prims) {
+    if (p >= obj.num_triangles)
+      throw Error("RayScene::hideTriangles: primitive " + std::to_string(p) + " of object " + std::to_string(object_id) +
+                  " with " + std::to_string(obj.num_triangles) + " triangles");
+    obj.num_hidden += h[p] ? 0 : 1;
+    h[p] = 1;
+  }
+}
+
+std::size_t RayScene::numHidden(std::uint32_t object_id) const {
+  return object_id < impl_->objects.size() ? impl_->objects[object_id].num_hidden : 0;
+}
+
+RayScene::MeshView RayScene::meshView(std::uint32_t object_id) const {
+  if (object_id >= impl_->objects.size())
+    throw Error("RayScene::meshView: object id " + std::to_string(object_id) + " does not exist");
+  const Object& obj = impl_->objects[object_id];
+  MeshView v;
+  if (!obj.geom || obj.num_triangles == 0) return v;
+  v.vertices_xyz = static_cast<const float*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_VERTEX, 0));
+  v.triangles = static_cast<const std::uint32_t*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_INDEX, 0));
+  v.num_triangles = obj.num_triangles;
+  return v;
 }
 
 void RayScene::setEnabled(std::uint32_t object_id, bool enabled) {

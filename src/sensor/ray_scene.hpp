@@ -44,7 +44,10 @@ class RayScene {
   enum class Layout { kFlat, kInstanced };
   enum class BuildQuality { kLow, kMedium, kHigh };
 
-  explicit RayScene(Layout layout = Layout::kFlat, BuildQuality quality = BuildQuality::kMedium);
+  /// With `hideable`, triangles can be hidden (hideTriangles) without rebuilding anything: an
+  /// Embree filter function on every geometry skips them (a small cost on every hit candidate).
+  explicit RayScene(Layout layout = Layout::kFlat, BuildQuality quality = BuildQuality::kMedium,
+                    bool hideable = false);
   ~RayScene();
   RayScene(const RayScene&) = delete;
   RayScene& operator=(const RayScene&) = delete;
@@ -54,6 +57,18 @@ class RayScene {
   std::uint32_t addMesh(const TriangleMesh& mesh);
   /// Replaces the triangles of one object, rebuilding only that object's acceleration structure.
   void replaceMesh(std::uint32_t object_id, const TriangleMesh& mesh);
+  /// Hidden triangles are never hit (rays and point queries pass them); their primitive ids stay
+  /// put until replaceMesh(). Needs a hideable scene; takes effect at once, no commit needed.
+  void hideTriangles(std::uint32_t object_id, const std::vector<std::uint32_t>& prims);
+  std::size_t numHidden(std::uint32_t object_id) const;
+  /// Read access to an object's triangles as Embree holds them (vertices xyz, three indices per
+  /// triangle; hidden ones included).
+  struct MeshView {
+    const float* vertices_xyz = nullptr;
+    const std::uint32_t* triangles = nullptr;
+    std::size_t num_triangles = 0;
+  };
+  MeshView meshView(std::uint32_t object_id) const;
   void setEnabled(std::uint32_t object_id, bool enabled);
   bool isEnabled(std::uint32_t object_id) const;
   void commit();
