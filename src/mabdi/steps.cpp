@@ -241,21 +241,39 @@ PixelMask keepLargeBlobs(const PixelMask& mask, int W, int H, int min_px, const 
 }
 
 PixelMask openMask(const PixelMask& mask, int W, int H, int r) {
-  PixelMask cur = mask;
-  auto step = [&](const PixelMask& in, bool erode) {
-    PixelMask o(in.size(), 0);
-    for (int row = 0; row < H; ++row)
-      for (int col = 0; col < W; ++col) {
-        const std::size_t p = static_cast<std::size_t>(row) * W + col;
-        const bool l = col > 0 && in[p - 1], rr = col + 1 < W && in[p + 1], u = row > 0 && in[p - W],
-                   d = row + 1 < H && in[p + W];
-        o[p] = erode ? (in[p] && l && rr && u && d) : (in[p] || l || rr || u || d);
+  // Only the rows that hold set pixels (and r rows around them) can change; they are processed in
+  // parallel, each step into its own buffer.
+  int first = H, last = -1;
+  for (int row = 0; row < H; ++row) {
+    const std::uint8_t* m = mask.data() + static_cast<std::size_t>(row) * W;
+    if (std::find(m, m + W, std::uint8_t{1}) != m + W) {
+      first = std::min(first, row);
+      last = row;
+    }
+  }
+  PixelMask cur(mask.size(), 0);
+  if (last < 0) return cur;
+  const int lo = std::max(0, first - r), hi = std::min(H - 1, last + r);
+  cur = mask;
+  PixelMask next(mask.size(), 0);
+  auto step = [&](bool erode) {
+    tbb::parallel_for(tbb::blocked_range<int>(lo, hi + 1, 16), [&](const tbb::blocked_range<int>& rg) {
+      for (int row = rg.begin(); row < rg.end(); ++row) {
+        const std::uint8_t* in = cur.data() + static_cast<std::size_t>(row) * W;
+        const std::uint8_t* up = row > 0 ? in - W : nullptr;
+        const std::uint8_t* down = row + 1 < H ? in + W : nullptr;
+        std::uint8_t* o = next.data() + static_cast<std::size_t>(row) * W;
+        for (int col = 0; col < W; ++col) {
+          const bool l = col > 0 && in[col - 1], rr = col + 1 < W && in[col + 1], u = up && up[col], d = down && down[col];
+          o[col] = erode ? (in[col] && l && rr && u && d) : (in[col] || l || rr || u || d);
+        }
       }
-    return o;
+    });
+    std::swap(cur, next);
   };
-  for (int i = 0; i < r; ++i) cur = step(cur, true);
-  for (int i = 0; i < r; ++i) cur = step(cur, false);
-  for (std::size_t i = 0; i < cur.size(); ++i) cur[i] = cur[i] && mask[i];
+  for (int i = 0; i < r; ++i) step(true);
+  for (int i = 0; i < r; ++i) step(false);
+  for (std::size_t i = static_cast<std::size_t>(lo) * W; i < static_cast<std::size_t>(hi + 1) * W; ++i) cur[i] = cur[i] && mask[i];
   return cur;
 }
 
