@@ -131,6 +131,48 @@ TEST(RayScene, InstancedLayoutReportsObjectAndPrimitive) {
   EXPECT_EQ(cp.object_id, 1u);
 }
 
+TEST(RayScene, HiddenTrianglesAreSeenThroughWithoutARebuild) {
+  const Intrinsics K = test::smallCamera();
+  RayScene scene(RayScene::Layout::kInstanced, RayScene::BuildQuality::kMedium, /*hideable=*/true);
+  const TriangleMesh front = makePlane(Vec3d(0, 0, -2.0), Vec3d::UnitZ(), 8, 8);  // two triangles
+  ASSERT_EQ(front.numFaces(), 2u);
+  scene.addMesh(front);
+  scene.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
+  scene.commit();
+  const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
+  RayHits before;
+  scene.render(K, T, before, true, true);
+  std::size_t on_front = 0, on_prim0 = 0;
+  for (std::size_t i = 0; i < before.object_id.size(); ++i) {
+    on_front += before.object_id[i] == 0;
+    on_prim0 += before.object_id[i] == 0 && before.prim_id[i] == 0;
+  }
+  ASSERT_EQ(on_front, K.numPixels());  // the front plane covers the image
+  ASSERT_GT(on_prim0, 0u);
+  scene.hideTriangles(0, {0});
+  EXPECT_EQ(scene.numHidden(0), 1u);
+  RayHits after;
+  scene.render(K, T, after, true, true);  // no commit: hiding changes no BVH
+  for (std::size_t i = 0; i < after.object_id.size(); ++i) {
+    if (before.prim_id[i] == 0) {
+      EXPECT_EQ(after.object_id[i], 1u) << "pixel " << i << " should see the back plane";
+      EXPECT_NEAR(after.depth.depth_m[i], 3.0, 1e-4);
+    } else {
+      EXPECT_EQ(after.object_id[i], 0u);
+      EXPECT_NEAR(after.depth.depth_m[i], 2.0, 1e-4);
+    }
+  }
+  // Hiding needs a hideable scene and a valid primitive; a rebuild (replaceMesh) shows everything again.
+  EXPECT_THROW(RayScene().hideTriangles(0, {0}), Error);
+  EXPECT_THROW(scene.hideTriangles(0, {7}), Error);
+  scene.replaceMesh(0, front);
+  scene.commit();
+  EXPECT_EQ(scene.numHidden(0), 0u);
+  RayHits rebuilt;
+  scene.render(K, T, rebuilt, true, true);
+  EXPECT_EQ(rebuilt.object_id, before.object_id);
+}
+
 TEST(RayScene, EmbreeErrorsBecomeExceptions) {
   RayScene scene;
   TriangleMesh bad;

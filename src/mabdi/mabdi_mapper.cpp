@@ -132,8 +132,9 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
       std::vector<std::uint32_t> hide;
       for (std::size_t prim = 0; prim < faces.size(); ++prim) {
         if (!faces[prim].is_valid()) continue;  // removed before
-        if (!gone[prim] && prim < mv.num_triangles) {
-          // Inside the D_r region and in front of the measured depth: stale as well.
+        if (!gone[prim] && pass == 0 && prim < mv.num_triangles) {
+          // Inside the D_r region and in front of the measured depth: stale as well (tested once
+          // per frame; the later passes follow the re-cast rays only).
           Vec3d c = Vec3d::Zero();
           for (int j = 0; j < 3; ++j) {
             const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(mv.triangles[3 * prim + j]);

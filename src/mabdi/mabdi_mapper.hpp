@@ -22,7 +22,7 @@ struct MabdiParams {
   bool scale_by_z2 = true;
   int patch_px = 128;  // novel surfaces enter the map's BVH as patches of patch_px^2 image pixels
   std::string bvh_quality = "medium";  // Embree build quality of the patches: low | medium | high
-  int min_blob_px = 50;       // adaptive: smaller D_n / D_r regions count as supporting
+  int min_blob_px = 100;      // adaptive: smaller D_n / D_r regions count as supporting
   int removal_erode_px = 2;   // adaptive: D_r is opened by this many pixels before blob analysis
   /// adaptive: for this many frames after a patch lost faces to a removal, D_r pixels whose rays hit
   /// it are removals whatever their blob size (the rest of a vanished object, seen in slivers

@@ -73,8 +73,8 @@ enum class PixelSet : std::uint8_t { kInvalid = 0, kUnseen, kSupporting, kNew, k
 
 struct AdaptiveParams {
   double classify_zbuf = 0.01;   // |dD - dE| above this (z-buffer units, as the reference) is a change
-  int min_blob_px = 50;          // connected D_n / D_r regions smaller than this count as supporting
-  int removal_erode_px = 1;      // D_r is opened by this many pixels first (drops thin silhouette strips)
+  int min_blob_px = 100;         // connected D_n / D_r regions smaller than this count as supporting
+  int removal_erode_px = 2;      // D_r is opened by this many pixels first (drops thin silhouette strips)
   /// A pixel without a measurement is free space up to the far limit (true for the simulator; a
   /// real sensor also fails on dark or specular surfaces): map surface in front of it is D_r.
   bool miss_is_free_space = false;
