@@ -381,6 +381,44 @@ TEST(Adaptive, RemovedBoxLeavesNoFacesAndTheWallBehindIsMeshed) {
   EXPECT_EQ(*m.stats().vertices, after.numVertices());
 }
 
+TEST(Adaptive, RememberedPatchesLoseTheirSliversToo) {
+  // Frame 0 maps the box; it vanishes; frame 1 sees most of its former place (a large D_r blob,
+  // removed); frame 2 sees the rest only as a strip thinner than the opening, which the blob test
+  // alone would keep.
+  const Intrinsics K = test::smallCamera(64, 48);
+  auto facesOnBox = [](const TriangleMesh& mesh, const BoxWall& s) {
+    int n = 0;
+    for (const auto& t : mesh.triangles) {
+      const Vec3d c = ((mesh.vertices_W[t[0]] + mesh.vertices_W[t[1]] + mesh.vertices_W[t[2]]) / 3.0f).cast<double>();
+      n += distToBoxSurface(c, s.lo, s.hi) < 0.01;
+    }
+    return n;
+  };
+  int left[2] = {0, 0};
+  double remembered_px = 0;
+  for (int memory : {10, 0}) {
+    BoxWall s;
+    MabdiParams p = adaptiveParams();
+    p.min_blob_px = 30;
+    p.removal_memory_frames = memory;
+    MabdiMapper m(p);
+    m.integrate(renderFrame(s.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
+    ASSERT_GT(facesOnBox(m.extractMesh(), s), 200);
+    s.world.setEnabled(s.box, false);
+    s.world.commit();
+    m.integrate(renderFrame(s.world, K, test::lookingDownMinusZ(Vec3d(1.2, 0, 0)), 1));
+    const int after1 = facesOnBox(m.extractMesh(), s);
+    EXPECT_GT(after1, 20);  // the strip the second pose did not see
+    const FrameResult r = m.integrate(renderFrame(s.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 2));
+    left[memory ? 0 : 1] = facesOnBox(m.extractMesh(), s);
+    for (const auto& c : r.counters)
+      if (c.first == "pixels_removed_remembered" && memory) remembered_px = c.second;
+  }
+  EXPECT_GT(left[1], 20);           // without the memory the strip stays
+  EXPECT_LE(5 * left[0], left[1]);  // remembered: at least 80% of it goes (measured 108 -> 12)
+  EXPECT_GT(remembered_px, 0.0);
+}
+
 TEST(Adaptive, NoiseBelowTheBlobSizeRemovesNothing) {
   const Intrinsics K = test::smallCamera(64, 48);
   BoxWall s;
