@@ -20,7 +20,7 @@ struct MabdiParams {
   double classify_m = 0.01;
   double discontinuity_m = 0.01;
   bool scale_by_z2 = true;
-  int patch_px = 128;  // novel surfaces enter the map's BVH as patches of patch_px^2 image pixels
+  int patch_px = 64;   // novel surfaces enter the map's BVH as patches of patch_px^2 image pixels
   std::string bvh_quality = "medium";  // Embree build quality of the patches: low | medium | high
   int min_blob_px = 100;      // adaptive: smaller D_n / D_r regions count as supporting
   int removal_erode_px = 2;   // adaptive: D_r is opened by this many pixels before blob analysis
