@@ -290,7 +290,7 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
   PixelMask is_new(n, 0), is_removed(n, 0);
   const float far_z = static_cast<float>(zf);
   struct Any {
-    bool new_object = false, removed = false;
+    std::size_t new_object = 0, removed = 0;  // candidate pixels before the blob analysis
   };
   const Any any = tbb::parallel_reduce(
       tbb::blocked_range<std::size_t>(0, n, 8192), Any{},
@@ -303,7 +303,7 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
             if (p.miss_is_free_space && isValidDepth(e) && e < far_z &&
                 zbufferFromMetric(e, zn, zf) < 1.0 - p.classify_zbuf) {
               is_removed[i] = 1;
-              acc.removed = true;
+              ++acc.removed;
             }
             continue;
           }
@@ -314,33 +314,37 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
           const double c = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);  // C = E - D in z-buffer units
           if (c > p.classify_zbuf) {
             is_new[i] = 1;
-            acc.new_object = true;
+            ++acc.new_object;
           } else if (c < -p.classify_zbuf) {
             is_removed[i] = 1;
-            acc.removed = true;
+            ++acc.removed;
           }
           r.set[i] = PixelSet::kSupporting;
         }
         return acc;
       },
       [](Any a, const Any& b) {
-        a.new_object = a.new_object || b.new_object;
-        a.removed = a.removed || b.removed;
+        a.new_object += b.new_object;
+        a.removed += b.removed;
         return a;
       });
-  // Blob analysis only where there is something to analyse (a static scene has next to nothing).
-  if (any.new_object) {
+  // Blob analysis only where a blob could reach the minimum size (a static scene has next to
+  // nothing to analyse).
+  const auto min_px = static_cast<std::size_t>(std::max(p.min_blob_px, 1));
+  if (any.new_object >= min_px) {
     const PixelMask big_new = detail::keepLargeBlobs(is_new, W, H, p.min_blob_px);
     for (std::size_t i = 0; i < n; ++i)
       if (big_new[i]) r.set[i] = PixelSet::kNew;
   }
-  if (any.removed) {
+  if (any.removed >= min_px) {
     // D_r regions count by their core after an opening (thin strips along silhouettes have none),
     // and are kept whole.
     const PixelMask opened = p.removal_erode_px > 0 ? detail::openMask(is_removed, W, H, p.removal_erode_px) : is_removed;
-    const PixelMask big_removed = detail::keepLargeBlobs(is_removed, W, H, p.min_blob_px, &opened);
-    for (std::size_t i = 0; i < n; ++i)
-      if (big_removed[i]) r.set[i] = PixelSet::kRemoved;
+    if (static_cast<std::size_t>(std::count(opened.begin(), opened.end(), std::uint8_t{1})) >= min_px) {
+      const PixelMask big_removed = detail::keepLargeBlobs(is_removed, W, H, p.min_blob_px, &opened);
+      for (std::size_t i = 0; i < n; ++i)
+        if (big_removed[i]) r.set[i] = PixelSet::kRemoved;
+    }
   }
   r.recount();
   return r;
