@@ -368,13 +368,26 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
   const int W = D.width_px, H = D.height_px;
   TriangleMesh S;
   if (W < 2 || H < 2) return S;
-  // Rows without a usable pixel are skipped (late MABDI frames have a few novel slivers only).
-  std::vector<std::uint8_t> row_any(H, 0);
+  // Only the columns between a row's first and last usable pixel are visited (late MABDI frames
+  // have a few novel slivers only); rows without one are skipped.
+  std::vector<int> col_lo(H, W), col_hi(H, -1);
   for (int row = 0; row < H; ++row) {
     const std::uint8_t* u = usable.data() + static_cast<std::size_t>(row) * W;
-    row_any[row] = std::find(u, u + W, std::uint8_t{1}) != u + W;
+    const std::uint8_t* first = std::find(u, u + W, std::uint8_t{1});
+    if (first == u + W) continue;
+    int last = W - 1;
+    while (!u[last]) --last;
+    col_lo[row] = static_cast<int>(first - u);
+    col_hi[row] = last;
   }
+  std::vector<std::uint8_t> row_any(H, 0);
+  for (int row = 0; row < H; ++row) row_any[row] = col_hi[row] >= 0;
   auto pairUsable = [&](int row) { return row_any[row] && row_any[row + 1]; };
+  // Columns c of the 2x2 blocks (c, c + 1) of rows (row, row + 1) that can hold a triangle.
+  auto pairCols = [&](int row, int& c0, int& c1) {
+    c0 = std::max(0, std::min(col_lo[row], col_lo[row + 1]) - 1);
+    c1 = std::min(W - 2, std::max(col_hi[row], col_hi[row + 1]));
+  };
   // Pass 1: triangles kept and the pixels they reference.
   std::vector<std::uint8_t> tri_ok(static_cast<std::size_t>(W - 1) * (H - 1), 0);  // bit0: upper, bit1: lower
   std::vector<std::uint32_t> vid(D.size(), 0);
@@ -383,7 +396,9 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
     if (!pairUsable(row)) continue;
     const std::uint8_t* u0 = usable.data() + static_cast<std::size_t>(row) * W;
     const std::uint8_t* u1 = u0 + W;
-    for (int col = 0; col + 1 < W; ++col) {
+    int c0, c1;
+    pairCols(row, c0, c1);
+    for (int col = c0; col <= c1; ++col) {
       const bool a = u0[col], b = u0[col + 1], c = u1[col], d = u1[col + 1];
       const std::uint8_t t = static_cast<std::uint8_t>((a && b && c ? 1 : 0) | (b && d && c ? 2 : 0));
       if (!t) continue;
@@ -397,10 +412,17 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
   const Eigen::Matrix3d R = T_W_C.linear();
   const Vec3d t_W = T_W_C.translation();
   std::uint32_t next = 0;
+  // A vertex pixel lies within one column of its row's usable span.
+  auto vertexCols = [&](int row, int& c0, int& c1) {
+    c0 = std::max(0, col_lo[row] - 1);
+    c1 = std::min(W - 1, col_hi[row] + 1);
+  };
   for (int row = 0; row < H; ++row) {
     if (!row_any[row]) continue;
-    const std::size_t end = static_cast<std::size_t>(row + 1) * W;
-    for (std::size_t p = static_cast<std::size_t>(row) * W; p < end; ++p)
+    int c0, c1;
+    vertexCols(row, c0, c1);
+    const std::size_t base = static_cast<std::size_t>(row) * W;
+    for (std::size_t p = base + c0; p <= base + c1; ++p)
       if (vid[p]) vid[p] = ++next;  // 1-based while counting
   }
   S.vertices_W.resize(next);
@@ -411,7 +433,9 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
   }
   for (int row = 0; row < H; ++row) {
     if (!row_any[row]) continue;
-    for (int col = 0; col < W; ++col) {
+    int c0, c1;
+    vertexCols(row, c0, c1);
+    for (int col = c0; col <= c1; ++col) {
       const std::size_t p = static_cast<std::size_t>(row) * W + col;
       if (!vid[p]) continue;
       const double z = D.depth_m[p];
@@ -420,7 +444,9 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
   }
   for (int row = 0; row + 1 < H; ++row) {
     if (!pairUsable(row)) continue;
-    for (int col = 0; col + 1 < W; ++col) {
+    int c0, c1;
+    pairCols(row, c0, c1);
+    for (int col = c0; col <= c1; ++col) {
       const std::uint8_t t = tri_ok[static_cast<std::size_t>(row) * (W - 1) + col];
       if (!t) continue;
       const std::size_t p = static_cast<std::size_t>(row) * W + col;
