@@ -302,7 +302,8 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   r.stage("remove", msSince(t0));
 
   t0 = Clock::now();
-  PixelMask novel(frame.depth.size(), 0);
+  PixelMask& novel = novel_scratch_;  // reused from frame to frame
+  novel.resize(frame.depth.size());
   std::size_t n_novel = 0;
   for (std::size_t i = 0; i < novel.size(); ++i) {
     novel[i] = ac.set[i] == PixelSet::kUnseen || ac.set[i] == PixelSet::kNew;

@@ -74,7 +74,11 @@ PixelMask referenceUsable(const DepthImage& D, const PixelMask& novel, const Int
   const std::size_t n = D.size();
   const double zn = K.min_depth_m, zf = K.max_depth_m;
   // Known pixels are pushed to the far plane before the discontinuity test (the 2016 code).
-  std::vector<float> dD(n);
+  // Scratch reused from call to call (see triangulateGrid). Bound to a reference: inside the
+  // parallel loop a thread_local name would mean each worker's own (empty) instance.
+  thread_local std::vector<float> dD_scratch;
+  std::vector<float>& dD = dD_scratch;
+  dD.resize(n);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
     for (std::size_t i = r.begin(); i < r.end(); ++i)
       dD[i] = novel[i] && isValidDepth(D.depth_m[i]) ? static_cast<float>(zbufferFromMetric(D.depth_m[i], zn, zf)) : 1.0f;
@@ -145,7 +149,9 @@ ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsi
     // One pass gives the novel mask, the valid and novel counts, and the z-buffer image with
     // known pixels pushed to the far plane; a second gives the usable corners.
     const double zn = K.min_depth_m, zf = K.max_depth_m, thr = p.classify_zbuf;
-    std::vector<float> dD(n);
+    thread_local std::vector<float> dD_scratch;  // reused; bound to a reference as in referenceUsable
+    std::vector<float>& dD = dD_scratch;
+    dD.resize(n);
     struct Counts {
       std::size_t valid = 0, novel = 0;
     };
@@ -389,8 +395,14 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
     c1 = std::min(W - 2, std::max(col_hi[row], col_hi[row + 1]));
   };
   // Pass 1: triangles kept and the pixels they reference.
-  std::vector<std::uint8_t> tri_ok(static_cast<std::size_t>(W - 1) * (H - 1), 0);  // bit0: upper, bit1: lower
-  std::vector<std::uint32_t> vid(D.size(), 0);
+  // Per-thread scratch, reused from call to call: fresh image-sized buffers every frame cost page
+  // faults and cache misses that dominate a frame with few novel pixels.
+  thread_local std::vector<std::uint8_t> tri_ok_scratch;
+  thread_local std::vector<std::uint32_t> vid_scratch;
+  std::vector<std::uint8_t>& tri_ok = tri_ok_scratch;  // bit0: upper, bit1: lower
+  std::vector<std::uint32_t>& vid = vid_scratch;
+  tri_ok.assign(static_cast<std::size_t>(W - 1) * (H - 1), 0);
+  vid.assign(D.size(), 0);
   std::size_t n_tris = 0;
   for (int row = 0; row + 1 < H; ++row) {
     if (!pairUsable(row)) continue;
