@@ -397,10 +397,20 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
   // Pass 1: triangles kept and the pixels they reference.
   // Per-thread scratch, reused from call to call: fresh image-sized buffers every frame cost page
   // faults and cache misses that dominate a frame with few novel pixels.
+  // The buffers are moved out of the scratch into locals (which the compiler can keep in
+  // registers, unlike a reference to a thread_local) and handed back at the end.
   thread_local std::vector<std::uint8_t> tri_ok_scratch;
   thread_local std::vector<std::uint32_t> vid_scratch;
-  std::vector<std::uint8_t>& tri_ok = tri_ok_scratch;  // bit0: upper, bit1: lower
-  std::vector<std::uint32_t>& vid = vid_scratch;
+  std::vector<std::uint8_t> tri_ok = std::move(tri_ok_scratch);  // bit0: upper, bit1: lower
+  std::vector<std::uint32_t> vid = std::move(vid_scratch);
+  struct GiveBack {
+    std::vector<std::uint8_t>& a;
+    std::vector<std::uint32_t>& b;
+    ~GiveBack() {
+      tri_ok_scratch = std::move(a);
+      vid_scratch = std::move(b);
+    }
+  } give_back{tri_ok, vid};
   tri_ok.assign(static_cast<std::size_t>(W - 1) * (H - 1), 0);
   vid.assign(D.size(), 0);
   std::size_t n_tris = 0;
