@@ -6,6 +6,7 @@
 
 #include "core/errors.hpp"
 #include "core/json_util.hpp"
+#include "harness/registry.hpp"
 #include "harness/report.hpp"
 #include "harness/runner.hpp"
 #include "harness/suite.hpp"
@@ -141,6 +142,17 @@ TEST(Suite, SweepsExpandToOneRunPerValue) {
   ASSERT_NE(tsdf, ms.end());
   EXPECT_EQ(tsdf->params["voxel_size_m"], 0.04);
   EXPECT_EQ(s.runs[2].noise, "kinect");
+}
+
+TEST(Suite, EveryBuiltinSuiteLoadsAndMakesItsMappers) {
+  const auto names = builtinSuiteNames();
+  for (const char* expected : {"adaptive_static", "dynamic", "thesis", "tum_fr1_xyz"})
+    EXPECT_NE(std::find(names.begin(), names.end(), expected), names.end()) << expected;
+  for (const auto& name : names) {
+    const SuiteSpec s = loadSuite(name);
+    ASSERT_FALSE(s.runs.empty()) << name;
+    for (const auto& m : s.runs[0].methods) EXPECT_NE(makeMapper(m.method, m.params), nullptr) << name << " " << m.label;
+  }
 }
 
 TEST(Suite, OverridesFilterAndSetParameters) {
