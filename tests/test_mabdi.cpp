@@ -28,14 +28,20 @@ Frame planeFrame(const Intrinsics& K, double z_m) {
   return f;
 }
 
-// Distance from p to an axis-aligned box surface.
-double distToBoxSurface(const Vec3d& p, const Vec3d& lo, const Vec3d& hi) {
-  const Vec3d c = 0.5 * (lo + hi), h = 0.5 * (hi - lo);
-  const Vec3d q = (p - c).cwiseAbs() - h;
-  const double outside = q.cwiseMax(0.0).norm();
-  const double inside = std::min(q.maxCoeff(), 0.0);
-  return std::abs(outside + inside);
-}
+using test::distToBoxSurface;
+
+// A wall at z = -3 with a box [lo, hi] in front of it.
+struct BoxWall {
+  RayScene world;
+  std::uint32_t box;
+  Vec3d lo, hi;
+  explicit BoxWall(const Vec3d& box_lo = Vec3d(-0.3, -0.3, -2.3), const Vec3d& box_hi = Vec3d(0.3, 0.3, -1.7))
+      : lo(box_lo), hi(box_hi) {
+    box = world.addMesh(makeBox(hi - lo, 0.5 * (lo + hi)));
+    world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
+    world.commit();
+  }
+};
 
 }  // namespace
 
@@ -161,11 +167,8 @@ TEST(ExpectedDepth, MatchesTheSensorOnTheSameSurface) {
 TEST(Mabdi, SecondIdenticalFrameAddsNoFaces) {
   for (const char* mode : {"reference", "metric"}) {
     const Intrinsics K = test::smallCamera(64, 48);
-    RayScene world;
-    world.addMesh(makeBox(Vec3d(0.6, 0.6, 0.6), Vec3d(0.1, 0, -2.0)));
-    world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
-    world.commit();
-    const Frame f = renderFrame(world, K, lookAt(Vec3d(0.3, 0.4, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY()));
+    const BoxWall s(Vec3d(-0.2, -0.3, -2.3), Vec3d(0.4, 0.3, -1.7));
+    const Frame f = renderFrame(s.world, K, lookAt(Vec3d(0.3, 0.4, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY()));
     MabdiParams p;
     p.mode = mode;
     MabdiMapper m(p);
@@ -182,20 +185,18 @@ TEST(Mabdi, SecondIdenticalFrameAddsNoFaces) {
 
 TEST(Mabdi, AnObjectThatAppearsAddsFacesOnlyWhereItIs) {
   const Intrinsics K = test::smallCamera(64, 48);
-  RayScene world;
-  const Vec3d lo(-0.3, -0.3, -2.3), hi(0.3, 0.3, -1.7);
-  const auto box = world.addMesh(makeBox(hi - lo, 0.5 * (lo + hi)));
-  world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
-  world.setEnabled(box, false);
-  world.commit();
+  BoxWall s;
+  const Vec3d lo = s.lo, hi = s.hi;
+  s.world.setEnabled(s.box, false);
+  s.world.commit();
   const Isometry3d T0 = test::lookingDownMinusZ(Vec3d(0, 0, 0));
   const Isometry3d T1 = lookAt(Vec3d(0.05, 0.02, 0), Vec3d(0, 0, -3), Vec3d::UnitY());
   MabdiMapper m;
-  m.integrate(renderFrame(world, K, T0, 0));
+  m.integrate(renderFrame(s.world, K, T0, 0));
   const std::size_t before = *m.stats().faces;
-  world.setEnabled(box, true);
-  world.commit();
-  m.integrate(renderFrame(world, K, T1, 1));
+  s.world.setEnabled(s.box, true);
+  s.world.commit();
+  m.integrate(renderFrame(s.world, K, T1, 1));
   const TriangleMesh all = m.extractMesh();
   ASSERT_GT(all.numFaces(), before + 150);
   for (std::size_t f = before; f < all.numFaces(); ++f)
@@ -325,17 +326,6 @@ TEST(Adaptive, FourSetsFromExpectedAndMeasuredDepth) {
 }
 
 namespace {
-// A wall at z = -3 with a box in front of it, seen from a few poses.
-struct BoxWall {
-  RayScene world;
-  std::uint32_t box;
-  Vec3d lo{-0.3, -0.3, -2.3}, hi{0.3, 0.3, -1.7};
-  BoxWall() {
-    box = world.addMesh(makeBox(hi - lo, 0.5 * (lo + hi)));
-    world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
-    world.commit();
-  }
-};
 MabdiParams adaptiveParams() {
   MabdiParams p;
   p.mode = "adaptive";

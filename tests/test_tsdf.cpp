@@ -96,11 +96,7 @@ TEST(Tsdf, BoxVerticesWithinHalfAVoxel) {
   const TriangleMesh mesh = m.extractMesh();
   ASSERT_GT(mesh.numFaces(), 300u);
   std::vector<double> d;
-  const Vec3d c = 0.5 * (lo + hi), h = 0.5 * (hi - lo);
-  for (const auto& v : mesh.vertices_W) {
-    const Vec3d q = (v.cast<double>() - c).cwiseAbs() - h;
-    d.push_back(std::abs(q.cwiseMax(0.0).norm() + std::min(q.maxCoeff(), 0.0)));
-  }
+  for (const auto& v : mesh.vertices_W) d.push_back(test::distToBoxSurface(v.cast<double>(), lo, hi));
   EXPECT_LT(median(d), 0.5 * vs);
 }
 

@@ -1,5 +1,7 @@
 #pragma once
 // Small analytic scenes and cameras shared by the tests.
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -12,6 +14,13 @@ namespace mabdi::test {
 
 inline Intrinsics smallCamera(int w = 64, int h = 48, double vfov_deg = 60.0) {
   return Intrinsics::fromVerticalFov(w, h, vfov_deg, 0.8, 4.0);
+}
+
+/// Unsigned distance from p to the surface of the axis-aligned box [lo, hi].
+inline double distToBoxSurface(const Vec3d& p, const Vec3d& lo, const Vec3d& hi) {
+  const Vec3d c = 0.5 * (lo + hi), h = 0.5 * (hi - lo);
+  const Vec3d q = (p - c).cwiseAbs() - h;
+  return std::abs(q.cwiseMax(0.0).norm() + std::min(q.maxCoeff(), 0.0));
 }
 
 /// Camera at `eye` looking along world -z (x right = world +x, y down = world -y).

@@ -110,15 +110,12 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
   // hit that lies inside the D_r region, in front of the measurement), then casts those rays again,
   // so stale layers behind the first one (the far side of a vanished object) go too.
   for (int pass = 0; pass < 4; ++pass) {
-    std::vector<std::vector<std::uint32_t>> hit(patch_faces_.size());
-    std::vector<std::vector<std::uint8_t>> hit_confirmed(patch_faces_.size());
+    // Per patch: the primitives the D_r rays hit, and whether the pixel was blob-confirmed.
+    std::vector<std::vector<std::pair<std::uint32_t, bool>>> hit(patch_faces_.size());
     for (std::size_t i = 0; i < n_px; ++i) {
       if (ac.set[i] != PixelSet::kRemoved) continue;
       const std::uint32_t obj = E.object_id[i], prim = E.prim_id[i];
-      if (obj < hit.size() && prim < patch_faces_[obj].size()) {
-        hit[obj].push_back(prim);
-        hit_confirmed[obj].push_back(remembered.empty() || !remembered[i]);
-      }
+      if (obj < hit.size() && prim < patch_faces_[obj].size()) hit[obj].emplace_back(prim, remembered.empty() || !remembered[i]);
     }
     std::size_t removed_pass = 0;
     for (std::uint32_t obj = 0; obj < hit.size(); ++obj) {
@@ -126,8 +123,7 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
       auto& faces = patch_faces_[obj];  // per primitive; invalid once removed
       const RayScene::MeshView mv = map_rays_->meshView(obj);
       std::vector<std::uint8_t> gone(faces.size(), 0);  // 1: gone, 2: gone to a confirmed pixel
-      for (std::size_t h = 0; h < hit[obj].size(); ++h)
-        gone[hit[obj][h]] = std::max<std::uint8_t>(gone[hit[obj][h]], hit_confirmed[obj][h] ? 2 : 1);
+      for (const auto& [prim, confirmed] : hit[obj]) gone[prim] = std::max<std::uint8_t>(gone[prim], confirmed ? 2 : 1);
       std::size_t confirmed_gone = 0;
       std::vector<std::uint32_t> hide;
       for (std::size_t prim = 0; prim < faces.size(); ++prim) {
@@ -236,8 +232,7 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
   return removed;
 }
 
-std::size_t MabdiMapper::promoteRemembered(const Frame& frame, AdaptiveClassification& ac, const RayHits& E,
-                                           PixelMask& promoted) const {
+std::size_t MabdiMapper::promoteRemembered(AdaptiveClassification& ac, const RayHits& E, PixelMask& promoted) const {
   promoted.clear();
   if (params_.removal_memory_frames <= 0 || removed_at_.empty()) return 0;
   std::vector<std::uint8_t> remembered(removed_at_.size(), 0);
@@ -247,19 +242,15 @@ std::size_t MabdiMapper::promoteRemembered(const Frame& frame, AdaptiveClassific
     any = any || remembered[o];
   }
   if (!any) return 0;
-  const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m, t = params_.classify_zbuf;
   std::size_t n = 0;
   for (std::size_t i = 0; i < ac.set.size(); ++i) {
     const std::uint32_t obj = E.object_id[i];
-    if (obj >= remembered.size() || !remembered[obj] || ac.set[i] == PixelSet::kRemoved) continue;
-    const float e = E.depth.depth_m[i], z = effectiveDepth(frame, i);
-    if (!isValidDepth(e) || !isValidDepth(z)) continue;
-    if (zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf) < -t) {  // E in front of D
-      if (promoted.empty()) promoted.assign(ac.set.size(), 0);
-      ac.set[i] = PixelSet::kRemoved;
-      promoted[i] = 1;
-      ++n;
-    }
+    if (!ac.removal_candidates[i] || ac.set[i] == PixelSet::kRemoved || obj >= remembered.size() || !remembered[obj])
+      continue;
+    if (promoted.empty()) promoted.assign(ac.set.size(), 0);
+    ac.set[i] = PixelSet::kRemoved;
+    promoted[i] = 1;
+    ++n;
   }
   if (n) ac.recount();
   return n;
@@ -290,7 +281,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   t0 = Clock::now();
   AdaptiveClassification ac = classifyAdaptive(frame.depth, expected_.depth, frame.K, AdaptiveParams(ap));
   PixelMask promoted;
-  const std::size_t n_remembered_px = promoteRemembered(frame, ac, expected_, promoted);
+  const std::size_t n_remembered_px = promoteRemembered(ac, expected_, promoted);
   const std::size_t n_removed_px = ac.removed, n_new_px = ac.new_object, n_unseen_px = ac.unseen,
                     n_support_px = ac.supporting;
   r.stage("classify", msSince(t0));

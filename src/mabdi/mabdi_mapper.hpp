@@ -72,14 +72,15 @@ class MabdiMapper : public Mapper {
   /// Adds S to the mesh and its patches to the ray-cast map; returns faces added.
   std::size_t addSurface(const TriangleMesh& S, int width_px);
   /// Deletes the faces that the rays of the D_r pixels hit (and the faces of those patches that
-  /// project inside the D_r region in front of the measurement), rebuilding only the patches that
-  /// lost triangles; re-casts the D_r pixels and reclassifies them. Returns faces removed.
+  /// project inside the D_r region in front of the measurement) and hides their triangles from the
+  /// rays, rebuilding a patch only once half of it is hidden; re-casts the D_r pixels and
+  /// reclassifies them. Returns faces removed.
   /// A patch that loses at least min_blob_px faces to pixels of blob-confirmed D_r regions (not
   /// to `remembered` ones) is remembered for removal_memory_frames.
   std::size_t removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E, const PixelMask& remembered);
   /// D_r candidates demoted by the blob analysis whose rays hit a remembered patch become D_r again;
   /// `promoted` marks them. Returns how many.
-  std::size_t promoteRemembered(const Frame& frame, AdaptiveClassification& ac, const RayHits& E, PixelMask& promoted) const;
+  std::size_t promoteRemembered(AdaptiveClassification& ac, const RayHits& E, PixelMask& promoted) const;
   void collectGarbageIfDue();
   /// The measured depth, or the far limit for a pixel without one when misses are free space.
   float effectiveDepth(const Frame& frame, std::size_t px) const;

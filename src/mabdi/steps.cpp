@@ -293,7 +293,9 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
   const double zn = K.min_depth_m, zf = K.max_depth_m;
   AdaptiveClassification r;
   r.set.assign(n, PixelSet::kInvalid);
-  PixelMask is_new(n, 0), is_removed(n, 0);
+  PixelMask is_new(n, 0);
+  PixelMask& is_removed = r.removal_candidates;
+  is_removed.assign(n, 0);
   const float far_z = static_cast<float>(zf);
   struct Any {
     std::size_t new_object = 0, removed = 0;  // candidate pixels before the blob analysis
@@ -386,9 +388,8 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
     col_lo[row] = static_cast<int>(first - u);
     col_hi[row] = last;
   }
-  std::vector<std::uint8_t> row_any(H, 0);
-  for (int row = 0; row < H; ++row) row_any[row] = col_hi[row] >= 0;
-  auto pairUsable = [&](int row) { return row_any[row] && row_any[row + 1]; };
+  auto rowUsable = [&](int row) { return col_hi[row] >= 0; };
+  auto pairUsable = [&](int row) { return rowUsable(row) && rowUsable(row + 1); };
   // Columns c of the 2x2 blocks (c, c + 1) of rows (row, row + 1) that can hold a triangle.
   auto pairCols = [&](int row, int& c0, int& c1) {
     c0 = std::max(0, std::min(col_lo[row], col_lo[row + 1]) - 1);
@@ -434,17 +435,11 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
   const Eigen::Matrix3d R = T_W_C.linear();
   const Vec3d t_W = T_W_C.translation();
   std::uint32_t next = 0;
-  // A vertex pixel lies within one column of its row's usable span.
-  auto vertexCols = [&](int row, int& c0, int& c1) {
-    c0 = std::max(0, col_lo[row] - 1);
-    c1 = std::min(W - 1, col_hi[row] + 1);
-  };
+  // Every vertex is a usable pixel, so it lies within its row's usable span.
   for (int row = 0; row < H; ++row) {
-    if (!row_any[row]) continue;
-    int c0, c1;
-    vertexCols(row, c0, c1);
+    if (!rowUsable(row)) continue;
     const std::size_t base = static_cast<std::size_t>(row) * W;
-    for (std::size_t p = base + c0; p <= base + c1; ++p)
+    for (std::size_t p = base + col_lo[row]; p <= base + col_hi[row]; ++p)
       if (vid[p]) vid[p] = ++next;  // 1-based while counting
   }
   S.vertices_W.resize(next);
@@ -454,10 +449,8 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
     tri_pixel->reserve(n_tris);
   }
   for (int row = 0; row < H; ++row) {
-    if (!row_any[row]) continue;
-    int c0, c1;
-    vertexCols(row, c0, c1);
-    for (int col = c0; col <= c1; ++col) {
+    if (!rowUsable(row)) continue;
+    for (int col = col_lo[row]; col <= col_hi[row]; ++col) {
       const std::size_t p = static_cast<std::size_t>(row) * W + col;
       if (!vid[p]) continue;
       const double z = D.depth_m[p];

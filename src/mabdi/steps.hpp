@@ -82,6 +82,7 @@ struct AdaptiveParams {
 
 struct AdaptiveClassification {
   std::vector<PixelSet> set;     // per pixel
+  PixelMask removal_candidates;  // per pixel: E in front of D by more than the threshold, before blobs
   std::size_t unseen = 0, supporting = 0, new_object = 0, removed = 0;
   void recount();
 };
