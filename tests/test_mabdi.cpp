@@ -305,6 +305,73 @@ TEST(Blobs, KeepLargeBlobsCountsFourConnectedComponents) {
   EXPECT_EQ(std::count(ob.begin(), ob.end(), 1), 5);  // 4-neighbourhood: the centre and its cross
 }
 
+TEST(Blobs, RunComponentsJoinAcrossRowsAndOpeningInABoxIsExact) {
+  // A U: two bars that meet only in the bottom row are one component.
+  const int W = 10, H = 6;
+  PixelMask u(W * H, 0);
+  for (int r = 0; r < 5; ++r) u[r * W + 1] = u[r * W + 6] = 1;
+  for (int c = 1; c <= 6; ++c) u[4 * W + c] = 1;
+  u[0 * W + 9] = 1;  // and an isolated pixel
+  const detail::RunComponents rc = detail::runComponents(u, W, H);
+  ASSERT_EQ(rc.size_px.size(), 2u);
+  std::vector<std::uint32_t> sizes = rc.size_px;
+  std::sort(sizes.begin(), sizes.end());
+  EXPECT_EQ(sizes, (std::vector<std::uint32_t>{1, 14}));
+  // The opening restricted to a box equals the whole-image opening inside it, and is 0 outside.
+  const int W2 = 40, H2 = 30;
+  PixelMask m(W2 * H2, 0);
+  std::uint32_t x = 12345;
+  for (auto& v : m) {
+    x = x * 1103515245u + 12345u;
+    v = (x >> 16) % 3 != 0;  // two thirds set: blocks and holes of every size
+  }
+  for (int r : {1, 2, 3}) {
+    const PixelMask full = detail::openMask(m, W2, H2, r);
+    const PixelMask box = detail::openMaskIn(m, W2, H2, r, 5, 20, 7, 30);
+    for (int row = 0; row < H2; ++row)
+      for (int col = 0; col < W2; ++col) {
+        const bool inside = row >= 5 && row <= 20 && col >= 7 && col <= 30;
+        const std::size_t i = static_cast<std::size_t>(row) * W2 + col;
+        ASSERT_EQ(box[i], inside ? full[i] : 0) << "r " << r << " at " << row << "," << col;
+      }
+  }
+}
+
+TEST(Adaptive, MapRimOverhangingASilhouetteIsNoRemoval) {
+  // D: a wall at 3 m and a box face at 2 m (columns 10-19, rows 4-13). E: the same map, but its box
+  // reaches 3 px farther right (a rim seen from a new pose), and a second box (columns 26-31,
+  // rows 16-23) that is gone from D.
+  const Intrinsics K = test::smallCamera(32, 24);
+  DepthImage D(32, 24, 3.0f), E(32, 24, 3.0f);
+  for (int r = 4; r < 14; ++r)
+    for (int c = 10; c < 23; ++c) {
+      E.at(c, r) = 2.0f;
+      if (c < 20) D.at(c, r) = 2.0f;
+    }
+  for (int r = 16; r < 24; ++r)
+    for (int c = 26; c < 32; ++c) E.at(c, r) = 2.0f;
+  PixelMask cand(D.size(), 0);
+  std::size_t n_cand = 0;
+  for (std::size_t i = 0; i < D.size(); ++i) n_cand += cand[i] = E.depth_m[i] < D.depth_m[i];
+  ASSERT_EQ(n_cand, 30u + 48u);
+  auto countSet = [](const PixelMask& m) { return static_cast<std::size_t>(std::count(m.begin(), m.end(), 1)); };
+  const PixelMask o3 = detail::overhangs(D, E, K, 0.01, 3, cand), o2 = detail::overhangs(D, E, K, 0.01, 2, cand);
+  EXPECT_EQ(countSet(o3), 30u);  // the whole rim, nothing of the vanished box
+  EXPECT_EQ(countSet(o2), 20u);  // columns 20 and 21 only
+  for (int r = 16; r < 24; ++r)
+    for (int c = 26; c < 32; ++c) EXPECT_EQ(o3[static_cast<std::size_t>(r) * 32 + c], 0);
+  AdaptiveParams p;
+  p.min_blob_px = 20;
+  p.removal_erode_px = 0;
+  p.removal_edge_guard_px = 0;
+  EXPECT_EQ(classifyAdaptive(D, E, K, p).removed, 78u);
+  p.removal_edge_guard_px = 3;
+  const AdaptiveClassification guarded = classifyAdaptive(D, E, K, p);
+  EXPECT_EQ(guarded.removed, 48u);
+  EXPECT_EQ(countSet(guarded.removal_candidates), 78u);  // still candidates for remembered patches
+  EXPECT_EQ(guarded.supporting + guarded.removed + guarded.unseen + guarded.new_object, D.size());
+}
+
 TEST(Adaptive, FourSetsFromExpectedAndMeasuredDepth) {
   const Intrinsics K = test::smallCamera(32, 24);
   DepthImage E(32, 24, 2.0f), D(32, 24, 2.0f);
@@ -318,6 +385,7 @@ TEST(Adaptive, FourSetsFromExpectedAndMeasuredDepth) {
   AdaptiveParams p;
   p.min_blob_px = 20;
   p.removal_erode_px = 0;
+  p.removal_edge_guard_px = 0;  // the D_r block continues the surface around it (see the overhang test)
   const AdaptiveClassification ac = classifyAdaptive(D, E, K, p);
   EXPECT_EQ(ac.unseen, 8u * 24);
   EXPECT_EQ(ac.new_object, 100u);

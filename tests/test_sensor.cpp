@@ -173,6 +173,43 @@ TEST(RayScene, HiddenTrianglesAreSeenThroughWithoutARebuild) {
   EXPECT_EQ(rebuilt.object_id, before.object_id);
 }
 
+TEST(RayScene, SparseCastMatchesTheImageCastAndHonoursTheRayInterval) {
+  const Intrinsics K = test::smallCamera();
+  RayScene scene(RayScene::Layout::kInstanced);
+  scene.addMesh(makePlane(Vec3d(-1, 0, -2.0), Vec3d::UnitZ(), 2, 4));  // left half at 2 m
+  scene.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));  // the back at 3 m
+  scene.commit();
+  const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
+  RayHits img;
+  scene.render(K, T, img, true, false);
+  // 37 scattered pixels (not a multiple of 16: the last packet is partly empty).
+  std::vector<std::uint32_t> px;
+  for (std::uint32_t k = 0; k < 37; ++k) px.push_back((k * 83u) % static_cast<std::uint32_t>(K.numPixels()));
+  const std::vector<float> inf(px.size(), std::numeric_limits<float>::infinity());
+  RayScene::PixelHits h;
+  scene.castPixels(K, T, px, {}, inf, h);
+  ASSERT_EQ(h.depth_m.size(), px.size());
+  for (std::size_t j = 0; j < px.size(); ++j) {
+    EXPECT_FLOAT_EQ(h.depth_m[j], img.depth.depth_m[px[j]]) << "pixel " << px[j];
+    EXPECT_EQ(h.object_id[j], img.object_id[px[j]]);
+    EXPECT_EQ(h.prim_id[j], img.prim_id[px[j]]);
+  }
+  // Starting at 2.5 m, every ray sees the back; ending at 2.5 m, only the front half hits.
+  const std::vector<float> mid(px.size(), 2.5f);
+  RayScene::PixelHits behind, before;
+  scene.castPixels(K, T, px, mid, inf, behind);
+  scene.castPixels(K, T, px, {}, mid, before);
+  for (std::size_t j = 0; j < px.size(); ++j) {
+    EXPECT_EQ(behind.object_id[j], 1u);
+    EXPECT_NEAR(behind.depth_m[j], 3.0, 1e-4);
+    const bool front = img.object_id[px[j]] == 0;
+    EXPECT_EQ(before.object_id[j], front ? 0u : RayHits::kNoHit);
+    EXPECT_EQ(isValidDepth(before.depth_m[j]), front);
+  }
+  EXPECT_THROW(scene.castPixels(K, T, px, {}, std::vector<float>(3, 1.0f), h), Error);
+  EXPECT_THROW(scene.castPixels(K, T, {static_cast<std::uint32_t>(K.numPixels())}, {}, {1.0f}, h), Error);
+}
+
 TEST(RayScene, EmbreeErrorsBecomeExceptions) {
   RayScene scene;
   TriangleMesh bad;

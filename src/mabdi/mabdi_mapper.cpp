@@ -1,5 +1,8 @@
 #include "mabdi/mabdi_mapper.hpp"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
 #include <chrono>
 #include <limits>
@@ -18,6 +21,8 @@ void MabdiParams::validate() const {
     throw ConfigError("mabdi params", "mode", "\"" + mode + "\"", "one of: reference, metric, adaptive");
   if (min_blob_px < 1) bad("min_blob_px", min_blob_px, "a blob size >= 1 pixel");
   if (removal_erode_px < 0 || removal_erode_px > 8) bad("removal_erode_px", removal_erode_px, "an integer in [0, 8]");
+  if (removal_edge_guard_px < 0 || removal_edge_guard_px > 32)
+    bad("removal_edge_guard_px", removal_edge_guard_px, "an integer in [0, 32]");
   if (removal_memory_frames < 0 || removal_memory_frames > 1000)
     bad("removal_memory_frames", removal_memory_frames, "a number of frames in [0, 1000]");
   if (!(gc_fraction > 0 && gc_fraction <= 1)) bad("gc_fraction", gc_fraction, "a fraction in (0, 1]");
@@ -105,51 +110,67 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
   const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m;
   const double t = params_.classify_zbuf;
   const Isometry3d T_C_W = frame.T_W_C.inverse();
+  // The D_r pixels in raster order; the later passes re-cast only these.
+  std::vector<std::uint32_t> dr;
+  for (std::size_t i = 0; i < n_px; ++i)
+    if (ac.set[i] == PixelSet::kRemoved) dr.push_back(static_cast<std::uint32_t>(i));
   std::size_t removed = 0;
   // A few passes: each removes what the D_r rays hit now (and every triangle of the patches they
   // hit that lies inside the D_r region, in front of the measurement), then casts those rays again,
   // so stale layers behind the first one (the far side of a vanished object) go too.
-  for (int pass = 0; pass < 4; ++pass) {
+  for (int pass = 0; pass < 4 && !dr.empty(); ++pass) {
     // Per patch: the primitives the D_r rays hit, and whether the pixel was blob-confirmed.
     std::vector<std::vector<std::pair<std::uint32_t, bool>>> hit(patch_faces_.size());
-    for (std::size_t i = 0; i < n_px; ++i) {
-      if (ac.set[i] != PixelSet::kRemoved) continue;
+    std::vector<std::uint32_t> objs;  // the patches hit
+    for (std::uint32_t i : dr) {
       const std::uint32_t obj = E.object_id[i], prim = E.prim_id[i];
-      if (obj < hit.size() && prim < patch_faces_[obj].size()) hit[obj].emplace_back(prim, remembered.empty() || !remembered[i]);
+      if (obj >= hit.size() || prim >= patch_faces_[obj].size()) continue;
+      if (hit[obj].empty()) objs.push_back(obj);
+      hit[obj].emplace_back(prim, remembered.empty() || !remembered[i]);
     }
-    std::size_t removed_pass = 0;
-    for (std::uint32_t obj = 0; obj < hit.size(); ++obj) {
-      if (hit[obj].empty()) continue;
-      auto& faces = patch_faces_[obj];  // per primitive; invalid once removed
-      const RayScene::MeshView mv = map_rays_->meshView(obj);
-      std::vector<std::uint8_t> gone(faces.size(), 0);  // 1: gone, 2: gone to a confirmed pixel
-      for (const auto& [prim, confirmed] : hit[obj]) gone[prim] = std::max<std::uint8_t>(gone[prim], confirmed ? 2 : 1);
-      std::size_t confirmed_gone = 0;
-      std::vector<std::uint32_t> hide;
-      for (std::size_t prim = 0; prim < faces.size(); ++prim) {
-        if (!faces[prim].is_valid()) continue;  // removed before
-        if (!gone[prim] && pass == 0 && prim < mv.num_triangles) {
-          // Inside the D_r region and in front of the measured depth: stale as well (tested once
-          // per frame; the later passes follow the re-cast rays only).
+    // What goes, per patch (in parallel: reads only): 1 gone, 2 gone to a confirmed pixel.
+    std::vector<std::vector<std::uint8_t>> gone_of(objs.size());
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, objs.size(), 1), [&](const tbb::blocked_range<std::size_t>& rg) {
+      for (std::size_t j = rg.begin(); j < rg.end(); ++j) {
+        const std::uint32_t obj = objs[j];
+        const auto& faces = patch_faces_[obj];  // per primitive; invalid once removed
+        const RayScene::MeshView mv = map_rays_->meshView(obj);
+        auto& gone = gone_of[j];
+        gone.assign(faces.size(), 0);
+        for (const auto& [prim, confirmed] : hit[obj]) gone[prim] = std::max<std::uint8_t>(gone[prim], confirmed ? 2 : 1);
+        if (pass > 0) continue;
+        // Inside the D_r region and in front of the measured depth: stale as well (tested once per
+        // frame; the later passes follow the re-cast rays only).
+        for (std::size_t prim = 0; prim < faces.size() && prim < mv.num_triangles; ++prim) {
+          if (gone[prim] || !faces[prim].is_valid()) continue;
           Vec3d c = Vec3d::Zero();
-          for (int j = 0; j < 3; ++j) {
-            const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(mv.triangles[3 * prim + j]);
+          for (int k = 0; k < 3; ++k) {
+            const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(mv.triangles[3 * prim + k]);
             c += Vec3d(v[0], v[1], v[2]) / 3.0;
           }
           const Vec3d c_C = T_C_W * c;
-          if (c_C.z() > 1e-6) {
-            const int col = static_cast<int>(std::floor(frame.K.fx * c_C.x() / c_C.z() + frame.K.cx + 0.5));
-            const int row = static_cast<int>(std::floor(frame.K.fy * c_C.y() / c_C.z() + frame.K.cy + 0.5));
-            if (col >= 0 && row >= 0 && col < W && row < H) {
-              const std::size_t px = static_cast<std::size_t>(row) * W + col;
-              const float z = effectiveDepth(frame, px);
-              if (ac.set[px] == PixelSet::kRemoved && isValidDepth(z) &&
-                  zbufferFromMetric(c_C.z(), zn, zf) < zbufferFromMetric(z, zn, zf) - t)
-                gone[prim] = remembered.empty() || !remembered[px] ? 2 : 1;
-            }
-          }
+          if (c_C.z() <= 1e-6) continue;
+          const int col = static_cast<int>(std::floor(frame.K.fx * c_C.x() / c_C.z() + frame.K.cx + 0.5));
+          const int row = static_cast<int>(std::floor(frame.K.fy * c_C.y() / c_C.z() + frame.K.cy + 0.5));
+          if (col < 0 || row < 0 || col >= W || row >= H) continue;
+          const std::size_t px = static_cast<std::size_t>(row) * W + col;
+          const float z = effectiveDepth(frame, px);
+          if (ac.set[px] == PixelSet::kRemoved && isValidDepth(z) &&
+              zbufferFromMetric(c_C.z(), zn, zf) < zbufferFromMetric(z, zn, zf) - t)
+            gone[prim] = remembered.empty() || !remembered[px] ? 2 : 1;
         }
-        if (!gone[prim]) continue;
+      }
+    });
+    std::size_t removed_pass = 0;
+    for (std::size_t j = 0; j < objs.size(); ++j) {
+      const std::uint32_t obj = objs[j];
+      auto& faces = patch_faces_[obj];
+      const auto& gone = gone_of[j];
+      const RayScene::MeshView mv = map_rays_->meshView(obj);
+      std::size_t confirmed_gone = 0;
+      std::vector<std::uint32_t> hide;
+      for (std::size_t prim = 0; prim < faces.size(); ++prim) {
+        if (!gone[prim] || !faces[prim].is_valid()) continue;
         confirmed_gone += gone[prim] == 2;
         const OmMesh::FaceHandle fh = faces[prim];
         OmMesh::VertexHandle vs[3];
@@ -159,14 +180,15 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
         mesh_.delete_face(fh, true);
         ++removed_pass;
         ++deleted_faces_;
-        for (int j = 0; j < k; ++j)
-          if (mesh_.status(vs[j]).deleted() && !mesh_.status(vs[j]).tagged()) {
-            mesh_.status(vs[j]).set_tagged(true);  // counted once
+        for (int m = 0; m < k; ++m)
+          if (mesh_.status(vs[m]).deleted() && !mesh_.status(vs[m]).tagged()) {
+            mesh_.status(vs[m]).set_tagged(true);  // counted once
             ++deleted_vertices_;
           }
         faces[prim] = OmMesh::FaceHandle();
         hide.push_back(static_cast<std::uint32_t>(prim));
       }
+      if (hide.empty()) continue;
       // Removed triangles are hidden from the rays at once (no rebuild); a patch is rebuilt over its
       // remaining triangles only once half of it is hidden (amortised), never the whole map.
       map_rays_->hideTriangles(obj, hide);
@@ -177,8 +199,8 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
           if (!faces[prim].is_valid()) continue;
           kept.push_back(faces[prim]);
           const auto base = static_cast<std::uint32_t>(rebuilt.vertices_W.size());
-          for (int j = 0; j < 3; ++j) {
-            const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(mv.triangles[3 * prim + j]);
+          for (int m = 0; m < 3; ++m) {
+            const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(mv.triangles[3 * prim + m]);
             rebuilt.vertices_W.emplace_back(v[0], v[1], v[2]);
           }
           rebuilt.triangles.push_back({base, base + 1, base + 2});
@@ -194,41 +216,43 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
     }
     removed += removed_pass;
     if (removed_pass == 0) break;
-    map_rays_->commit();
-    // Cast the D_r pixels again against the updated map and classify them anew.
-    std::vector<float> max_t(n_px, 0.0f);
-    for (std::size_t i = 0; i < n_px; ++i)
-      if (ac.set[i] == PixelSet::kRemoved)
-        max_t[i] = isValidDepth(frame.depth.depth_m[i]) ? std::numeric_limits<float>::infinity() : static_cast<float>(frame.K.max_depth_m);
-    RayHits again;
-    map_rays_->render(frame.K, frame.T_W_C, again, true, false, &max_t);
-    std::size_t still = 0;
-    for (std::size_t i = 0; i < n_px; ++i) {
-      if (ac.set[i] != PixelSet::kRemoved) continue;
-      const float e = again.depth.depth_m[i], z = effectiveDepth(frame, i);
+    map_rays_->commit();  // only rebuilt patches need it
+    // Cast the D_r rays again against the updated map, to the end of their band (a surface beyond
+    // it, or none, leaves the pixel novel all the same), and classify them anew.
+    std::vector<float> t_far(dr.size());
+    for (std::size_t j = 0; j < dr.size(); ++j) {
+      const float z = frame.depth.depth_m[dr[j]];
+      t_far[j] = isValidDepth(z) ? detail::bandEndMetric(z, zn, zf, t) : static_cast<float>(zf);
+    }
+    RayScene::PixelHits again;
+    map_rays_->castPixels(frame.K, frame.T_W_C, dr, {}, t_far, again);
+    std::vector<std::uint32_t> still;  // behind another stale layer: the next pass removes it
+    for (std::size_t j = 0; j < dr.size(); ++j) {
+      const std::uint32_t i = dr[j];
+      const float e = again.depth_m[j], z = effectiveDepth(frame, i);
       E.depth.depth_m[i] = e;
-      E.object_id[i] = again.object_id[i];
-      E.prim_id[i] = again.prim_id[i];
+      E.object_id[i] = again.object_id[j];
+      E.prim_id[i] = again.prim_id[j];
       const bool measured = isValidDepth(frame.depth.depth_m[i]);
       if (!isValidDepth(e)) {
+        // Nothing known up to the end of the band: novel (D_u or D_n alike), or free space.
         ac.set[i] = measured ? PixelSet::kUnseen : PixelSet::kInvalid;
         continue;
       }
       const double ch = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);
       if (ch < -t) {
-        ++still;  // another stale layer: the next pass removes it
+        still.push_back(i);
       } else if (!measured) {
         ac.set[i] = PixelSet::kInvalid;
       } else {
         ac.set[i] = ch > t ? PixelSet::kNew : PixelSet::kSupporting;
       }
     }
-    if (still == 0) break;
+    dr = std::move(still);
   }
   // Pixels still behind a stale layer after the last pass wait for the next frame.
-  for (std::size_t i = 0; i < n_px; ++i)
-    if (ac.set[i] == PixelSet::kRemoved)
-      ac.set[i] = isValidDepth(frame.depth.depth_m[i]) ? PixelSet::kSupporting : PixelSet::kInvalid;
+  for (std::uint32_t i : dr)
+    ac.set[i] = isValidDepth(frame.depth.depth_m[i]) ? PixelSet::kSupporting : PixelSet::kInvalid;
   return removed;
 }
 
@@ -271,7 +295,12 @@ void MabdiMapper::collectGarbageIfDue() {
 
 FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   FrameResult r;
-  const AdaptiveParams ap{params_.classify_zbuf, params_.min_blob_px, params_.removal_erode_px, params_.miss_is_free_space};
+  AdaptiveParams ap;
+  ap.classify_zbuf = params_.classify_zbuf;
+  ap.min_blob_px = params_.min_blob_px;
+  ap.removal_erode_px = params_.removal_erode_px;
+  ap.removal_edge_guard_px = params_.removal_edge_guard_px;
+  ap.miss_is_free_space = params_.miss_is_free_space;
   auto t0 = Clock::now();
   // Unbounded rays with hit ids: D_n (E behind D) must be told from D_u (no hit), and D_r
   // pixels must name the triangles they hit.

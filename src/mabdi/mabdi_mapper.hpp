@@ -24,6 +24,9 @@ struct MabdiParams {
   std::string bvh_quality = "medium";  // Embree build quality of the patches: low | medium | high
   int min_blob_px = 100;      // adaptive: smaller D_n / D_r regions count as supporting
   int removal_erode_px = 2;   // adaptive: D_r is opened by this many pixels before blob analysis
+  /// adaptive: D_r candidates this close (pixels) to a measured foreground edge are no evidence
+  /// (the map's rim overhanging the background at silhouettes). 0 disables.
+  int removal_edge_guard_px = 5;
   /// adaptive: for this many frames after a patch lost faces to a removal, D_r pixels whose rays hit
   /// it are removals whatever their blob size (the rest of a vanished object, seen in slivers
   /// from new poses). 0 disables.
@@ -44,6 +47,7 @@ struct MabdiParams {
     v("bvh_quality", bvh_quality);
     v("min_blob_px", min_blob_px);
     v("removal_erode_px", removal_erode_px);
+    v("removal_edge_guard_px", removal_edge_guard_px);
     v("removal_memory_frames", removal_memory_frames);
     v("gc_fraction", gc_fraction);
     v("miss_is_free_space", miss_is_free_space);

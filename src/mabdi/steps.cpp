@@ -9,6 +9,7 @@
 #include <cmath>
 #include <functional>
 #include <limits>
+#include <memory>
 
 #include "core/errors.hpp"
 #include "sensor/noise.hpp"
@@ -111,14 +112,12 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
       if (cast_unmeasured) max_t[i] = static_cast<float>(far_m);
       continue;
     }
-    double t = std::numeric_limits<double>::infinity();
     if (cp && cp->mode == "reference") {
-      const double d_lim = zbufferFromMetric(z, near_m, far_m) + cp->classify_zbuf;
-      if (d_lim < 1.0) t = metricFromZbuffer(d_lim, near_m, far_m);  // else: no-hit (d = 1) may be known
-    } else if (cp) {
-      t = z + (cp->scale_by_z2 ? cp->classify_m * z * z : cp->classify_m);
+      max_t[i] = detail::bandEndMetric(z, near_m, far_m, cp->classify_zbuf);
+    } else {
+      const double t = cp ? z + (cp->scale_by_z2 ? cp->classify_m * z * z : cp->classify_m) : std::numeric_limits<double>::infinity();
+      max_t[i] = static_cast<float>(std::min(t * 1.0001 + 1e-4, 1e30));
     }
-    max_t[i] = static_cast<float>(std::min(t * 1.0001 + 1e-4, 1e30));
   }
   map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t);
 }
@@ -213,42 +212,225 @@ void AdaptiveClassification::recount() {
 
 namespace detail {
 
+float bandEndMetric(double z_m, double near_m, double far_m, double t_zbuf) {
+  const double d_lim = zbufferFromMetric(z_m, near_m, far_m) + t_zbuf;
+  // Beyond the far plane a no-hit (d = 1) may be supporting: such rays are unbounded.
+  const double t = d_lim < 1.0 ? metricFromZbuffer(d_lim, near_m, far_m) : std::numeric_limits<double>::infinity();
+  return static_cast<float>(std::min(t * 1.0001 + 1e-4, 1e30));
+}
+
+RunComponents runComponents(const PixelMask& mask, int W, int H) {
+  RunComponents rc;
+  rc.row_begin.assign(static_cast<std::size_t>(H) + 1, 0);
+  // Runs row by row (the scan skips empty stretches quickly: candidate masks are sparse).
+  for (int row = 0; row < H; ++row) {
+    rc.row_begin[row] = static_cast<std::uint32_t>(rc.runs.size());
+    const std::uint8_t* m = mask.data() + static_cast<std::size_t>(row) * W;
+    const std::uint8_t* end = m + W;
+    const std::uint8_t* p = std::find(m, end, std::uint8_t{1});
+    while (p != end) {
+      const std::uint8_t* q = std::find(p, end, std::uint8_t{0});
+      rc.runs.push_back({row, static_cast<int>(p - m), static_cast<int>(q - m)});
+      p = std::find(q, end, std::uint8_t{1});
+    }
+  }
+  rc.row_begin[H] = static_cast<std::uint32_t>(rc.runs.size());
+  // Union-find over runs: a run joins each run of the row above that shares a column.
+  const std::size_t nr = rc.runs.size();
+  std::vector<std::uint32_t> parent(nr);
+  for (std::size_t i = 0; i < nr; ++i) parent[i] = static_cast<std::uint32_t>(i);
+  auto find = [&](std::uint32_t x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+  };
+  for (int row = 1; row < H; ++row) {
+    std::uint32_t a = rc.row_begin[row - 1], b = rc.row_begin[row];
+    const std::uint32_t a_end = rc.row_begin[row], b_end = rc.row_begin[row + 1];
+    while (a < a_end && b < b_end) {
+      const Run &ra = rc.runs[a], &rb = rc.runs[b];
+      if (ra.c0 < rb.c1 && rb.c0 < ra.c1) {
+        const std::uint32_t x = find(a), y = find(b);
+        if (x != y) parent[std::max(x, y)] = std::min(x, y);
+      }
+      if (ra.c1 < rb.c1) ++a; else ++b;
+    }
+  }
+  rc.comp.resize(nr);
+  std::vector<std::uint32_t> label(nr, 0xFFFFFFFFu);
+  for (std::size_t i = 0; i < nr; ++i) {
+    const std::uint32_t root = find(static_cast<std::uint32_t>(i));
+    if (label[root] == 0xFFFFFFFFu) {
+      label[root] = static_cast<std::uint32_t>(rc.size_px.size());
+      rc.size_px.push_back(0);
+    }
+    rc.comp[i] = label[root];
+    rc.size_px[label[root]] += static_cast<std::uint32_t>(rc.runs[i].c1 - rc.runs[i].c0);
+  }
+  return rc;
+}
+
 PixelMask keepLargeBlobs(const PixelMask& mask, int W, int H, int min_px, const PixelMask* core) {
   PixelMask out(mask.size(), 0);
-  std::vector<std::uint8_t> seen(mask.size(), 0);
-  std::vector<std::uint32_t> stack, blob;
-  for (std::size_t s = 0; s < mask.size(); ++s) {
-    if (!mask[s] || seen[s]) continue;
-    stack.assign(1, static_cast<std::uint32_t>(s));
-    blob.clear();
-    seen[s] = 1;
-    while (!stack.empty()) {
-      const std::uint32_t p = stack.back();
-      stack.pop_back();
-      blob.push_back(p);
-      const int col = static_cast<int>(p % W), row = static_cast<int>(p / W);
-      const std::uint32_t nb[4] = {p - 1, p + 1, p - static_cast<std::uint32_t>(W), p + static_cast<std::uint32_t>(W)};
-      const bool ok[4] = {col > 0, col + 1 < W, row > 0, row + 1 < H};
-      for (int k = 0; k < 4; ++k)
-        if (ok[k] && mask[nb[k]] && !seen[nb[k]]) {
-          seen[nb[k]] = 1;
-          stack.push_back(nb[k]);
-        }
+  const RunComponents rc = runComponents(mask, W, H);
+  std::vector<std::size_t> count(rc.size_px.begin(), rc.size_px.end());
+  if (core) {
+    std::fill(count.begin(), count.end(), 0);
+    for (std::size_t i = 0; i < rc.runs.size(); ++i) {
+      const Run& r = rc.runs[i];
+      const std::uint8_t* c = core->data() + static_cast<std::size_t>(r.row) * W;
+      count[rc.comp[i]] += static_cast<std::size_t>(std::count(c + r.c0, c + r.c1, std::uint8_t{1}));
     }
-    int count = static_cast<int>(blob.size());
-    if (core) {
-      count = 0;
-      for (auto p : blob) count += (*core)[p] ? 1 : 0;
-    }
-    if (count >= min_px)
-      for (auto p : blob) out[p] = 1;
+  }
+  for (std::size_t i = 0; i < rc.runs.size(); ++i) {
+    if (count[rc.comp[i]] < static_cast<std::size_t>(std::max(min_px, 0))) continue;
+    const Run& r = rc.runs[i];
+    std::fill(out.begin() + static_cast<std::ptrdiff_t>(r.row) * W + r.c0, out.begin() + static_cast<std::ptrdiff_t>(r.row) * W + r.c1, 1);
   }
   return out;
 }
 
+namespace {
+// Overhang flags of the listed candidates (see overhangs()).
+std::vector<std::uint8_t> overhangFlags(const DepthImage& D, const DepthImage& E, const Intrinsics& K, double t_zbuf,
+                                        int r, const std::vector<std::uint32_t>& cand) {
+  const int W = D.width_px, H = D.height_px;
+  std::vector<std::uint8_t> flag(cand.size(), 0);
+  if (cand.empty() || E.size() != D.size()) return flag;
+  r = std::max(r, 0);
+  // Supporting edge pixels can matter only within r of a candidate: the tiles holding candidates
+  // and their neighbours (tiles at least r wide).
+  const int T = std::max(16, r);
+  const int TW = (W + T - 1) / T, TH = (H + T - 1) / T;
+  std::vector<std::uint8_t> need(static_cast<std::size_t>(TW) * TH, 0);
+  for (std::uint32_t p : cand) {
+    const int tx = static_cast<int>(p % W) / T, ty = static_cast<int>(p / W) / T;
+    for (int y = std::max(0, ty - 1); y <= std::min(TH - 1, ty + 1); ++y)
+      for (int x = std::max(0, tx - 1); x <= std::min(TW - 1, tx + 1); ++x) need[static_cast<std::size_t>(y) * TW + x] = 1;
+  }
+  std::vector<std::uint32_t> tiles;
+  for (std::size_t i = 0; i < need.size(); ++i)
+    if (need[i]) tiles.push_back(static_cast<std::uint32_t>(i));
+  // Per pixel of those tiles: the measured z-buffer depth if the pixel supports the map and lies
+  // on a foreground edge of D (a 4-neighbour farther by more than the threshold, or unmeasured),
+  // else kNone. Other pixels are never read.
+  constexpr float kNone = -1e9f;
+  const float zn = static_cast<float>(K.min_depth_m), zf = static_cast<float>(K.max_depth_m);
+  const float za = zf / (zf - zn);
+  auto zb = [&](float z) { return za * (1.0f - zn / z); };  // zbufferFromMetric in float
+  const float t = static_cast<float>(t_zbuf);
+  std::unique_ptr<float[]> support(new float[D.size()]);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, tiles.size(), 4), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t k = rg.begin(); k < rg.end(); ++k) {
+      const int tx = static_cast<int>(tiles[k] % TW), ty = static_cast<int>(tiles[k] / TW);
+      for (int row = ty * T; row < std::min(H, ty * T + T); ++row) {
+        const std::size_t o = static_cast<std::size_t>(row) * W;
+        for (int col = tx * T; col < std::min(W, tx * T + T); ++col) {
+          float& s = support[o + col];
+          s = kNone;
+          const float z = D.depth_m[o + col], e = E.depth_m[o + col];
+          if (!isValidDepth(z) || !isValidDepth(e)) continue;
+          const float c = zb(z);
+          if (std::abs(zb(e) - c) > t) continue;
+          auto farther = [&](std::size_t q) {
+            const float zq = D.depth_m[q];
+            return !isValidDepth(zq) || zb(zq) - c > t;
+          };
+          if ((col > 0 && farther(o + col - 1)) || (col + 1 < W && farther(o + col + 1)) || (row > 0 && farther(o + col - W)) ||
+              (row + 1 < H && farther(o + col + W)))
+            s = c;
+        }
+      }
+    }
+  });
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, cand.size(), 256), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t k = rg.begin(); k < rg.end(); ++k) {
+      const std::uint32_t p = cand[k];
+      if (!isValidDepth(E.depth_m[p])) continue;
+      const float e = zb(E.depth_m[p]);
+      const int col = static_cast<int>(p % W), row = static_cast<int>(p / W);
+      const int r0 = std::max(0, row - r), r1 = std::min(H - 1, row + r);
+      const int c0 = std::max(0, col - r), c1 = std::min(W - 1, col + r);
+      bool found = false;
+      for (int rr = r0; rr <= r1 && !found; ++rr) {
+        const float* sp = support.get() + static_cast<std::size_t>(rr) * W;
+        for (int cc = c0; cc <= c1; ++cc)
+          if (std::abs(sp[cc] - e) <= t) {
+            found = true;
+            break;
+          }
+      }
+      flag[k] = found;
+    }
+  });
+  return flag;
+}
+
+std::vector<std::uint32_t> setPixels(const PixelMask& m) {
+  std::vector<std::uint32_t> v;
+  const std::uint8_t* b = m.data();
+  const std::uint8_t* end = b + m.size();
+  for (const std::uint8_t* p = std::find(b, end, std::uint8_t{1}); p != end; p = std::find(p + 1, end, std::uint8_t{1}))
+    v.push_back(static_cast<std::uint32_t>(p - b));
+  return v;
+}
+}  // namespace
+
+PixelMask overhangs(const DepthImage& D, const DepthImage& E, const Intrinsics& K, double t_zbuf, int r,
+                    const PixelMask& query) {
+  PixelMask out(D.size(), 0);
+  const std::vector<std::uint32_t> cand = setPixels(query);
+  const std::vector<std::uint8_t> f = overhangFlags(D, E, K, t_zbuf, r, cand);
+  for (std::size_t k = 0; k < cand.size(); ++k) out[cand[k]] = f[k];
+  return out;
+}
+
+PixelMask openMaskIn(const PixelMask& mask, int W, int H, int r, int row0, int row1, int col0, int col1) {
+  PixelMask out(mask.size(), 0);
+  row0 = std::max(row0, 0), col0 = std::max(col0, 0), row1 = std::min(row1, H - 1), col1 = std::min(col1, W - 1);
+  if (row0 > row1 || col0 > col1) return out;
+  if (r <= 0) {
+    for (int row = row0; row <= row1; ++row)
+      std::copy(mask.begin() + static_cast<std::ptrdiff_t>(row) * W + col0, mask.begin() + static_cast<std::ptrdiff_t>(row) * W + col1 + 1,
+                out.begin() + static_cast<std::ptrdiff_t>(row) * W + col0);
+    return out;
+  }
+  // The opening inside the box depends on the mask within 2r of it: a buffer over the box grown
+  // by 2r (zero outside the image, as everywhere), eroded then dilated r times. Its outer ring is
+  // wrong but never reaches the box.
+  const int by0 = std::max(0, row0 - 2 * r), by1 = std::min(H - 1, row1 + 2 * r);
+  const int bx0 = std::max(0, col0 - 2 * r), bx1 = std::min(W - 1, col1 + 2 * r);
+  const int bw = bx1 - bx0 + 1, bh = by1 - by0 + 1;
+  PixelMask cur(static_cast<std::size_t>(bw) * bh), next(cur.size());
+  for (int y = 0; y < bh; ++y)
+    std::copy(mask.begin() + static_cast<std::ptrdiff_t>(by0 + y) * W + bx0, mask.begin() + static_cast<std::ptrdiff_t>(by0 + y) * W + bx1 + 1,
+              cur.begin() + static_cast<std::ptrdiff_t>(y) * bw);
+  auto step = [&](bool erode) {
+    tbb::parallel_for(tbb::blocked_range<int>(0, bh, 32), [&](const tbb::blocked_range<int>& rg) {
+      for (int y = rg.begin(); y < rg.end(); ++y) {
+        const std::uint8_t* in = cur.data() + static_cast<std::size_t>(y) * bw;
+        const std::uint8_t* up = y > 0 ? in - bw : nullptr;
+        const std::uint8_t* down = y + 1 < bh ? in + bw : nullptr;
+        std::uint8_t* o = next.data() + static_cast<std::size_t>(y) * bw;
+        for (int x = 0; x < bw; ++x) {
+          const bool l = x > 0 && in[x - 1], rr = x + 1 < bw && in[x + 1], u = up && up[x], d = down && down[x];
+          o[x] = erode ? (in[x] && l && rr && u && d) : (in[x] || l || rr || u || d);
+        }
+      }
+    });
+    std::swap(cur, next);
+  };
+  for (int i = 0; i < r; ++i) step(true);
+  for (int i = 0; i < r; ++i) step(false);
+  for (int row = row0; row <= row1; ++row)
+    for (int col = col0; col <= col1; ++col) {
+      const std::size_t i = static_cast<std::size_t>(row) * W + col;
+      out[i] = cur[static_cast<std::size_t>(row - by0) * bw + (col - bx0)] && mask[i];
+    }
+  return out;
+}
+
 PixelMask openMask(const PixelMask& mask, int W, int H, int r) {
-  // Only the rows that hold set pixels (and r rows around them) can change; they are processed in
-  // parallel, each step into its own buffer.
+  // Only the rows that hold set pixels can be set after an opening.
   int first = H, last = -1;
   for (int row = 0; row < H; ++row) {
     const std::uint8_t* m = mask.data() + static_cast<std::size_t>(row) * W;
@@ -257,30 +439,7 @@ PixelMask openMask(const PixelMask& mask, int W, int H, int r) {
       last = row;
     }
   }
-  PixelMask cur(mask.size(), 0);
-  if (last < 0) return cur;
-  const int lo = std::max(0, first - r), hi = std::min(H - 1, last + r);
-  cur = mask;
-  PixelMask next(mask.size(), 0);
-  auto step = [&](bool erode) {
-    tbb::parallel_for(tbb::blocked_range<int>(lo, hi + 1, 16), [&](const tbb::blocked_range<int>& rg) {
-      for (int row = rg.begin(); row < rg.end(); ++row) {
-        const std::uint8_t* in = cur.data() + static_cast<std::size_t>(row) * W;
-        const std::uint8_t* up = row > 0 ? in - W : nullptr;
-        const std::uint8_t* down = row + 1 < H ? in + W : nullptr;
-        std::uint8_t* o = next.data() + static_cast<std::size_t>(row) * W;
-        for (int col = 0; col < W; ++col) {
-          const bool l = col > 0 && in[col - 1], rr = col + 1 < W && in[col + 1], u = up && up[col], d = down && down[col];
-          o[col] = erode ? (in[col] && l && rr && u && d) : (in[col] || l || rr || u || d);
-        }
-      }
-    });
-    std::swap(cur, next);
-  };
-  for (int i = 0; i < r; ++i) step(true);
-  for (int i = 0; i < r; ++i) step(false);
-  for (std::size_t i = static_cast<std::size_t>(lo) * W; i < static_cast<std::size_t>(hi + 1) * W; ++i) cur[i] = cur[i] && mask[i];
-  return cur;
+  return openMaskIn(mask, W, H, r, first, last, 0, W - 1);
 }
 
 }  // namespace detail
@@ -299,8 +458,9 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
   const float far_z = static_cast<float>(zf);
   struct Any {
     std::size_t new_object = 0, removed = 0;  // candidate pixels before the blob analysis
+    std::size_t unseen = 0, supporting = 0;   // D_u, and the measured pixels with a hit
   };
-  const Any any = tbb::parallel_reduce(
+  Any any = tbb::parallel_reduce(
       tbb::blocked_range<std::size_t>(0, n, 8192), Any{},
       [&](const tbb::blocked_range<std::size_t>& rg, Any acc) {
         for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
@@ -317,8 +477,10 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
           }
           if (!isValidDepth(e)) {
             r.set[i] = PixelSet::kUnseen;
+            ++acc.unseen;
             continue;
           }
+          ++acc.supporting;
           const double c = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);  // C = E - D in z-buffer units
           if (c > p.classify_zbuf) {
             is_new[i] = 1;
@@ -334,27 +496,78 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
       [](Any a, const Any& b) {
         a.new_object += b.new_object;
         a.removed += b.removed;
+        a.unseen += b.unseen;
+        a.supporting += b.supporting;
         return a;
       });
+  r.unseen = any.unseen;
+  r.supporting = any.supporting;
+  const auto min_px = static_cast<std::size_t>(std::max(p.min_blob_px, 1));
+  auto fillRun = [&](const detail::Run& run, PixelSet v) {
+    PixelSet* row = r.set.data() + static_cast<std::size_t>(run.row) * W;
+    std::fill(row + run.c0, row + run.c1, v);
+  };
   // Blob analysis only where a blob could reach the minimum size (a static scene has next to
   // nothing to analyse).
-  const auto min_px = static_cast<std::size_t>(std::max(p.min_blob_px, 1));
   if (any.new_object >= min_px) {
-    const PixelMask big_new = detail::keepLargeBlobs(is_new, W, H, p.min_blob_px);
-    for (std::size_t i = 0; i < n; ++i)
-      if (big_new[i]) r.set[i] = PixelSet::kNew;
+    const detail::RunComponents rc = detail::runComponents(is_new, W, H);
+    for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+      if (rc.size_px[rc.comp[k]] < min_px) continue;
+      fillRun(rc.runs[k], PixelSet::kNew);
+      r.new_object += static_cast<std::size_t>(rc.runs[k].c1 - rc.runs[k].c0);
+    }
+    r.supporting -= r.new_object;
   }
   if (any.removed >= min_px) {
-    // D_r regions count by their core after an opening (thin strips along silhouettes have none),
-    // and are kept whole.
-    const PixelMask opened = p.removal_erode_px > 0 ? detail::openMask(is_removed, W, H, p.removal_erode_px) : is_removed;
-    if (static_cast<std::size_t>(std::count(opened.begin(), opened.end(), std::uint8_t{1})) >= min_px) {
-      const PixelMask big_removed = detail::keepLargeBlobs(is_removed, W, H, p.min_blob_px, &opened);
-      for (std::size_t i = 0; i < n; ++i)
-        if (big_removed[i]) r.set[i] = PixelSet::kRemoved;
+    // The D_r evidence: the candidates that do not overhang a silhouette (the map's rim continuing
+    // a surface the sensor sees right next to it). Remembered patches still take every candidate
+    // (removal_candidates).
+    PixelMask evidence_scratch;
+    const PixelMask* evidence = &is_removed;
+    std::size_t n_evidence = any.removed;
+    if (p.removal_edge_guard_px > 0) {
+      const std::vector<std::uint32_t> cand = detail::setPixels(is_removed);
+      const std::vector<std::uint8_t> over = detail::overhangFlags(D, E, K, p.classify_zbuf, p.removal_edge_guard_px, cand);
+      for (std::size_t k = 0; k < cand.size(); ++k) {
+        if (!over[k]) continue;
+        if (evidence_scratch.empty()) evidence_scratch = is_removed;
+        evidence_scratch[cand[k]] = 0;
+        --n_evidence;
+      }
+      if (!evidence_scratch.empty()) evidence = &evidence_scratch;
+    }
+    if (n_evidence >= min_px) {
+      // D_r regions count by their core after an opening (thin strips along silhouettes have
+      // none), and are kept whole. The core lies inside its region, so only regions of at least
+      // min_px pixels are opened (within their bounding box).
+      const detail::RunComponents rc = detail::runComponents(*evidence, W, H);
+      int row0 = H, row1 = -1, col0 = W, col1 = -1;
+      std::vector<std::size_t> core(rc.size_px.size(), 0);
+      for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+        if (rc.size_px[rc.comp[k]] < min_px) continue;
+        const detail::Run& run = rc.runs[k];
+        row0 = std::min(row0, run.row), row1 = std::max(row1, run.row);
+        col0 = std::min(col0, run.c0), col1 = std::max(col1, run.c1 - 1);
+      }
+      if (row1 >= 0) {
+        const PixelMask opened = detail::openMaskIn(*evidence, W, H, p.removal_erode_px, row0, row1, col0, col1);
+        for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+          if (rc.size_px[rc.comp[k]] < min_px) continue;
+          const detail::Run& run = rc.runs[k];
+          const std::uint8_t* o = opened.data() + static_cast<std::size_t>(run.row) * W;
+          core[rc.comp[k]] += static_cast<std::size_t>(std::count(o + run.c0, o + run.c1, std::uint8_t{1}));
+        }
+        for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+          if (core[rc.comp[k]] < min_px) continue;
+          const detail::Run& run = rc.runs[k];
+          const float* d = D.depth_m.data() + static_cast<std::size_t>(run.row) * W;
+          for (int c = run.c0; c < run.c1; ++c) r.supporting -= isValidDepth(d[c]) ? 1 : 0;  // was D_s
+          fillRun(run, PixelSet::kRemoved);
+          r.removed += static_cast<std::size_t>(run.c1 - run.c0);
+        }
+      }
     }
   }
-  r.recount();
   return r;
 }
 

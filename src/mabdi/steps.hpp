@@ -75,6 +75,10 @@ struct AdaptiveParams {
   double classify_zbuf = 0.01;   // |dD - dE| above this (z-buffer units, as the reference) is a change
   int min_blob_px = 100;         // connected D_n / D_r regions smaller than this count as supporting
   int removal_erode_px = 2;      // D_r is opened by this many pixels first (drops thin silhouette strips)
+  /// D_r candidates that overhang (detail::overhangs) a supporting pixel at most this many pixels
+  /// away are no evidence of a removal: a map's rim, seen from a new pose, stands over the
+  /// background next to a silhouette. They stay candidates for remembered patches. 0 disables.
+  int removal_edge_guard_px = 5;
   /// A pixel without a measurement is free space up to the far limit (true for the simulator; a
   /// real sensor also fails on dark or specular surfaces): map surface in front of it is D_r.
   bool miss_is_free_space = false;
@@ -88,11 +92,36 @@ struct AdaptiveClassification {
 };
 
 namespace detail {
+/// Metric end of the band of a measured depth z: the farthest expected depth that still calls the
+/// pixel supporting (z-buffer z + t_zbuf), with a little slack; infinity when the band reaches the
+/// far plane (there, no hit may be supporting too).
+float bandEndMetric(double z_m, double near_m, double far_m, double t_zbuf);
+/// A mask's 4-connected components as row runs: run i covers columns [c0, c1) of its row and
+/// belongs to component comp[i]; runs are in raster order, those of row y at
+/// [row_begin[y], row_begin[y + 1]).
+struct Run {
+  int row, c0, c1;
+};
+struct RunComponents {
+  std::vector<Run> runs;
+  std::vector<std::uint32_t> comp;     // per run
+  std::vector<std::uint32_t> size_px;  // per component
+  std::vector<std::uint32_t> row_begin;
+};
+RunComponents runComponents(const PixelMask& mask, int W, int H);
 /// Keep only the 4-connected components of `mask` with at least `min_px` pixels; with `core`, the
 /// pixels counted are those of the component that are also in `core` (whole components are kept).
 PixelMask keepLargeBlobs(const PixelMask& mask, int W, int H, int min_px, const PixelMask* core = nullptr);
+/// Overhang test of D_r candidates: the pixels of `query` whose expected depth E lies within
+/// `t_zbuf` of the measured depth of a supporting pixel (|dE - dD| <= t_zbuf) at most `r` pixels
+/// away (Chebyshev): the map surface there continues a surface the sensor sees next to it, as a
+/// map's rim does where it overhangs a silhouette seen from a new pose. Other pixels give 0.
+PixelMask overhangs(const DepthImage& D, const DepthImage& E, const Intrinsics& K, double t_zbuf, int r,
+                    const PixelMask& query);
 /// Morphological opening (erode then dilate, 4-neighbourhood) by `r` pixels, within `mask`.
 PixelMask openMask(const PixelMask& mask, int W, int H, int r);
+/// The same opening, computed (and set) only inside rows [row0, row1] x columns [col0, col1].
+PixelMask openMaskIn(const PixelMask& mask, int W, int H, int r, int row0, int row1, int col0, int col1);
 }  // namespace detail
 
 /// The proposal's four sets for the valid pixels of D, from E: D_u (no hit), D_s (|dD - dE| within

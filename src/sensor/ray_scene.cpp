@@ -4,6 +4,7 @@
 #include <embree3/rtcore.h>
 #include <pmmintrin.h>
 #include <xmmintrin.h>
+#include <tbb/blocked_range.h>
 #include <tbb/blocked_range2d.h>
 #include <tbb/parallel_for.h>
 
@@ -32,7 +33,7 @@ const char* errorName(RTCError code) {
   return "RTC_ERROR_?";
 }
 
-constexpr int kTile = 4;
+constexpr int kTile = 4;  // 4x4 pixels = one 16-ray packet
 
 // Embree asks for "flush to zero" and "denormals are zero" on every thread that traces rays:
 // denormal arithmetic in traversal is many times slower. The guard sets both for the scope of one
@@ -49,7 +50,7 @@ class DenormalsOffGuard {
 
  private:
   unsigned int saved_;
-};  // 4x4 pixels = one 16-ray packet
+};
 
 struct Object {
   RTCGeometry geom = nullptr;   // the triangle geometry
@@ -537,6 +538,87 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
             prim_ids[p] = rh.hit.primID[k];
           }
         }
+      }
+    }
+  });
+  impl_->check("rtcIntersect16");
+}
+
+void RayScene::castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const std::vector<std::uint32_t>& pixels,
+                          const std::vector<float>& t_near, const std::vector<float>& t_far, PixelHits& out) const {
+  if (impl_->dirty)
+    throw Error("RayScene::castPixels called before commit(); hint: call commit() after changing objects");
+  const std::size_t n = pixels.size();
+  if (t_far.size() != n || (!t_near.empty() && t_near.size() != n))
+    throw Error("RayScene::castPixels: " + std::to_string(n) + " pixels but " + std::to_string(t_near.size()) + " t_near and " +
+                std::to_string(t_far.size()) + " t_far values (expected one each, t_near may be empty)");
+  const std::size_t n_px = K.numPixels();
+  for (std::uint32_t p : pixels)
+    if (p >= n_px)
+      throw Error("RayScene::castPixels: pixel index " + std::to_string(p) + " outside the " + std::to_string(K.width_px) + "x" +
+                  std::to_string(K.height_px) + " image");
+  out.depth_m.assign(n, kInvalidDepth);
+  out.object_id.assign(n, RayHits::kNoHit);
+  out.prim_id.assign(n, RayHits::kNoHit);
+  if (n == 0) return;
+  const int W = K.width_px;
+  const Eigen::Matrix3f R = T_W_C.linear().cast<float>();
+  const Eigen::Vector3f o = T_W_C.translation().cast<float>();
+  const Eigen::Vector3f dir_col = R.col(0) * static_cast<float>(1.0 / K.fx);
+  const Eigen::Vector3f dir_row = R.col(1) * static_cast<float>(1.0 / K.fy);
+  const Eigen::Vector3f dir_c = R.col(2) - dir_col * static_cast<float>(K.cx) - dir_row * static_cast<float>(K.cy);
+  const bool instanced = impl_->layout == Layout::kInstanced;
+  RTCScene scene = impl_->scene;
+  const std::size_t n_packets = (n + 15) / 16;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_packets, 16), [&](const tbb::blocked_range<std::size_t>& r) {
+    const DenormalsOffGuard denormals_off;
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    // Listed in raster order, a packet's pixels are neighbours along a row or two.
+    ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+    alignas(64) RTCRayHit16 rh;
+    alignas(64) int valid[16];
+    for (int k = 0; k < 16; ++k) {
+      rh.ray.org_x[k] = o.x();
+      rh.ray.org_y[k] = o.y();
+      rh.ray.org_z[k] = o.z();
+      rh.ray.time[k] = 0.0f;
+      rh.ray.mask[k] = 0xFFFFFFFFu;  // Debian's Embree is built with ray masks
+      rh.ray.id[k] = static_cast<unsigned>(k);
+      rh.ray.flags[k] = 0;
+    }
+    for (std::size_t pk = r.begin(); pk < r.end(); ++pk) {
+      const std::size_t i0 = pk * 16;
+      for (int k = 0; k < 16; ++k) {
+        const std::size_t i = i0 + k;
+        rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.primID[k] = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+        if (i >= n) {
+          valid[k] = 0;
+          rh.ray.tnear[k] = 0.0f;
+          rh.ray.tfar[k] = 0.0f;
+          rh.ray.dir_x[k] = rh.ray.dir_y[k] = 0.0f;
+          rh.ray.dir_z[k] = 1.0f;
+          continue;
+        }
+        const std::uint32_t p = pixels[i];
+        const Eigen::Vector3f d = dir_c + dir_col * static_cast<float>(p % W) + dir_row * static_cast<float>(p / W);
+        rh.ray.dir_x[k] = d.x();
+        rh.ray.dir_y[k] = d.y();
+        rh.ray.dir_z[k] = d.z();
+        const float t0 = t_near.empty() ? 0.0f : std::max(t_near[i], 0.0f);
+        const float t1 = t_far[i];
+        valid[k] = t1 > t0 ? -1 : 0;
+        rh.ray.tnear[k] = t0;
+        rh.ray.tfar[k] = valid[k] ? t1 : t0;
+      }
+      rtcIntersect16(valid, scene, &ctx, &rh);
+      for (int k = 0; k < 16 && i0 + k < n; ++k) {
+        if (!valid[k] || rh.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID) continue;
+        out.depth_m[i0 + k] = rh.ray.tfar[k];
+        out.object_id[i0 + k] = instanced ? rh.hit.instID[0][k] : rh.hit.geomID[k];
+        out.prim_id[i0 + k] = rh.hit.primID[k];
       }
     }
   });

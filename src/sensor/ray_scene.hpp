@@ -86,6 +86,16 @@ class RayScene {
   void render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out, bool want_ids,
               bool clip_to_range, const std::vector<float>* ray_max_t = nullptr) const;
 
+  /// Sparse cast: one ray through the centre of each listed pixel (index row * width_px + col),
+  /// over [t_near[i], t_far[i]] (t_near may be empty: 0), listed pixels packed 16 to a packet.
+  /// Results per listed pixel: depth kInvalidDepth and ids kNoHit on a miss.
+  struct PixelHits {
+    std::vector<float> depth_m;
+    std::vector<std::uint32_t> object_id, prim_id;
+  };
+  void castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const std::vector<std::uint32_t>& pixels,
+                  const std::vector<float>& t_near, const std::vector<float>& t_far, PixelHits& out) const;
+
   /// Nearest surface point within `max_distance_m` (Embree point query); found=false if none.
   ClosestPoint closestPoint(const Vec3f& p_W, float max_distance_m) const;
 
