@@ -152,7 +152,9 @@ TEST(RayScene, HiddenTrianglesAreSeenThroughWithoutARebuild) {
   scene.hideTriangles(0, {0});
   EXPECT_EQ(scene.numHidden(0), 1u);
   RayHits after;
-  scene.render(K, T, after, true, true);  // no commit: hiding changes no BVH
+  EXPECT_THROW(scene.render(K, T, after, true, true), Error);  // the first hiding sets the filter
+  scene.commit();
+  scene.render(K, T, after, true, true);
   for (std::size_t i = 0; i < after.object_id.size(); ++i) {
     if (before.prim_id[i] == 0) {
       EXPECT_EQ(after.object_id[i], 1u) << "pixel " << i << " should see the back plane";
@@ -162,6 +164,11 @@ TEST(RayScene, HiddenTrianglesAreSeenThroughWithoutARebuild) {
       EXPECT_NEAR(after.depth.depth_m[i], 2.0, 1e-4);
     }
   }
+  // Later hidings take effect at once.
+  scene.hideTriangles(0, {1});
+  RayHits both;
+  scene.render(K, T, both, true, true);
+  for (std::size_t i = 0; i < both.object_id.size(); ++i) EXPECT_EQ(both.object_id[i], 1u);
   // Hiding needs a hideable scene and a valid primitive; a rebuild (replaceMesh) shows everything again.
   EXPECT_THROW(RayScene().hideTriangles(0, {0}), Error);
   EXPECT_THROW(scene.hideTriangles(0, {7}), Error);

@@ -322,14 +322,8 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   r.stage("remove", msSince(t0));
 
   t0 = Clock::now();
-  PixelMask& novel = novel_scratch_;  // reused from frame to frame
-  novel.resize(frame.depth.size());
   std::size_t n_novel = 0;
-  for (std::size_t i = 0; i < novel.size(); ++i) {
-    novel[i] = ac.set[i] == PixelSet::kUnseen || ac.set[i] == PixelSet::kNew;
-    n_novel += novel[i];
-  }
-  const PixelMask usable = detail::referenceUsable(frame.depth, novel, frame.K, params_.classifyParams());
+  const PixelMask usable = novelUsable(frame.depth, ac.set, frame.K, params_.classifyParams(), &n_novel);
   const TriangleMesh S = triangulateGrid(frame.depth, usable, frame.K, frame.T_W_C, &tri_pixel_);
   r.stage("triangulate", msSince(t0));
 

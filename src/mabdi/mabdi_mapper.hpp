@@ -95,7 +95,6 @@ class MabdiMapper : public Mapper {
   std::unique_ptr<RayScene> map_rays_;
   RayHits expected_;
   std::vector<std::uint32_t> tri_pixel_;
-  PixelMask novel_scratch_;
   std::vector<std::vector<OmMesh::FaceHandle>> patch_faces_;  // per map object: its faces, by primitive id
   std::size_t deleted_faces_ = 0, deleted_vertices_ = 0;      // awaiting garbage collection
   std::vector<int> removed_at_;  // per map object: the last frame it lost faces to a removal (-1: never)

@@ -71,24 +71,6 @@ std::size_t usableFromZbuffer(const std::vector<float>& dD, int W, int H, const 
 }
 }  // namespace
 
-PixelMask referenceUsable(const DepthImage& D, const PixelMask& novel, const Intrinsics& K, const ClassifyParams& p) {
-  const std::size_t n = D.size();
-  const double zn = K.min_depth_m, zf = K.max_depth_m;
-  // Known pixels are pushed to the far plane before the discontinuity test (the 2016 code).
-  // Scratch reused from call to call (see triangulateGrid). Bound to a reference: inside the
-  // parallel loop a thread_local name would mean each worker's own (empty) instance.
-  thread_local std::vector<float> dD_scratch;
-  std::vector<float>& dD = dD_scratch;
-  dD.resize(n);
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-    for (std::size_t i = r.begin(); i < r.end(); ++i)
-      dD[i] = novel[i] && isValidDepth(D.depth_m[i]) ? static_cast<float>(zbufferFromMetric(D.depth_m[i], zn, zf)) : 1.0f;
-  });
-  PixelMask usable;
-  usableFromZbuffer(dD, D.width_px, D.height_px, p, usable);
-  return usable;
-}
-
 }  // namespace detail
 
 void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool want_ids,
@@ -451,46 +433,46 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
   const bool have_e = E.size() == n;
   const double zn = K.min_depth_m, zf = K.max_depth_m;
   AdaptiveClassification r;
-  r.set.assign(n, PixelSet::kInvalid);
-  PixelMask is_new(n, 0);
+  r.set.resize(n);  // every element is written below
+  PixelMask is_new(n);
   PixelMask& is_removed = r.removal_candidates;
-  is_removed.assign(n, 0);
+  is_removed.resize(n);
   const float far_z = static_cast<float>(zf);
   struct Any {
     std::size_t new_object = 0, removed = 0;  // candidate pixels before the blob analysis
     std::size_t unseen = 0, supporting = 0;   // D_u, and the measured pixels with a hit
   };
+  // zbuffer(z) = za - zb / z; the pass is branch-free and in float (vectorised).
+  const float za = static_cast<float>(zf / (zf - zn)), zb = static_cast<float>(zf / (zf - zn) * zn);
+  const float thr = static_cast<float>(p.classify_zbuf), free_lim = 1.0f - thr;
+  const bool free_space = p.miss_is_free_space;
   Any any = tbb::parallel_reduce(
       tbb::blocked_range<std::size_t>(0, n, 8192), Any{},
       [&](const tbb::blocked_range<std::size_t>& rg, Any acc) {
+        const float* dp = D.depth_m.data();
+        const float* ep = have_e ? E.depth_m.data() : nullptr;
+        std::size_t n_new = 0, n_rem = 0, n_uns = 0, n_sup = 0;
         for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
-          const float z = D.depth_m[i];
-          const float e = have_e ? E.depth_m[i] : kInvalidDepth;
-          if (!isValidDepth(z)) {
-            // Free space up to the far limit: only a removal can follow from it.
-            if (p.miss_is_free_space && isValidDepth(e) && e < far_z &&
-                zbufferFromMetric(e, zn, zf) < 1.0 - p.classify_zbuf) {
-              is_removed[i] = 1;
-              ++acc.removed;
-            }
-            continue;
-          }
-          if (!isValidDepth(e)) {
-            r.set[i] = PixelSet::kUnseen;
-            ++acc.unseen;
-            continue;
-          }
-          ++acc.supporting;
-          const double c = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);  // C = E - D in z-buffer units
-          if (c > p.classify_zbuf) {
-            is_new[i] = 1;
-            ++acc.new_object;
-          } else if (c < -p.classify_zbuf) {
-            is_removed[i] = 1;
-            ++acc.removed;
-          }
-          r.set[i] = PixelSet::kSupporting;
+          const float z = dp[i];
+          const float e = ep ? ep[i] : kInvalidDepth;
+          const bool vz = z > 0.0f, ve = e > 0.0f;
+          const float de = za - zb / (ve ? e : 1.0f);
+          const float c = de - (za - zb / (vz ? z : 1.0f));  // C = E - D in z-buffer units
+          const bool is_n = vz && ve && c > thr;
+          // Without a measurement, free space up to the far limit: only a removal can follow.
+          const bool is_r = vz ? (ve && c < -thr) : (free_space && ve && e < far_z && de < free_lim);
+          is_new[i] = is_n;
+          is_removed[i] = is_r;
+          r.set[i] = vz ? (ve ? PixelSet::kSupporting : PixelSet::kUnseen) : PixelSet::kInvalid;
+          n_new += is_n;
+          n_rem += is_r;
+          n_uns += vz && !ve;
+          n_sup += vz && ve;
         }
+        acc.new_object += n_new;
+        acc.removed += n_rem;
+        acc.unseen += n_uns;
+        acc.supporting += n_sup;
         return acc;
       },
       [](Any a, const Any& b) {
@@ -519,56 +501,90 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
     r.supporting -= r.new_object;
   }
   if (any.removed >= min_px) {
-    // The D_r evidence: the candidates that do not overhang a silhouette (the map's rim continuing
-    // a surface the sensor sees right next to it). Remembered patches still take every candidate
-    // (removal_candidates).
-    PixelMask evidence_scratch;
-    const PixelMask* evidence = &is_removed;
-    std::size_t n_evidence = any.removed;
-    if (p.removal_edge_guard_px > 0) {
-      const std::vector<std::uint32_t> cand = detail::setPixels(is_removed);
-      const std::vector<std::uint8_t> over = detail::overhangFlags(D, E, K, p.classify_zbuf, p.removal_edge_guard_px, cand);
-      for (std::size_t k = 0; k < cand.size(); ++k) {
-        if (!over[k]) continue;
-        if (evidence_scratch.empty()) evidence_scratch = is_removed;
-        evidence_scratch[cand[k]] = 0;
-        --n_evidence;
-      }
-      if (!evidence_scratch.empty()) evidence = &evidence_scratch;
-    }
-    if (n_evidence >= min_px) {
-      // D_r regions count by their core after an opening (thin strips along silhouettes have
-      // none), and are kept whole. The core lies inside its region, so only regions of at least
-      // min_px pixels are opened (within their bounding box).
-      const detail::RunComponents rc = detail::runComponents(*evidence, W, H);
+    // D_r regions count by their core after an opening (thin strips along silhouettes have none),
+    // and are kept whole. The core lies inside its region, so only regions of at least min_px
+    // pixels are opened (within their bounding box).
+    auto keptRegions = [&](const PixelMask& mask, const detail::RunComponents& rc) {
+      std::vector<std::uint8_t> keep(rc.size_px.size(), 0);
       int row0 = H, row1 = -1, col0 = W, col1 = -1;
-      std::vector<std::size_t> core(rc.size_px.size(), 0);
       for (std::size_t k = 0; k < rc.runs.size(); ++k) {
         if (rc.size_px[rc.comp[k]] < min_px) continue;
         const detail::Run& run = rc.runs[k];
         row0 = std::min(row0, run.row), row1 = std::max(row1, run.row);
         col0 = std::min(col0, run.c0), col1 = std::max(col1, run.c1 - 1);
       }
-      if (row1 >= 0) {
-        const PixelMask opened = detail::openMaskIn(*evidence, W, H, p.removal_erode_px, row0, row1, col0, col1);
-        for (std::size_t k = 0; k < rc.runs.size(); ++k) {
-          if (rc.size_px[rc.comp[k]] < min_px) continue;
-          const detail::Run& run = rc.runs[k];
-          const std::uint8_t* o = opened.data() + static_cast<std::size_t>(run.row) * W;
-          core[rc.comp[k]] += static_cast<std::size_t>(std::count(o + run.c0, o + run.c1, std::uint8_t{1}));
-        }
-        for (std::size_t k = 0; k < rc.runs.size(); ++k) {
-          if (core[rc.comp[k]] < min_px) continue;
-          const detail::Run& run = rc.runs[k];
-          const float* d = D.depth_m.data() + static_cast<std::size_t>(run.row) * W;
-          for (int c = run.c0; c < run.c1; ++c) r.supporting -= isValidDepth(d[c]) ? 1 : 0;  // was D_s
-          fillRun(run, PixelSet::kRemoved);
-          r.removed += static_cast<std::size_t>(run.c1 - run.c0);
-        }
+      if (row1 < 0) return keep;
+      const PixelMask opened = detail::openMaskIn(mask, W, H, p.removal_erode_px, row0, row1, col0, col1);
+      std::vector<std::size_t> core(rc.size_px.size(), 0);
+      for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+        if (rc.size_px[rc.comp[k]] < min_px) continue;
+        const detail::Run& run = rc.runs[k];
+        const std::uint8_t* o = opened.data() + static_cast<std::size_t>(run.row) * W;
+        core[rc.comp[k]] += static_cast<std::size_t>(std::count(o + run.c0, o + run.c1, std::uint8_t{1}));
       }
+      for (std::size_t c = 0; c < keep.size(); ++c) keep[c] = core[c] >= min_px;
+      return keep;
+    };
+    detail::RunComponents rc = detail::runComponents(is_removed, W, H);
+    std::vector<std::uint8_t> keep = keptRegions(is_removed, rc);
+    if (p.removal_edge_guard_px > 0 && std::find(keep.begin(), keep.end(), std::uint8_t{1}) != keep.end()) {
+      // The D_r evidence: the candidates that do not overhang a silhouette (the map's rim
+      // continuing a surface the sensor sees right next to it). Evidence regions lie inside
+      // candidate regions and their cores inside candidate cores, so only the candidates of
+      // regions kept so far are tested. Remembered patches still take every candidate
+      // (removal_candidates).
+      std::vector<std::uint32_t> cand;
+      for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+        if (!keep[rc.comp[k]]) continue;
+        const detail::Run& run = rc.runs[k];
+        for (int c = run.c0; c < run.c1; ++c) cand.push_back(static_cast<std::uint32_t>(run.row * W + c));
+      }
+      const std::vector<std::uint8_t> over = detail::overhangFlags(D, E, K, p.classify_zbuf, p.removal_edge_guard_px, cand);
+      if (std::find(over.begin(), over.end(), std::uint8_t{1}) != over.end()) {
+        PixelMask evidence = is_removed;
+        for (std::size_t k = 0; k < cand.size(); ++k)
+          if (over[k]) evidence[cand[k]] = 0;
+        rc = detail::runComponents(evidence, W, H);
+        keep = keptRegions(evidence, rc);
+      }
+    }
+    for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+      if (!keep[rc.comp[k]]) continue;
+      const detail::Run& run = rc.runs[k];
+      const float* d = D.depth_m.data() + static_cast<std::size_t>(run.row) * W;
+      for (int c = run.c0; c < run.c1; ++c) r.supporting -= isValidDepth(d[c]) ? 1 : 0;  // was D_s
+      fillRun(run, PixelSet::kRemoved);
+      r.removed += static_cast<std::size_t>(run.c1 - run.c0);
     }
   }
   return r;
+}
+
+PixelMask novelUsable(const DepthImage& D, const std::vector<PixelSet>& set, const Intrinsics& K, const ClassifyParams& p,
+                      std::size_t* n_novel) {
+  const std::size_t n = D.size();
+  const double zn = K.min_depth_m, zf = K.max_depth_m;
+  // Known pixels are pushed to the far plane before the discontinuity test (the 2016 code).
+  // Scratch reused from call to call (see triangulateGrid). Bound to a reference: inside the
+  // parallel loop a thread_local name would mean each worker's own (empty) instance.
+  thread_local std::vector<float> dD_scratch;
+  std::vector<float>& dD = dD_scratch;
+  dD.resize(n);
+  const std::size_t novel = tbb::parallel_reduce(
+      tbb::blocked_range<std::size_t>(0, n, 16384), std::size_t{0},
+      [&](const tbb::blocked_range<std::size_t>& rg, std::size_t acc) {
+        for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
+          const bool v = (set[i] == PixelSet::kUnseen || set[i] == PixelSet::kNew) && isValidDepth(D.depth_m[i]);
+          dD[i] = v ? static_cast<float>(zbufferFromMetric(D.depth_m[i], zn, zf)) : 1.0f;
+          acc += v;
+        }
+        return acc;
+      },
+      std::plus<std::size_t>());
+  if (n_novel) *n_novel = novel;
+  PixelMask usable;
+  detail::usableFromZbuffer(dD, D.width_px, D.height_px, p, usable);
+  return usable;
 }
 
 PixelMask validNonDiscontinuous(const DepthImage& D, double discontinuity_m, bool scale_by_z2,

@@ -47,9 +47,6 @@ namespace detail {
 /// not compared (metric mode); otherwise every value is compared (reference mode on d images).
 PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t, bool scale_by_z2,
                           bool valid_only);
-/// The reference's corners: the image with every pixel outside `novel` pushed to the far plane,
-/// then usable = d < far_plane_zbuf and no right/lower jump above discontinuity_zbuf.
-PixelMask referenceUsable(const DepthImage& D, const PixelMask& novel, const Intrinsics& K, const ClassifyParams& p);
 }  // namespace detail
 
 /// Step 1: ray-cast the map with the frame's camera, one ray per pixel that has a measurement
@@ -123,6 +120,12 @@ PixelMask openMask(const PixelMask& mask, int W, int H, int r);
 /// The same opening, computed (and set) only inside rows [row0, row1] x columns [col0, col1].
 PixelMask openMaskIn(const PixelMask& mask, int W, int H, int r, int row0, int row1, int col0, int col1);
 }  // namespace detail
+
+/// Adaptive step 3's corners: the novel pixels are D_u and D_n; the reference's corner rule on
+/// them (every other pixel pushed to the far plane, then usable = d < far_plane_zbuf and no
+/// right/lower jump above discontinuity_zbuf). `n_novel` (if given) counts the novel pixels.
+PixelMask novelUsable(const DepthImage& D, const std::vector<PixelSet>& set, const Intrinsics& K, const ClassifyParams& p,
+                      std::size_t* n_novel = nullptr);
 
 /// The proposal's four sets for the valid pixels of D, from E: D_u (no hit), D_s (|dD - dE| within
 /// the threshold), D_n (E behind D: something new in front), D_r (E in front of D: the known

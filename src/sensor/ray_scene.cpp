@@ -58,6 +58,7 @@ struct Object {
   // when the object list grows).
   std::unique_ptr<std::vector<std::uint8_t>> hidden;
   std::size_t num_hidden = 0;
+  bool filtered = false;        // the hidden-triangle filter is set on geom
   RTCScene child = nullptr;     // kInstanced: its own scene
   RTCGeometry inst = nullptr;   // kInstanced: the instance in the top-level scene
   std::size_t num_triangles = 0;
@@ -212,8 +213,7 @@ struct RayScene::Impl {
       obj.hidden->clear();
       obj.num_hidden = 0;
       rtcSetGeometryUserData(obj.geom, obj.hidden.get());
-      rtcSetGeometryIntersectFilterFunction(obj.geom, &hiddenFilter);
-      rtcSetGeometryOccludedFilterFunction(obj.geom, &hiddenFilter);
+      obj.filtered = false;  // the filter is set at the first hidden triangle (hideTriangles)
     }
     rtcCommitGeometry(obj.geom);
     check("rtcCommitGeometry");
@@ -348,6 +348,20 @@ void RayScene::hideTriangles(std::uint32_t object_id, const std::vector<std::uin
     obj.num_hidden += h[p] ? 0 : 1;
     h[p] = 1;
   }
+  if (obj.num_hidden > 0 && !obj.filtered) {
+    // Every candidate hit of a filtered geometry calls the filter, so only geometries with hidden
+    // triangles get one; setting it re-commits this object's own scene only.
+    rtcSetGeometryIntersectFilterFunction(obj.geom, &hiddenFilter);
+    rtcSetGeometryOccludedFilterFunction(obj.geom, &hiddenFilter);
+    rtcCommitGeometry(obj.geom);
+    impl_->check("rtcCommitGeometry(filter)");
+    if (obj.child) {
+      rtcCommitScene(obj.child);
+      impl_->check("rtcCommitScene(child)");
+    }
+    obj.filtered = true;
+    impl_->dirty = true;
+  }
 }
 
 std::size_t RayScene::numHidden(std::uint32_t object_id) const {
@@ -410,9 +424,9 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
     throw Error("RayScene::render called before commit(); hint: call commit() after changing objects");
   const int W = K.width_px, H = K.height_px;
   if (out.depth.width_px != W || out.depth.height_px != H) out.depth = DepthImage(W, H);
-  if (want_ids) {
-    out.object_id.assign(K.numPixels(), RayHits::kNoHit);
-    out.prim_id.assign(K.numPixels(), RayHits::kNoHit);
+  if (want_ids) {  // every pixel is written below
+    out.object_id.resize(K.numPixels());
+    out.prim_id.resize(K.numPixels());
   }
   const Eigen::Matrix3f R = T_W_C.linear().cast<float>();
   const Eigen::Vector3f o = T_W_C.translation().cast<float>();
@@ -503,20 +517,28 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
         if (!any) {
           for (int k = 0; k < 16; ++k) {
             const int col = col0 + (k & 3), row = row0 + (k >> 2);
-            if (col < W && row < H) depth[static_cast<std::size_t>(row) * W + col] = kInvalidDepth;
+            if (col >= W || row >= H) continue;
+            const std::size_t p = static_cast<std::size_t>(row) * W + col;
+            depth[p] = kInvalidDepth;
+            if (obj_ids) obj_ids[p] = prim_ids[p] = RayHits::kNoHit;
           }
           continue;
         }
         rtcIntersect16(valid, scene, &ctx, &rh);
-        if (full && !obj_ids) {
-          // Whole tile: branch-free depth of the four rows.
+        if (full) {
+          // Whole tile: branch-free depth (and ids) of the four rows.
           for (int rr = 0; rr < kTile; ++rr) {
-            float* dst = depth + static_cast<std::size_t>(row0 + rr) * W + col0;
+            const std::size_t p0 = static_cast<std::size_t>(row0 + rr) * W + col0;
             for (int cc = 0; cc < kTile; ++cc) {
               const int k = rr * kTile + cc;
               const float z = rh.ray.tfar[k];
-              const bool ok = valid[k] && rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID && (!clip_to_range || (z >= zmin && z <= zmax));
-              dst[cc] = ok ? z : kInvalidDepth;
+              const bool hit = valid[k] && rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
+              const bool ok = hit && (!clip_to_range || (z >= zmin && z <= zmax));
+              depth[p0 + cc] = ok ? z : kInvalidDepth;
+              if (obj_ids) {
+                obj_ids[p0 + cc] = hit ? (instanced ? rh.hit.instID[0][k] : rh.hit.geomID[k]) : RayHits::kNoHit;
+                prim_ids[p0 + cc] = hit ? rh.hit.primID[k] : RayHits::kNoHit;
+              }
             }
           }
           continue;
@@ -525,17 +547,13 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
           const int col = col0 + (k & 3), row = row0 + (k >> 2);
           if (col >= W || row >= H) continue;
           const std::size_t p = static_cast<std::size_t>(row) * W + col;
-          if (!valid[k]) {
-            depth[p] = kInvalidDepth;
-            continue;
-          }
-          const bool hit = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
+          const bool hit = valid[k] && rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
           float z = hit ? rh.ray.tfar[k] : kInvalidDepth;
           if (hit && clip_to_range && (z < zmin || z > zmax)) z = kInvalidDepth;
           depth[p] = z;
-          if (obj_ids && hit) {
-            obj_ids[p] = instanced ? rh.hit.instID[0][k] : rh.hit.geomID[k];
-            prim_ids[p] = rh.hit.primID[k];
+          if (obj_ids) {
+            obj_ids[p] = hit ? (instanced ? rh.hit.instID[0][k] : rh.hit.geomID[k]) : RayHits::kNoHit;
+            prim_ids[p] = hit ? rh.hit.primID[k] : RayHits::kNoHit;
           }
         }
       }

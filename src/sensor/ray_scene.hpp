@@ -44,8 +44,9 @@ class RayScene {
   enum class Layout { kFlat, kInstanced };
   enum class BuildQuality { kLow, kMedium, kHigh };
 
-  /// With `hideable`, triangles can be hidden (hideTriangles) without rebuilding anything: an
-  /// Embree filter function on every geometry skips them (a small cost on every hit candidate).
+  /// With `hideable`, triangles can be hidden (hideTriangles) without rebuilding any BVH: an Embree
+  /// filter function skips them, set only on the objects that have hidden triangles (it costs a
+  /// call on every hit candidate).
   explicit RayScene(Layout layout = Layout::kFlat, BuildQuality quality = BuildQuality::kMedium,
                     bool hideable = false);
   ~RayScene();
@@ -58,7 +59,9 @@ class RayScene {
   /// Replaces the triangles of one object, rebuilding only that object's acceleration structure.
   void replaceMesh(std::uint32_t object_id, const TriangleMesh& mesh);
   /// Hidden triangles are never hit (rays and point queries pass them); their primitive ids stay
-  /// put until replaceMesh(). Needs a hideable scene; takes effect at once, no commit needed.
+  /// put until replaceMesh(). Needs a hideable scene. Rebuilds no BVH: the first hiding in an
+  /// object gives it the filter (and re-commits that object's own scene), later ones take effect at
+  /// once; call commit() before the next render after a first hiding.
   void hideTriangles(std::uint32_t object_id, const std::vector<std::uint32_t>& prims);
   std::size_t numHidden(std::uint32_t object_id) const;
   /// Read access to an object's triangles as Embree holds them (vertices xyz, three indices per
