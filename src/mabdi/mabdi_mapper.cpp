@@ -302,9 +302,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   ap.removal_edge_guard_px = params_.removal_edge_guard_px;
   ap.miss_is_free_space = params_.miss_is_free_space;
   auto t0 = Clock::now();
-  // Unbounded rays with hit ids: D_n (E behind D) must be told from D_u (no hit), and D_r
-  // pixels must name the triangles they hit.
-  expectedDepth(*map_rays_, frame, expected_, true, nullptr, params_.miss_is_free_space);
+  expectedDepthAdaptive(*map_rays_, frame, expected_, params_.miss_is_free_space);
   r.stage("expected", msSince(t0));
 
   t0 = Clock::now();

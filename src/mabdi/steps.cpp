@@ -74,7 +74,7 @@ std::size_t usableFromZbuffer(const std::vector<float>& dD, int W, int H, const 
 }  // namespace detail
 
 void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool want_ids,
-                   const ClassifyParams* cp, bool cast_unmeasured) {
+                   const ClassifyParams* cp) {
   const std::size_t n = frame.depth.size();
   if (map.numObjects() == 0) {
     E.depth = DepthImage(frame.K.width_px, frame.K.height_px);
@@ -90,10 +90,7 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
   const double near_m = frame.K.min_depth_m, far_m = frame.K.max_depth_m;
   for (std::size_t i = 0; i < n; ++i) {
     const float z = frame.depth.depth_m[i];
-    if (!isValidDepth(z)) {
-      if (cast_unmeasured) max_t[i] = static_cast<float>(far_m);
-      continue;
-    }
+    if (!isValidDepth(z)) continue;
     if (cp && cp->mode == "reference") {
       max_t[i] = detail::bandEndMetric(z, near_m, far_m, cp->classify_zbuf);
     } else {
@@ -102,6 +99,25 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
     }
   }
   map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t);
+}
+
+void expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, bool cast_unmeasured) {
+  const std::size_t n = frame.depth.size();
+  if (map.numObjects() == 0) {
+    expectedDepth(map, frame, E, true);
+    return;
+  }
+  const float far_m = static_cast<float>(frame.K.max_depth_m);
+  const float* D = frame.depth.depth_m.data();
+  thread_local std::vector<float> max_t_scratch;  // reused; bound to a reference before the parallel loop
+  std::vector<float>& max_t = max_t_scratch;
+  max_t.resize(n);
+  const float unmeasured = cast_unmeasured ? far_m : 0.0f;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t i = rg.begin(); i < rg.end(); ++i)
+      max_t[i] = isValidDepth(D[i]) ? std::numeric_limits<float>::infinity() : unmeasured;
+  });
+  map.render(frame.K, frame.T_W_C, E, true, /*clip_to_range=*/false, &max_t);
 }
 
 namespace {

@@ -55,10 +55,13 @@ PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t,
 /// beyond that is reported as no hit, which classifies the pixel exactly as that surface would
 /// (novel), so the result of classify() is unchanged and rays stop early. Without `cp`, rays are
 /// unbounded. Object/primitive ids are filled when asked.
-/// With `cast_unmeasured`, pixels without a measurement get a ray too, ending at max_depth_m
-/// (adaptive mode's free-space removals).
 void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool want_ids = false,
-                   const ClassifyParams* cp = nullptr, bool cast_unmeasured = false);
+                   const ClassifyParams* cp = nullptr);
+
+/// Adaptive step 1: the exact first hit of every measured pixel's ray (unbounded), with ids: D_n
+/// must be told from D_u, and D_r pixels name the triangles they hit. With `cast_unmeasured`,
+/// pixels without a measurement get a ray to max_depth_m too (free-space removals).
+void expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, bool cast_unmeasured);
 
 /// Step 2. `E` may be empty (no map yet: every valid pixel is novel).
 ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
