@@ -325,8 +325,19 @@ TEST(Blobs, RunComponentsJoinAcrossRowsAndOpeningInABoxIsExact) {
     x = x * 1103515245u + 12345u;
     v = (x >> 16) % 3 != 0;  // two thirds set: blocks and holes of every size
   }
+  const detail::RunComponents rcm = detail::runComponents(m, W2, H2);
   for (int r : {1, 2, 3}) {
     const PixelMask full = detail::openMask(m, W2, H2, r);
+    // Regions keeping a core of at least 3 pixels: the same from their own pixels as from the
+    // whole-image opening.
+    std::vector<std::size_t> core(rcm.size_px.size(), 0);
+    for (std::size_t k = 0; k < rcm.runs.size(); ++k)
+      for (int c = rcm.runs[k].c0; c < rcm.runs[k].c1; ++c) core[rcm.comp[k]] += full[static_cast<std::size_t>(rcm.runs[k].row) * W2 + c];
+    const std::vector<std::uint8_t> keep = detail::regionsWithCore(m, W2, H2, rcm, r, 3);
+    std::size_t kept = 0;
+    for (auto v : keep) kept += v;
+    EXPECT_GT(kept, 0u);
+    for (std::size_t c = 0; c < core.size(); ++c) ASSERT_EQ(keep[c], core[c] >= 3 ? 1 : 0) << "r " << r << " region " << c;
     const PixelMask box = detail::openMaskIn(m, W2, H2, r, 5, 20, 7, 30);
     for (int row = 0; row < H2; ++row)
       for (int col = 0; col < W2; ++col) {

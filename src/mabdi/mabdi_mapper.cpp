@@ -58,13 +58,6 @@ MabdiMapper::~MabdiMapper() = default;
 
 void MabdiMapper::reset() {
   mesh_ = OmMesh();
-  if (params_.mode == "adaptive") {
-    // Deleting faces needs status flags on every element kind.
-    mesh_.request_face_status();
-    mesh_.request_edge_status();
-    mesh_.request_halfedge_status();
-    mesh_.request_vertex_status();
-  }
   const auto quality = params_.bvh_quality == "high"     ? RayScene::BuildQuality::kHigh
                        : params_.bvh_quality == "medium" ? RayScene::BuildQuality::kMedium
                                                          : RayScene::BuildQuality::kLow;
@@ -110,6 +103,14 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
   const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m;
   const double t = params_.classify_zbuf;
   const Isometry3d T_C_W = frame.T_W_C.inverse();
+  if (!mesh_.has_face_status()) {
+    // Deleting faces needs status flags on faces, edges and vertices (OpenMesh's delete_face and
+    // garbage_collection; halfedges need none). They are added at the first removal: until then
+    // every append would carry them for nothing.
+    mesh_.request_face_status();
+    mesh_.request_edge_status();
+    mesh_.request_vertex_status();
+  }
   // The D_r pixels in raster order; the later passes re-cast only these.
   std::vector<std::uint32_t> dr;
   for (std::size_t i = 0; i < n_px; ++i)

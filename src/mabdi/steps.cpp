@@ -267,6 +267,59 @@ RunComponents runComponents(const PixelMask& mask, int W, int H) {
   return rc;
 }
 
+std::vector<std::uint8_t> regionsWithCore(const PixelMask& mask, int W, int H, const RunComponents& rc, int r,
+                                          std::size_t min_px) {
+  std::vector<std::uint8_t> keep(rc.size_px.size(), 0);
+  r = std::max(r, 0);
+  // The opening by r keeps a pixel p iff some q at L1 distance <= r from p has its whole r-diamond
+  // in the mask (erosion r times by the 4-neighbour cross is erosion by the L1 diamond); p then
+  // lies in q's diamond, so q is in p's own region. Only regions of at least min_px pixels can
+  // keep min_px, so only their pixels are tested.
+  std::vector<std::pair<int, int>> diamond;
+  for (int dy = -r; dy <= r; ++dy)
+    for (int dx = -(r - std::abs(dy)); dx <= r - std::abs(dy); ++dx) diamond.emplace_back(dy, dx);
+  auto inMask = [&](int row, int col) { return row >= 0 && col >= 0 && row < H && col < W && mask[static_cast<std::size_t>(row) * W + col]; };
+  thread_local PixelMask eroded_scratch;  // 1 on eroded pixels of the tested regions; cleared after use
+  PixelMask& eroded = eroded_scratch;
+  if (eroded.size() != mask.size()) eroded.assign(mask.size(), 0);
+  std::vector<std::size_t> core(rc.size_px.size(), 0);
+  std::vector<std::size_t> set_px;
+  for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+    if (rc.size_px[rc.comp[k]] < min_px) continue;
+    const Run& run = rc.runs[k];
+    for (int c = run.c0; c < run.c1; ++c) {
+      bool all = true;
+      for (const auto& [dy, dx] : diamond)
+        if (!inMask(run.row + dy, c + dx)) {
+          all = false;
+          break;
+        }
+      if (!all) continue;
+      const std::size_t i = static_cast<std::size_t>(run.row) * W + c;
+      eroded[i] = 1;
+      set_px.push_back(i);
+    }
+  }
+  if (!set_px.empty()) {
+    for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+      if (rc.size_px[rc.comp[k]] < min_px) continue;
+      const Run& run = rc.runs[k];
+      for (int c = run.c0; c < run.c1; ++c) {
+        for (const auto& [dy, dx] : diamond) {
+          const int rr = run.row + dy, cc = c + dx;
+          if (rr >= 0 && cc >= 0 && rr < H && cc < W && eroded[static_cast<std::size_t>(rr) * W + cc]) {
+            ++core[rc.comp[k]];
+            break;
+          }
+        }
+      }
+    }
+    for (std::size_t i : set_px) eroded[i] = 0;
+  }
+  for (std::size_t c = 0; c < keep.size(); ++c) keep[c] = core[c] >= min_px;
+  return keep;
+}
+
 PixelMask keepLargeBlobs(const PixelMask& mask, int W, int H, int min_px, const PixelMask* core) {
   PixelMask out(mask.size(), 0);
   const RunComponents rc = runComponents(mask, W, H);
@@ -297,7 +350,7 @@ std::vector<std::uint8_t> overhangFlags(const DepthImage& D, const DepthImage& E
   r = std::max(r, 0);
   // Supporting edge pixels can matter only within r of a candidate: the tiles holding candidates
   // and their neighbours (tiles at least r wide).
-  const int T = std::max(16, r);
+  const int T = std::max(8, r);
   const int TW = (W + T - 1) / T, TH = (H + T - 1) / T;
   std::vector<std::uint8_t> need(static_cast<std::size_t>(TW) * TH, 0);
   for (std::uint32_t p : cand) {
@@ -521,25 +574,7 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
     // and are kept whole. The core lies inside its region, so only regions of at least min_px
     // pixels are opened (within their bounding box).
     auto keptRegions = [&](const PixelMask& mask, const detail::RunComponents& rc) {
-      std::vector<std::uint8_t> keep(rc.size_px.size(), 0);
-      int row0 = H, row1 = -1, col0 = W, col1 = -1;
-      for (std::size_t k = 0; k < rc.runs.size(); ++k) {
-        if (rc.size_px[rc.comp[k]] < min_px) continue;
-        const detail::Run& run = rc.runs[k];
-        row0 = std::min(row0, run.row), row1 = std::max(row1, run.row);
-        col0 = std::min(col0, run.c0), col1 = std::max(col1, run.c1 - 1);
-      }
-      if (row1 < 0) return keep;
-      const PixelMask opened = detail::openMaskIn(mask, W, H, p.removal_erode_px, row0, row1, col0, col1);
-      std::vector<std::size_t> core(rc.size_px.size(), 0);
-      for (std::size_t k = 0; k < rc.runs.size(); ++k) {
-        if (rc.size_px[rc.comp[k]] < min_px) continue;
-        const detail::Run& run = rc.runs[k];
-        const std::uint8_t* o = opened.data() + static_cast<std::size_t>(run.row) * W;
-        core[rc.comp[k]] += static_cast<std::size_t>(std::count(o + run.c0, o + run.c1, std::uint8_t{1}));
-      }
-      for (std::size_t c = 0; c < keep.size(); ++c) keep[c] = core[c] >= min_px;
-      return keep;
+      return detail::regionsWithCore(mask, W, H, rc, p.removal_erode_px, min_px);
     };
     detail::RunComponents rc = detail::runComponents(is_removed, W, H);
     std::vector<std::uint8_t> keep = keptRegions(is_removed, rc);

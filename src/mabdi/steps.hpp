@@ -109,6 +109,10 @@ struct RunComponents {
   std::vector<std::uint32_t> row_begin;
 };
 RunComponents runComponents(const PixelMask& mask, int W, int H);
+/// Per region of `rc` (the components of `mask`): 1 if at least `min_px` of its pixels survive
+/// the opening of `mask` by `r` (openMask), computed on the region's own pixels only.
+std::vector<std::uint8_t> regionsWithCore(const PixelMask& mask, int W, int H, const RunComponents& rc, int r,
+                                          std::size_t min_px);
 /// Keep only the 4-connected components of `mask` with at least `min_px` pixels; with `core`, the
 /// pixels counted are those of the component that are also in `core` (whole components are kept).
 PixelMask keepLargeBlobs(const PixelMask& mask, int W, int H, int min_px, const PixelMask* core = nullptr);
