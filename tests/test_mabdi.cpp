@@ -164,6 +164,45 @@ TEST(ExpectedDepth, MatchesTheSensorOnTheSameSurface) {
   EXPECT_GE(hits, (64 - 2) * (48 - 2));
 }
 
+TEST(ExpectedDepth, AdaptiveTwoRoundsGiveTheUnboundedHits) {
+  // The map: a 1.6 m wall at 3 m and a box in front; the frame: the box 0.4 m nearer (its pixels
+  // miss the band and hit the box behind: D_n), a wide wall (beyond the map's wall: D_u) and a
+  // few pixels without a measurement.
+  const Intrinsics K = test::smallCamera(64, 48);
+  RayScene map(RayScene::Layout::kInstanced);
+  map.addMesh(makeBox(Vec3d(0.6, 0.6, 0.6), Vec3d(0, 0, -2.0)));
+  map.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 1.6, 1.6));
+  map.commit();
+  RayScene world;
+  world.addMesh(makeBox(Vec3d(0.6, 0.6, 0.6), Vec3d(0, 0, -1.6)));
+  world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
+  world.commit();
+  Frame f = renderFrame(world, K, test::lookingDownMinusZ(Vec3d(0.05, 0.02, 0)));
+  for (std::size_t i = 0; i < f.depth.size(); i += 37) f.depth.depth_m[i] = kInvalidDepth;
+  for (bool free_space : {false, true}) {
+    RayHits one, two;
+    EXPECT_EQ(expectedDepthAdaptive(map, f, one, free_space), 0u);
+    const std::size_t second = expectedDepthAdaptive(map, f, two, free_space, 0.01);
+    EXPECT_GT(second, 200u);  // the box's and the outer wall's pixels
+    ASSERT_EQ(one.depth.depth_m, two.depth.depth_m);
+    ASSERT_EQ(one.object_id, two.object_id);
+    ASSERT_EQ(one.prim_id, two.prim_id);
+    std::size_t behind = 0, unseen = 0, unmeasured_hits = 0;
+    for (std::size_t i = 0; i < f.depth.size(); ++i) {
+      const float z = f.depth.depth_m[i], e = one.depth.depth_m[i];
+      if (!isValidDepth(z)) {
+        unmeasured_hits += isValidDepth(e);
+        continue;
+      }
+      behind += isValidDepth(e) && e > z + 0.2f;
+      unseen += !isValidDepth(e);
+    }
+    EXPECT_GT(behind, 100u);
+    EXPECT_GT(unseen, 100u);
+    EXPECT_EQ(unmeasured_hits > 0, free_space);
+  }
+}
+
 TEST(Mabdi, SecondIdenticalFrameAddsNoFaces) {
   for (const char* mode : {"reference", "metric"}) {
     const Intrinsics K = test::smallCamera(64, 48);
