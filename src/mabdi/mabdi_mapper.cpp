@@ -236,9 +236,17 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
       E.object_id[i] = again.object_id[j];
       E.prim_id[i] = again.prim_id[j];
       const bool measured = isValidDepth(frame.depth.depth_m[i]);
+      auto becomeNovel = [&](PixelSet v) {  // the corners' input and the counts follow
+        ac.set[i] = v;
+        ac.novel_zbuf[i] = detail::zbufferFloat(z, zn, zf);
+        (v == PixelSet::kUnseen ? ac.unseen : ac.new_object) += 1;
+      };
       if (!isValidDepth(e)) {
         // Nothing known up to the end of the band: novel (D_u or D_n alike), or free space.
-        ac.set[i] = measured ? PixelSet::kUnseen : PixelSet::kInvalid;
+        if (measured)
+          becomeNovel(PixelSet::kUnseen);
+        else
+          ac.set[i] = PixelSet::kInvalid;
         continue;
       }
       const double ch = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);
@@ -246,8 +254,10 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
         still.push_back(i);
       } else if (!measured) {
         ac.set[i] = PixelSet::kInvalid;
+      } else if (ch > t) {
+        becomeNovel(PixelSet::kNew);
       } else {
-        ac.set[i] = ch > t ? PixelSet::kNew : PixelSet::kSupporting;
+        ac.set[i] = PixelSet::kSupporting;
       }
     }
     dr = std::move(still);
@@ -315,7 +325,8 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   r.stage("expected", msSince(t0));
 
   t0 = Clock::now();
-  AdaptiveClassification ac = classifyAdaptive(frame.depth, expected_.depth, frame.K, AdaptiveParams(ap));
+  AdaptiveClassification& ac = classification_;  // buffers reused from frame to frame
+  classifyAdaptive(frame.depth, expected_.depth, frame.K, ap, ac);
   PixelMask promoted;
   const std::size_t n_remembered_px = promoteRemembered(ac, expected_, promoted);
   last_band_misses_ = static_cast<double>(ac.unseen + ac.new_candidates);
@@ -330,8 +341,8 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   r.stage("remove", msSince(t0));
 
   t0 = Clock::now();
-  std::size_t n_novel = 0;
-  const PixelMask usable = novelUsable(frame.depth, ac.set, frame.K, params_.classifyParams(), &n_novel);
+  const std::size_t n_novel = ac.unseen + ac.new_object;  // removals keep both in step
+  const PixelMask usable = novelUsable(ac, frame.K.width_px, frame.K.height_px, params_.classifyParams());
   const TriangleMesh S = triangulateGrid(frame.depth, usable, frame.K, frame.T_W_C, &tri_pixel_);
   r.stage("triangulate", msSince(t0));
 

@@ -534,13 +534,23 @@ PixelMask openMask(const PixelMask& mask, int W, int H, int r) {
 
 AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
                                         const AdaptiveParams& p) {
+  AdaptiveClassification r;
+  classifyAdaptive(D, E, K, p, r);
+  return r;
+}
+
+void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics& K, const AdaptiveParams& p,
+                      AdaptiveClassification& r) {
   const int W = D.width_px, H = D.height_px;
   const std::size_t n = D.size();
   const bool have_e = E.size() == n;
   const double zn = K.min_depth_m, zf = K.max_depth_m;
-  AdaptiveClassification r;
-  r.set.resize(n);  // every element is written below
-  PixelMask is_new(n);
+  r.unseen = r.supporting = r.new_object = r.removed = r.new_candidates = 0;
+  r.set.resize(n);  // every element is written below (buffers reused from call to call)
+  r.novel_zbuf.resize(n);
+  thread_local PixelMask is_new_scratch;  // bound to a reference before the parallel loop
+  PixelMask& is_new = is_new_scratch;
+  is_new.resize(n);
   PixelMask& is_removed = r.removal_candidates;
   is_removed.resize(n);
   const float far_z = static_cast<float>(zf);
@@ -563,8 +573,12 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
           const float e = ep ? ep[i] : kInvalidDepth;
           const bool vz = z > 0.0f, ve = e > 0.0f;
           const float de = za - zb / (ve ? e : 1.0f);
-          const float c = de - (za - zb / (vz ? z : 1.0f));  // C = E - D in z-buffer units
+          const float dz = za - zb / (vz ? z : 1.0f);
+          const float c = de - dz;  // C = E - D in z-buffer units
           const bool is_n = vz && ve && c > thr;
+          // The corners' input (reference rule): D where novel (D_u, or D_n until the blob test
+          // says otherwise), the far plane elsewhere.
+          r.novel_zbuf[i] = vz && (!ve || is_n) ? dz : 1.0f;
           // Without a measurement, free space up to the far limit: only a removal can follow.
           const bool is_r = vz ? (ve && c < -thr) : (free_space && ve && e < far_z && de < free_lim);
           is_new[i] = is_n;
@@ -598,12 +612,18 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
   };
   // Blob analysis only where a blob could reach the minimum size (a static scene has next to
   // nothing to analyse).
-  if (any.new_object >= min_px) {
+  if (any.new_object > 0) {
+    // D_n regions below the blob size are supporting: back to the far plane for the corners.
     const detail::RunComponents rc = detail::runComponents(is_new, W, H);
     for (std::size_t k = 0; k < rc.runs.size(); ++k) {
-      if (rc.size_px[rc.comp[k]] < min_px) continue;
-      fillRun(rc.runs[k], PixelSet::kNew);
-      r.new_object += static_cast<std::size_t>(rc.runs[k].c1 - rc.runs[k].c0);
+      const detail::Run& run = rc.runs[k];
+      if (rc.size_px[rc.comp[k]] < min_px) {
+        float* z = r.novel_zbuf.data() + static_cast<std::size_t>(run.row) * W;
+        std::fill(z + run.c0, z + run.c1, 1.0f);
+        continue;
+      }
+      fillRun(run, PixelSet::kNew);
+      r.new_object += static_cast<std::size_t>(run.c1 - run.c0);
     }
     r.supporting -= r.new_object;
   }
@@ -646,33 +666,11 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
       r.removed += static_cast<std::size_t>(run.c1 - run.c0);
     }
   }
-  return r;
 }
 
-PixelMask novelUsable(const DepthImage& D, const std::vector<PixelSet>& set, const Intrinsics& K, const ClassifyParams& p,
-                      std::size_t* n_novel) {
-  const std::size_t n = D.size();
-  const double zn = K.min_depth_m, zf = K.max_depth_m;
-  // Known pixels are pushed to the far plane before the discontinuity test (the 2016 code).
-  // Scratch reused from call to call (see triangulateGrid). Bound to a reference: inside the
-  // parallel loop a thread_local name would mean each worker's own (empty) instance.
-  thread_local std::vector<float> dD_scratch;
-  std::vector<float>& dD = dD_scratch;
-  dD.resize(n);
-  const std::size_t novel = tbb::parallel_reduce(
-      tbb::blocked_range<std::size_t>(0, n, 16384), std::size_t{0},
-      [&](const tbb::blocked_range<std::size_t>& rg, std::size_t acc) {
-        for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
-          const bool v = (set[i] == PixelSet::kUnseen || set[i] == PixelSet::kNew) && isValidDepth(D.depth_m[i]);
-          dD[i] = v ? static_cast<float>(zbufferFromMetric(D.depth_m[i], zn, zf)) : 1.0f;
-          acc += v;
-        }
-        return acc;
-      },
-      std::plus<std::size_t>());
-  if (n_novel) *n_novel = novel;
+PixelMask novelUsable(const AdaptiveClassification& ac, int W, int H, const ClassifyParams& p) {
   PixelMask usable;
-  detail::usableFromZbuffer(dD, D.width_px, D.height_px, p, usable);
+  detail::usableFromZbuffer(ac.novel_zbuf, W, H, p, usable);
   return usable;
 }
 

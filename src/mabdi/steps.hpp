@@ -95,10 +95,18 @@ struct AdaptiveClassification {
   PixelMask removal_candidates;  // per pixel: E in front of D by more than the threshold, before blobs
   std::size_t unseen = 0, supporting = 0, new_object = 0, removed = 0;
   std::size_t new_candidates = 0;  // D_n candidates before the blob analysis
+  /// Per pixel: D in z-buffer units where the pixel is novel (D_u or D_n), 1 (the far plane)
+  /// elsewhere: the input of the corner rule (novelUsable). Whoever changes `set` afterwards
+  /// (removals) keeps it in step.
+  std::vector<float> novel_zbuf;
   void recount();
 };
 
 namespace detail {
+/// The z-buffer value of a metric depth in float, as classifyAdaptive computes it (bit for bit).
+inline float zbufferFloat(float z_m, double near_m, double far_m) {
+  return static_cast<float>(far_m / (far_m - near_m)) - static_cast<float>(far_m / (far_m - near_m) * near_m) / z_m;
+}
 /// Metric end of the band of a measured depth z: the farthest expected depth that still calls the
 /// pixel supporting (z-buffer z + t_zbuf), with a little slack; infinity when the band reaches the
 /// far plane (there, no hit may be supporting too).
@@ -135,17 +143,19 @@ PixelMask openMask(const PixelMask& mask, int W, int H, int r);
 PixelMask openMaskIn(const PixelMask& mask, int W, int H, int r, int row0, int row1, int col0, int col1);
 }  // namespace detail
 
-/// Adaptive step 3's corners: the novel pixels are D_u and D_n; the reference's corner rule on
-/// them (every other pixel pushed to the far plane, then usable = d < far_plane_zbuf and no
-/// right/lower jump above discontinuity_zbuf). `n_novel` (if given) counts the novel pixels.
-PixelMask novelUsable(const DepthImage& D, const std::vector<PixelSet>& set, const Intrinsics& K, const ClassifyParams& p,
-                      std::size_t* n_novel = nullptr);
+/// Adaptive step 3's corners: the reference's corner rule (usable = d < far_plane_zbuf and no
+/// right/lower jump above discontinuity_zbuf) on `ac.novel_zbuf`, the image of the novel pixels
+/// (D_u and D_n) with every other pixel pushed to the far plane.
+PixelMask novelUsable(const AdaptiveClassification& ac, int W, int H, const ClassifyParams& p);
 
 /// The proposal's four sets for the valid pixels of D, from E: D_u (no hit), D_s (|dD - dE| within
 /// the threshold), D_n (E behind D: something new in front), D_r (E in front of D: the known
 /// surface is gone). Blob analysis demotes small D_n / D_r regions to D_s.
 AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
                                         const AdaptiveParams& p);
+/// The same into `out`, reusing its buffers.
+void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics& K, const AdaptiveParams& p,
+                      AdaptiveClassification& out);
 
 /// Usable corners for the append-everything baseline: valid pixels off discontinuities
 /// (metric test on D).
