@@ -9,7 +9,6 @@
 #include <cmath>
 #include <functional>
 #include <limits>
-#include <memory>
 
 #include "core/errors.hpp"
 #include "sensor/noise.hpp"
@@ -406,7 +405,11 @@ std::vector<std::uint8_t> overhangFlags(const DepthImage& D, const DepthImage& E
   const float za = zf / (zf - zn);
   auto zb = [&](float z) { return za * (1.0f - zn / z); };  // zbufferFromMetric in float
   const float t = static_cast<float>(t_zbuf);
-  std::unique_ptr<float[]> support(new float[D.size()]);
+  // Reused from call to call (only the needed tiles are written and read): a fresh image-sized
+  // buffer costs a page fault per touched page. Bound to a reference before the parallel loops.
+  thread_local std::vector<float> support_scratch;
+  std::vector<float>& support = support_scratch;
+  if (support.size() < D.size()) support.resize(D.size());
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, tiles.size(), 4), [&](const tbb::blocked_range<std::size_t>& rg) {
     for (std::size_t k = rg.begin(); k < rg.end(); ++k) {
       const int tx = static_cast<int>(tiles[k] % TW), ty = static_cast<int>(tiles[k] / TW);
@@ -440,7 +443,7 @@ std::vector<std::uint8_t> overhangFlags(const DepthImage& D, const DepthImage& E
       const int c0 = std::max(0, col - r), c1 = std::min(W - 1, col + r);
       bool found = false;
       for (int rr = r0; rr <= r1 && !found; ++rr) {
-        const float* sp = support.get() + static_cast<std::size_t>(rr) * W;
+        const float* sp = support.data() + static_cast<std::size_t>(rr) * W;
         for (int cc = c0; cc <= c1; ++cc)
           if (std::abs(sp[cc] - e) <= t) {
             found = true;
@@ -650,7 +653,9 @@ void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics
       }
       const std::vector<std::uint8_t> over = detail::overhangFlags(D, E, K, p.classify_zbuf, p.removal_edge_guard_px, cand);
       if (std::find(over.begin(), over.end(), std::uint8_t{1}) != over.end()) {
-        PixelMask evidence = is_removed;
+        thread_local PixelMask evidence_scratch;  // reused (a fresh copy costs page faults)
+        PixelMask& evidence = evidence_scratch;
+        evidence = is_removed;
         for (std::size_t k = 0; k < cand.size(); ++k)
           if (over[k]) evidence[cand[k]] = 0;
         rc = detail::runComponents(evidence, W, H);
