@@ -85,18 +85,26 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
   }
   // One ray per measured pixel, ending just past the farthest expectation that could still call
   // the pixel known: a map surface beyond it leaves the pixel novel exactly as no surface does.
-  std::vector<float> max_t(n, 0.0f);
+  // Filled in parallel into a buffer reused from call to call (bound to a reference first).
+  thread_local std::vector<float> max_t_scratch;
+  std::vector<float>& max_t = max_t_scratch;
+  max_t.resize(n);
   const double near_m = frame.K.min_depth_m, far_m = frame.K.max_depth_m;
-  for (std::size_t i = 0; i < n; ++i) {
-    const float z = frame.depth.depth_m[i];
-    if (!isValidDepth(z)) continue;
-    if (cp && cp->mode == "reference") {
-      max_t[i] = detail::bandEndMetric(z, near_m, far_m, cp->classify_zbuf);
-    } else {
-      const double t = cp ? z + (cp->scale_by_z2 ? cp->classify_m * z * z : cp->classify_m) : std::numeric_limits<double>::infinity();
-      max_t[i] = static_cast<float>(std::min(t * 1.0001 + 1e-4, 1e30));
+  const bool reference = cp && cp->mode == "reference";
+  const float* D = frame.depth.depth_m.data();
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
+      const float z = D[i];
+      if (!isValidDepth(z)) {
+        max_t[i] = 0.0f;
+      } else if (reference) {
+        max_t[i] = detail::bandEndMetric(z, near_m, far_m, cp->classify_zbuf);
+      } else {
+        const double t = cp ? z + (cp->scale_by_z2 ? cp->classify_m * z * z : cp->classify_m) : std::numeric_limits<double>::infinity();
+        max_t[i] = static_cast<float>(std::min(t * 1.0001 + 1e-4, 1e30));
+      }
     }
-  }
+  });
   map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t);
 }
 
