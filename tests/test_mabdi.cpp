@@ -181,8 +181,8 @@ TEST(ExpectedDepth, AdaptiveTwoRoundsGiveTheUnboundedHits) {
   for (std::size_t i = 0; i < f.depth.size(); i += 37) f.depth.depth_m[i] = kInvalidDepth;
   for (bool free_space : {false, true}) {
     RayHits one, two;
-    EXPECT_EQ(expectedDepthAdaptive(map, f, one, free_space), 0u);
-    const std::size_t second = expectedDepthAdaptive(map, f, two, free_space, 0.01);
+    EXPECT_EQ(expectedDepthAdaptive(map, f, one, 0.01, free_space, false), 0u);
+    const std::size_t second = expectedDepthAdaptive(map, f, two, 0.01, free_space, true);
     EXPECT_GT(second, 200u);  // the box's and the outer wall's pixels
     ASSERT_EQ(one.depth.depth_m, two.depth.depth_m);
     ASSERT_EQ(one.object_id, two.object_id);

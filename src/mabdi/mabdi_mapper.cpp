@@ -320,8 +320,8 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   // 0.5-2.4 ms above 20 k, so the switch is at 3.5% of the image.
   constexpr double kTwoRoundsBelow = 0.035;
   const bool two_rounds = last_band_misses_ < kTwoRoundsBelow * static_cast<double>(frame.depth.size());
-  const std::size_t second_round = expectedDepthAdaptive(*map_rays_, frame, expected_, params_.miss_is_free_space,
-                                                         two_rounds ? params_.classify_zbuf : 0.0);
+  const std::size_t second_round =
+      expectedDepthAdaptive(*map_rays_, frame, expected_, params_.classify_zbuf, params_.miss_is_free_space, two_rounds);
   r.stage("expected", msSince(t0));
 
   t0 = Clock::now();

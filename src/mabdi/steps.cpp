@@ -108,8 +108,8 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
   map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t);
 }
 
-std::size_t expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, bool cast_unmeasured,
-                                  double band_zbuf) {
+std::size_t expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
+                                  bool cast_unmeasured, bool two_rounds) {
   const int W = frame.K.width_px, H = frame.K.height_px;
   const std::size_t n = frame.depth.size();
   if (map.numObjects() == 0) {
@@ -122,8 +122,12 @@ std::size_t expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHi
   thread_local std::vector<float> max_t_scratch;  // reused; bound to a reference before the parallel loop
   std::vector<float>& max_t = max_t_scratch;
   max_t.resize(n);
-  const float unmeasured = cast_unmeasured ? far_m : 0.0f;
-  const bool banded = band_zbuf > 0;
+  // A hit without a measurement matters only as a removal candidate: nearer than the depth whose
+  // z-buffer value is 1 - threshold (a little slack keeps every candidate).
+  const float zfar_cand = static_cast<float>(metricFromZbuffer(1.0 - classify_zbuf, near_m, far_m) * 1.0001 + 1e-4);
+  const float unmeasured = cast_unmeasured ? std::min(far_m, zfar_cand) : 0.0f;
+  const bool banded = two_rounds;
+  const double band_zbuf = classify_zbuf;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
     for (std::size_t i = rg.begin(); i < rg.end(); ++i)
       max_t[i] = !isValidDepth(D[i]) ? unmeasured

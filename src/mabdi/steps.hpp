@@ -60,14 +60,15 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
 
 /// Adaptive step 1: the exact first hit of every measured pixel's ray, with ids: D_n must be told
 /// from D_u, and D_r pixels name the triangles they hit. With `cast_unmeasured`, pixels without a
-/// measurement get a ray to max_depth_m too (free-space removals).
-/// With `band_zbuf` > 0 the same result is cast in two rounds: every ray first ends just past the
-/// band that calls its pixel supporting (`band_zbuf` beyond D in z-buffer units), and only those
+/// measurement get a ray too, as far as a hit could be a free-space removal candidate (z-buffer
+/// value below 1 - `classify_zbuf`).
+/// With `two_rounds` the same hits are cast in two rounds: every ray first ends just past the band
+/// that calls its pixel supporting (`classify_zbuf` beyond D in z-buffer units), and only those
 /// that miss there go on, from the band's end (cheaper when few pixels are novel: an unbounded ray
 /// that stops in the band still visits boxes beyond it). Returns the number of rays of the second
 /// round.
-std::size_t expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, bool cast_unmeasured,
-                                  double band_zbuf = 0.0);
+std::size_t expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
+                                  bool cast_unmeasured, bool two_rounds);
 
 /// Step 2. `E` may be empty (no map yet: every valid pixel is novel).
 ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
