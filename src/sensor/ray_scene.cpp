@@ -52,6 +52,34 @@ class DenormalsOffGuard {
   unsigned int saved_;
 };
 
+// The world ray of pixel (col, row): origin o, direction dir_c + col dir_col + row dir_row
+// (linear in col and row: R ((col - cx)/fx, (row - cy)/fy, 1), so z along the axis is the ray t).
+struct PixelRays {
+  Eigen::Vector3f o, dir_col, dir_row, dir_c;
+  PixelRays(const Intrinsics& K, const Isometry3d& T_W_C) {
+    const Eigen::Matrix3f R = T_W_C.linear().cast<float>();
+    o = T_W_C.translation().cast<float>();
+    dir_col = R.col(0) * static_cast<float>(1.0 / K.fx);
+    dir_row = R.col(1) * static_cast<float>(1.0 / K.fy);
+    dir_c = R.col(2) - dir_col * static_cast<float>(K.cx) - dir_row * static_cast<float>(K.cy);
+  }
+};
+
+// The fields of a 16-ray packet that no cast changes: origin, tnear 0, time, mask, id, flags
+// (Embree only writes tfar and the hit).
+void initPacket(RTCRayHit16& rh, const Eigen::Vector3f& o) {
+  for (int k = 0; k < 16; ++k) {
+    rh.ray.org_x[k] = o.x();
+    rh.ray.org_y[k] = o.y();
+    rh.ray.org_z[k] = o.z();
+    rh.ray.tnear[k] = 0.0f;
+    rh.ray.time[k] = 0.0f;
+    rh.ray.mask[k] = 0xFFFFFFFFu;  // Debian's Embree is built with ray masks
+    rh.ray.id[k] = static_cast<unsigned>(k);
+    rh.ray.flags[k] = 0;
+  }
+}
+
 struct Object {
   RTCGeometry geom = nullptr;   // the triangle geometry
   // Hideable scenes: 1 per hidden primitive (heap-held so the filter's user pointer stays valid
@@ -428,12 +456,8 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
     out.object_id.resize(K.numPixels());
     out.prim_id.resize(K.numPixels());
   }
-  const Eigen::Matrix3f R = T_W_C.linear().cast<float>();
-  const Eigen::Vector3f o = T_W_C.translation().cast<float>();
-  // The world direction of pixel (col, row) is linear in col and row: R ((col - cx)/fx, (row - cy)/fy, 1).
-  const Eigen::Vector3f dir_col = R.col(0) * static_cast<float>(1.0 / K.fx);
-  const Eigen::Vector3f dir_row = R.col(1) * static_cast<float>(1.0 / K.fy);
-  const Eigen::Vector3f dir_c = R.col(2) - dir_col * static_cast<float>(K.cx) - dir_row * static_cast<float>(K.cy);
+  const PixelRays pr(K, T_W_C);
+  const Eigen::Vector3f &dir_col = pr.dir_col, &dir_row = pr.dir_row, &dir_c = pr.dir_c;
   const float zmin = static_cast<float>(K.min_depth_m), zmax = static_cast<float>(K.max_depth_m);
   // With range clipping, nothing beyond the far limit can be valid: stop the rays there (a ray
   // that would hit farther reports a miss, which is invalid all the same).
@@ -454,17 +478,7 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
     alignas(64) RTCRayHit16 rh;
     alignas(64) int valid[16];
-    // Fields that no packet changes are written once per task; Embree only writes tfar and hit.
-    for (int k = 0; k < 16; ++k) {
-      rh.ray.org_x[k] = o.x();
-      rh.ray.org_y[k] = o.y();
-      rh.ray.org_z[k] = o.z();
-      rh.ray.tnear[k] = 0.0f;
-      rh.ray.time[k] = 0.0f;
-      rh.ray.mask[k] = 0xFFFFFFFFu;  // Debian's Embree is built with ray masks
-      rh.ray.id[k] = static_cast<unsigned>(k);
-      rh.ray.flags[k] = 0;
-    }
+    initPacket(rh, pr.o);  // once per task
     alignas(64) float kc[16], kr[16];  // column and row offsets of the 16 pixels of a tile
     for (int k = 0; k < 16; ++k) {
       kc[k] = static_cast<float>(k & 3);
@@ -580,11 +594,7 @@ void RayScene::castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const st
   out.prim_id.assign(n, RayHits::kNoHit);
   if (n == 0) return;
   const int W = K.width_px;
-  const Eigen::Matrix3f R = T_W_C.linear().cast<float>();
-  const Eigen::Vector3f o = T_W_C.translation().cast<float>();
-  const Eigen::Vector3f dir_col = R.col(0) * static_cast<float>(1.0 / K.fx);
-  const Eigen::Vector3f dir_row = R.col(1) * static_cast<float>(1.0 / K.fy);
-  const Eigen::Vector3f dir_c = R.col(2) - dir_col * static_cast<float>(K.cx) - dir_row * static_cast<float>(K.cy);
+  const PixelRays pr(K, T_W_C);
   const bool instanced = impl_->layout == Layout::kInstanced;
   RTCScene scene = impl_->scene;
   const std::size_t n_packets = (n + 15) / 16;
@@ -596,15 +606,7 @@ void RayScene::castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const st
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
     alignas(64) RTCRayHit16 rh;
     alignas(64) int valid[16];
-    for (int k = 0; k < 16; ++k) {
-      rh.ray.org_x[k] = o.x();
-      rh.ray.org_y[k] = o.y();
-      rh.ray.org_z[k] = o.z();
-      rh.ray.time[k] = 0.0f;
-      rh.ray.mask[k] = 0xFFFFFFFFu;  // Debian's Embree is built with ray masks
-      rh.ray.id[k] = static_cast<unsigned>(k);
-      rh.ray.flags[k] = 0;
-    }
+    initPacket(rh, pr.o);
     for (std::size_t pk = r.begin(); pk < r.end(); ++pk) {
       const std::size_t i0 = pk * 16;
       for (int k = 0; k < 16; ++k) {
@@ -621,7 +623,7 @@ void RayScene::castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const st
           continue;
         }
         const std::uint32_t p = pixels[i];
-        const Eigen::Vector3f d = dir_c + dir_col * static_cast<float>(p % W) + dir_row * static_cast<float>(p / W);
+        const Eigen::Vector3f d = pr.dir_c + pr.dir_col * static_cast<float>(p % W) + pr.dir_row * static_cast<float>(p / W);
         rh.ray.dir_x[k] = d.x();
         rh.ray.dir_y[k] = d.y();
         rh.ray.dir_z[k] = d.z();
