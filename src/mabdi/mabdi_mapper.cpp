@@ -342,8 +342,8 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
 
   t0 = Clock::now();
   const std::size_t n_novel = ac.unseen + ac.new_object;  // removals keep both in step
-  const PixelMask usable = novelUsable(ac, frame.K.width_px, frame.K.height_px, params_.classifyParams());
-  const TriangleMesh S = triangulateGrid(frame.depth, usable, frame.K, frame.T_W_C, &tri_pixel_);
+  novelUsable(ac, frame.K.width_px, frame.K.height_px, params_.classifyParams(), usable_);
+  const TriangleMesh S = triangulateGrid(frame.depth, usable_, frame.K, frame.T_W_C, &tri_pixel_);
   r.stage("triangulate", msSince(t0));
 
   t0 = Clock::now();
@@ -375,7 +375,8 @@ FrameResult MabdiMapper::integrate(const Frame& frame) {
   r.stage("expected", msSince(t0));
 
   t0 = Clock::now();
-  const ClassifyResult c = classify(frame.depth, expected_.depth, frame.K, cp);
+  ClassifyResult& c = classified_;  // buffers reused from frame to frame
+  classify(frame.depth, expected_.depth, frame.K, cp, c);
   r.stage("classify", msSince(t0));
 
   t0 = Clock::now();

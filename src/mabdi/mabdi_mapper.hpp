@@ -95,7 +95,9 @@ class MabdiMapper : public Mapper {
   OmMesh mesh_;
   std::unique_ptr<RayScene> map_rays_;
   RayHits expected_;
+  ClassifyResult classified_;              // reference / metric: reused from frame to frame
   AdaptiveClassification classification_;  // adaptive: reused from frame to frame
+  PixelMask usable_;                       // adaptive: reused from frame to frame
   std::vector<std::uint32_t> tri_pixel_;
   std::vector<std::vector<OmMesh::FaceHandle>> patch_faces_;  // per map object: its faces, by primitive id
   std::size_t deleted_faces_ = 0, deleted_vertices_ = 0;      // awaiting garbage collection

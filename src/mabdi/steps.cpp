@@ -184,10 +184,17 @@ std::size_t countSet(const PixelMask& m) {
 
 ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
                         const ClassifyParams& p) {
+  ClassifyResult r;
+  classify(D, E, K, p, r);
+  return r;
+}
+
+void classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K, const ClassifyParams& p,
+              ClassifyResult& r) {
   const int W = D.width_px, H = D.height_px;
   const std::size_t n = D.size();
   const bool have_e = E.size() == n;
-  ClassifyResult r;
+  // Buffers reused from call to call (a fresh image-sized buffer costs a page fault per page).
   r.novel.assign(n, 0);
   r.usable.assign(n, 0);
   if (p.mode == "reference") {
@@ -225,7 +232,7 @@ ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsi
     r.valid_pixels = c.valid;
     r.novel_pixels = c.novel;
     r.usable_pixels = detail::usableFromZbuffer(dD, W, H, p, r.usable);
-    return r;
+    return;
   } else if (p.mode == "metric") {
     const PixelMask disc = detail::discontinuities(D.depth_m, W, H, p.discontinuity_m, p.scale_by_z2, true);
     parallelPixels(n, [&](std::size_t i) {
@@ -243,7 +250,6 @@ ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsi
   r.valid_pixels = D.countValid();
   r.novel_pixels = countSet(r.novel);
   r.usable_pixels = countSet(r.usable);
-  return r;
 }
 
 void AdaptiveClassification::recount() {
@@ -685,10 +691,8 @@ void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics
   }
 }
 
-PixelMask novelUsable(const AdaptiveClassification& ac, int W, int H, const ClassifyParams& p) {
-  PixelMask usable;
+void novelUsable(const AdaptiveClassification& ac, int W, int H, const ClassifyParams& p, PixelMask& usable) {
   detail::usableFromZbuffer(ac.novel_zbuf, W, H, p, usable);
-  return usable;
 }
 
 PixelMask validNonDiscontinuous(const DepthImage& D, double discontinuity_m, bool scale_by_z2,

@@ -73,6 +73,9 @@ std::size_t expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHi
 /// Step 2. `E` may be empty (no map yet: every valid pixel is novel).
 ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
                         const ClassifyParams& p);
+/// The same into `out`, reusing its buffers.
+void classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K, const ClassifyParams& p,
+              ClassifyResult& out);
 
 // ---- adaptive mode (the 2013 proposal): four sets and removals --------------------------------
 
@@ -147,7 +150,7 @@ PixelMask openMaskIn(const PixelMask& mask, int W, int H, int r, int row0, int r
 /// Adaptive step 3's corners: the reference's corner rule (usable = d < far_plane_zbuf and no
 /// right/lower jump above discontinuity_zbuf) on `ac.novel_zbuf`, the image of the novel pixels
 /// (D_u and D_n) with every other pixel pushed to the far plane.
-PixelMask novelUsable(const AdaptiveClassification& ac, int W, int H, const ClassifyParams& p);
+void novelUsable(const AdaptiveClassification& ac, int W, int H, const ClassifyParams& p, PixelMask& usable);
 
 /// The proposal's four sets for the valid pixels of D, from E: D_u (no hit), D_s (|dD - dE| within
 /// the threshold), D_n (E behind D: something new in front), D_r (E in front of D: the known
