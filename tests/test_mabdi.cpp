@@ -164,10 +164,11 @@ TEST(ExpectedDepth, MatchesTheSensorOnTheSameSurface) {
   EXPECT_GE(hits, (64 - 2) * (48 - 2));
 }
 
-TEST(ExpectedDepth, AdaptiveTwoRoundsGiveTheUnboundedHits) {
-  // The map: a 1.6 m wall at 3 m and a box in front; the frame: the box 0.4 m nearer (its pixels
-  // miss the band and hit the box behind: D_n), a wide wall (beyond the map's wall: D_u) and a
-  // few pixels without a measurement.
+TEST(ExpectedDepth, AdaptiveRaysFindTheFirstHitBehindTheBand) {
+  // The map: a 1.6 m wall at 3 m and a box in front; the frame: the box 0.4 m nearer (its rays must
+  // go past the band to the map's box: D_n), a wide wall (beyond the map's wall: D_u) and a few
+  // pixels without a measurement (cast only as free space, and only as far as a candidate could
+  // be: z-buffer 1 - threshold).
   const Intrinsics K = test::smallCamera(64, 48);
   RayScene map(RayScene::Layout::kInstanced);
   map.addMesh(makeBox(Vec3d(0.6, 0.6, 0.6), Vec3d(0, 0, -2.0)));
@@ -180,24 +181,20 @@ TEST(ExpectedDepth, AdaptiveTwoRoundsGiveTheUnboundedHits) {
   Frame f = renderFrame(world, K, test::lookingDownMinusZ(Vec3d(0.05, 0.02, 0)));
   for (std::size_t i = 0; i < f.depth.size(); i += 37) f.depth.depth_m[i] = kInvalidDepth;
   for (bool free_space : {false, true}) {
-    RayHits one, two;
-    EXPECT_EQ(expectedDepthAdaptive(map, f, one, 0.01, free_space, false), 0u);
-    const std::size_t second = expectedDepthAdaptive(map, f, two, 0.01, free_space, true);
-    EXPECT_GT(second, 200u);  // the box's and the outer wall's pixels
-    ASSERT_EQ(one.depth.depth_m, two.depth.depth_m);
-    ASSERT_EQ(one.object_id, two.object_id);
-    ASSERT_EQ(one.prim_id, two.prim_id);
-    std::size_t behind = 0, unseen = 0, unmeasured_hits = 0;
+    RayHits E;
+    expectedDepthAdaptive(map, f, E, 0.01, free_space);
+    std::size_t on_box = 0, unseen = 0, unmeasured_hits = 0;
     for (std::size_t i = 0; i < f.depth.size(); ++i) {
-      const float z = f.depth.depth_m[i], e = one.depth.depth_m[i];
+      const float z = f.depth.depth_m[i], e = E.depth.depth_m[i];
       if (!isValidDepth(z)) {
         unmeasured_hits += isValidDepth(e);
         continue;
       }
-      behind += isValidDepth(e) && e > z + 0.2f;
+      // Measured on the moved box's front, expected on the map's box front 0.4 m behind.
+      on_box += isValidDepth(e) && E.object_id[i] == 0u && std::abs(e - (z + 0.4f)) < 1e-3f;
       unseen += !isValidDepth(e);
     }
-    EXPECT_GT(behind, 100u);
+    EXPECT_GT(on_box, 100u);
     EXPECT_GT(unseen, 100u);
     EXPECT_EQ(unmeasured_hits > 0, free_space);
   }

@@ -68,7 +68,6 @@ void MabdiMapper::reset() {
   deleted_faces_ = deleted_vertices_ = 0;
   removed_at_.clear();
   frame_counter_ = 0;
-  last_band_misses_ = std::numeric_limits<double>::infinity();
 }
 
 std::size_t MabdiMapper::addSurface(const TriangleMesh& S, int width_px) {
@@ -314,14 +313,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   ap.removal_edge_guard_px = params_.removal_edge_guard_px;
   ap.miss_is_free_space = params_.miss_is_free_space;
   auto t0 = Clock::now();
-  // Two rounds (band first, then the misses) when the last frame had few rays that missed the
-  // band; one round of unbounded rays otherwise. Both give the same hits. Measured on
-  // bunnies_noise (best of 3 per frame): two rounds save 1-2.6 ms below about 10 k misses and lose
-  // 0.5-2.4 ms above 20 k, so the switch is at 3.5% of the image.
-  constexpr double kTwoRoundsBelow = 0.035;
-  const bool two_rounds = last_band_misses_ < kTwoRoundsBelow * static_cast<double>(frame.depth.size());
-  const std::size_t second_round =
-      expectedDepthAdaptive(*map_rays_, frame, expected_, params_.classify_zbuf, params_.miss_is_free_space, two_rounds);
+  expectedDepthAdaptive(*map_rays_, frame, expected_, params_.classify_zbuf, params_.miss_is_free_space);
   r.stage("expected", msSince(t0));
 
   t0 = Clock::now();
@@ -329,7 +321,6 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   classifyAdaptive(frame.depth, expected_.depth, frame.K, ap, ac);
   PixelMask promoted;
   const std::size_t n_remembered_px = promoteRemembered(ac, expected_, promoted);
-  last_band_misses_ = static_cast<double>(ac.unseen + ac.new_candidates);
   const std::size_t n_removed_px = ac.removed, n_new_px = ac.new_object, n_unseen_px = ac.unseen,
                     n_support_px = ac.supporting;
   r.stage("classify", msSince(t0));
@@ -357,7 +348,6 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   r.counter("pixels_removed", static_cast<double>(n_removed_px));
   r.counter("pixels_removed_remembered", static_cast<double>(n_remembered_px));
   r.counter("novel_pixels", static_cast<double>(n_novel));
-  r.counter("expected_second_round_rays", static_cast<double>(second_round));
   r.counter("faces_added", static_cast<double>(added));
   r.counter("faces_removed", static_cast<double>(removed));
   r.counter("vertices_added", static_cast<double>(S.numVertices()));

@@ -103,9 +103,6 @@ class MabdiMapper : public Mapper {
   std::size_t deleted_faces_ = 0, deleted_vertices_ = 0;      // awaiting garbage collection
   std::vector<int> removed_at_;  // per map object: the last frame it lost faces to a removal (-1: never)
   int frame_counter_ = 0;        // frames integrated since reset
-  /// Measured pixels whose expected ray found nothing in the band last frame (D_u and D_n
-  /// candidates): few make the two-round expected depth cheaper.
-  double last_band_misses_ = std::numeric_limits<double>::infinity();
 };
 
 }  // namespace mabdi

@@ -108,13 +108,12 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
   map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t);
 }
 
-std::size_t expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
-                                  bool cast_unmeasured, bool two_rounds) {
-  const int W = frame.K.width_px, H = frame.K.height_px;
+void expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
+                           bool cast_unmeasured) {
   const std::size_t n = frame.depth.size();
   if (map.numObjects() == 0) {
     expectedDepth(map, frame, E, true);
-    return 0;
+    return;
   }
   const double near_m = frame.K.min_depth_m;
   const float far_m = static_cast<float>(frame.K.max_depth_m);
@@ -126,46 +125,11 @@ std::size_t expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHi
   // z-buffer value is 1 - threshold (a little slack keeps every candidate).
   const float zfar_cand = static_cast<float>(metricFromZbuffer(1.0 - classify_zbuf, near_m, far_m) * 1.0001 + 1e-4);
   const float unmeasured = cast_unmeasured ? std::min(far_m, zfar_cand) : 0.0f;
-  const bool banded = two_rounds;
-  const double band_zbuf = classify_zbuf;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
     for (std::size_t i = rg.begin(); i < rg.end(); ++i)
-      max_t[i] = !isValidDepth(D[i]) ? unmeasured
-                 : banded           ? detail::bandEndMetric(D[i], near_m, far_m, band_zbuf)
-                                    : std::numeric_limits<float>::infinity();
+      max_t[i] = isValidDepth(D[i]) ? std::numeric_limits<float>::infinity() : unmeasured;
   });
   map.render(frame.K, frame.T_W_C, E, true, /*clip_to_range=*/false, &max_t);
-  if (!banded) return 0;
-  // Round 2: the measured rays that found nothing in the band go on from its end, listed tile by
-  // tile (4x4, as the image cast) so that neighbouring rays share packets.
-  constexpr int T = 4;
-  const int TH = (H + T - 1) / T, TW = (W + T - 1) / T;
-  std::vector<std::vector<std::uint32_t>> per_row(static_cast<std::size_t>(TH));
-  tbb::parallel_for(tbb::blocked_range<int>(0, TH, 8), [&](const tbb::blocked_range<int>& rg) {
-    for (int ty = rg.begin(); ty < rg.end(); ++ty)
-      for (int tx = 0; tx < TW; ++tx)
-        for (int row = ty * T; row < std::min(H, ty * T + T); ++row)
-          for (int col = tx * T; col < std::min(W, tx * T + T); ++col) {
-            const std::size_t i = static_cast<std::size_t>(row) * W + col;
-            if (isValidDepth(D[i]) && !isValidDepth(E.depth.depth_m[i]) && max_t[i] < 1e30f)
-              per_row[static_cast<std::size_t>(ty)].push_back(static_cast<std::uint32_t>(i));
-          }
-  });
-  std::vector<std::uint32_t> rest;
-  for (const auto& v : per_row) rest.insert(rest.end(), v.begin(), v.end());
-  if (rest.empty()) return 0;
-  std::vector<float> t0(rest.size()), t1(rest.size(), std::numeric_limits<float>::infinity());
-  for (std::size_t j = 0; j < rest.size(); ++j) t0[j] = max_t[rest[j]];
-  RayScene::PixelHits h;
-  map.castPixels(frame.K, frame.T_W_C, rest, t0, t1, h);
-  for (std::size_t j = 0; j < rest.size(); ++j) {
-    if (h.object_id[j] == RayHits::kNoHit) continue;
-    const std::uint32_t p = rest[j];
-    E.depth.depth_m[p] = h.depth_m[j];
-    E.object_id[p] = h.object_id[j];
-    E.prim_id[p] = h.prim_id[j];
-  }
-  return rest.size();
 }
 
 namespace {
@@ -566,7 +530,7 @@ void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics
   const std::size_t n = D.size();
   const bool have_e = E.size() == n;
   const double zn = K.min_depth_m, zf = K.max_depth_m;
-  r.unseen = r.supporting = r.new_object = r.removed = r.new_candidates = 0;
+  r.unseen = r.supporting = r.new_object = r.removed = 0;
   r.set.resize(n);  // every element is written below (buffers reused from call to call)
   r.novel_zbuf.resize(n);
   thread_local PixelMask is_new_scratch;  // bound to a reference before the parallel loop
@@ -625,7 +589,6 @@ void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics
       });
   r.unseen = any.unseen;
   r.supporting = any.supporting;
-  r.new_candidates = any.new_object;
   const auto min_px = static_cast<std::size_t>(std::max(p.min_blob_px, 1));
   auto fillRun = [&](const detail::Run& run, PixelSet v) {
     PixelSet* row = r.set.data() + static_cast<std::size_t>(run.row) * W;

@@ -58,17 +58,12 @@ PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t,
 void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool want_ids = false,
                    const ClassifyParams* cp = nullptr);
 
-/// Adaptive step 1: the exact first hit of every measured pixel's ray, with ids: D_n must be told
-/// from D_u, and D_r pixels name the triangles they hit. With `cast_unmeasured`, pixels without a
-/// measurement get a ray too, as far as a hit could be a free-space removal candidate (z-buffer
-/// value below 1 - `classify_zbuf`).
-/// With `two_rounds` the same hits are cast in two rounds: every ray first ends just past the band
-/// that calls its pixel supporting (`classify_zbuf` beyond D in z-buffer units), and only those
-/// that miss there go on, from the band's end (cheaper when few pixels are novel: an unbounded ray
-/// that stops in the band still visits boxes beyond it). Returns the number of rays of the second
-/// round.
-std::size_t expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
-                                  bool cast_unmeasured, bool two_rounds);
+/// Adaptive step 1: the exact first hit of every measured pixel's ray (unbounded), with ids: D_n
+/// must be told from D_u, and D_r pixels name the triangles they hit. With `cast_unmeasured`,
+/// pixels without a measurement get a ray too, as far as a hit could be a free-space removal
+/// candidate (z-buffer value below 1 - `classify_zbuf`).
+void expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
+                           bool cast_unmeasured);
 
 /// Step 2. `E` may be empty (no map yet: every valid pixel is novel).
 ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
@@ -98,7 +93,6 @@ struct AdaptiveClassification {
   std::vector<PixelSet> set;     // per pixel
   PixelMask removal_candidates;  // per pixel: E in front of D by more than the threshold, before blobs
   std::size_t unseen = 0, supporting = 0, new_object = 0, removed = 0;
-  std::size_t new_candidates = 0;  // D_n candidates before the blob analysis
   /// Per pixel: D in z-buffer units where the pixel is novel (D_u or D_n), 1 (the far plane)
   /// elsewhere: the input of the corner rule (novelUsable). Whoever changes `set` afterwards
   /// (removals) keeps it in step.
