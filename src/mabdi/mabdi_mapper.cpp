@@ -5,11 +5,10 @@
 
 #include <algorithm>
 #include <chrono>
-#include <limits>
 
 #include "core/errors.hpp"
-#include "sensor/noise.hpp"
 #include "core/timing.hpp"
+#include "sensor/noise.hpp"
 
 namespace mabdi {
 
@@ -47,6 +46,16 @@ ClassifyParams MabdiParams::classifyParams() const {
   c.discontinuity_m = discontinuity_m;
   c.scale_by_z2 = scale_by_z2;
   return c;
+}
+
+AdaptiveParams MabdiParams::adaptiveParams() const {
+  AdaptiveParams a;
+  a.classify_zbuf = classify_zbuf;
+  a.min_blob_px = min_blob_px;
+  a.removal_erode_px = removal_erode_px;
+  a.removal_edge_guard_px = removal_edge_guard_px;
+  a.miss_is_free_space = miss_is_free_space;
+  return a;
 }
 
 MabdiMapper::MabdiMapper(const MabdiParams& params) : params_(params) {
@@ -223,7 +232,7 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
     std::vector<float> t_far(dr.size());
     for (std::size_t j = 0; j < dr.size(); ++j) {
       const float z = frame.depth.depth_m[dr[j]];
-      t_far[j] = isValidDepth(z) ? detail::bandEndMetric(z, zn, zf, t) : static_cast<float>(zf);
+      t_far[j] = isValidDepth(z) ? detail::bandEndMetric(z, zn, zf, t) : detail::freeSpaceEndMetric(zn, zf, t);
     }
     RayScene::PixelHits again;
     map_rays_->castPixels(frame.K, frame.T_W_C, dr, {}, t_far, again);
@@ -283,11 +292,12 @@ std::size_t MabdiMapper::promoteRemembered(AdaptiveClassification& ac, const Ray
     if (!ac.removal_candidates[i] || ac.set[i] == PixelSet::kRemoved || obj >= remembered.size() || !remembered[obj])
       continue;
     if (promoted.empty()) promoted.assign(ac.set.size(), 0);
+    ac.supporting -= ac.set[i] == PixelSet::kSupporting;  // else unmeasured (free space)
+    ++ac.removed;
     ac.set[i] = PixelSet::kRemoved;
     promoted[i] = 1;
     ++n;
   }
-  if (n) ac.recount();
   return n;
 }
 
@@ -306,19 +316,13 @@ void MabdiMapper::collectGarbageIfDue() {
 
 FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   FrameResult r;
-  AdaptiveParams ap;
-  ap.classify_zbuf = params_.classify_zbuf;
-  ap.min_blob_px = params_.min_blob_px;
-  ap.removal_erode_px = params_.removal_erode_px;
-  ap.removal_edge_guard_px = params_.removal_edge_guard_px;
-  ap.miss_is_free_space = params_.miss_is_free_space;
   auto t0 = Clock::now();
   expectedDepthAdaptive(*map_rays_, frame, expected_, params_.classify_zbuf, params_.miss_is_free_space);
   r.stage("expected", msSince(t0));
 
   t0 = Clock::now();
   AdaptiveClassification& ac = classification_;  // buffers reused from frame to frame
-  classifyAdaptive(frame.depth, expected_.depth, frame.K, ap, ac);
+  classifyAdaptive(frame.depth, expected_.depth, frame.K, params_.adaptiveParams(), ac);
   PixelMask promoted;
   const std::size_t n_remembered_px = promoteRemembered(ac, expected_, promoted);
   const std::size_t n_removed_px = ac.removed, n_new_px = ac.new_object, n_unseen_px = ac.unseen,

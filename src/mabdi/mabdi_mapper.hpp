@@ -2,7 +2,6 @@
 // The MABDI mapper: expected depth from the map so far, classify, triangulate the novel pixels on
 // the image grid, append. Each frame's novel surface is its own Embree scene under a top-level
 // scene of instances, so a frame costs O(new triangles), never a rebuild over all of M.
-#include <limits>
 #include <memory>
 #include <string>
 
@@ -25,8 +24,8 @@ struct MabdiParams {
   std::string bvh_quality = "medium";  // Embree build quality of the patches: low | medium | high
   int min_blob_px = 100;      // adaptive: smaller D_n / D_r regions count as supporting
   int removal_erode_px = 2;   // adaptive: D_r is opened by this many pixels before blob analysis
-  /// adaptive: D_r candidates this close (pixels) to a measured foreground edge are no evidence
-  /// (the map's rim overhanging the background at silhouettes). 0 disables.
+  /// adaptive: D_r candidates that overhang a supporting pixel on a foreground edge of D at most
+  /// this many pixels away are no evidence (the map's rim over a silhouette). 0 disables.
   int removal_edge_guard_px = 5;
   /// adaptive: for this many frames after a patch lost faces to a removal, D_r pixels whose rays hit
   /// it are removals whatever their blob size (the rest of a vanished object, seen in slivers
@@ -56,6 +55,7 @@ struct MabdiParams {
   /// Throws ConfigError naming the field and the expected range.
   void validate() const;
   ClassifyParams classifyParams() const;
+  AdaptiveParams adaptiveParams() const;
 };
 
 class MabdiMapper : public Mapper {

@@ -121,10 +121,8 @@ void expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, 
   thread_local std::vector<float> max_t_scratch;  // reused; bound to a reference before the parallel loop
   std::vector<float>& max_t = max_t_scratch;
   max_t.resize(n);
-  // A hit without a measurement matters only as a removal candidate: nearer than the depth whose
-  // z-buffer value is 1 - threshold (a little slack keeps every candidate).
-  const float zfar_cand = static_cast<float>(metricFromZbuffer(1.0 - classify_zbuf, near_m, far_m) * 1.0001 + 1e-4);
-  const float unmeasured = cast_unmeasured ? std::min(far_m, zfar_cand) : 0.0f;
+  // A hit without a measurement matters only as a removal candidate.
+  const float unmeasured = cast_unmeasured ? detail::freeSpaceEndMetric(near_m, far_m, classify_zbuf) : 0.0f;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
     for (std::size_t i = rg.begin(); i < rg.end(); ++i)
       max_t[i] = isValidDepth(D[i]) ? std::numeric_limits<float>::infinity() : unmeasured;
@@ -216,16 +214,6 @@ void classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K, con
   r.usable_pixels = countSet(r.usable);
 }
 
-void AdaptiveClassification::recount() {
-  unseen = supporting = new_object = removed = 0;
-  for (PixelSet s : set) {
-    unseen += s == PixelSet::kUnseen;
-    supporting += s == PixelSet::kSupporting;
-    new_object += s == PixelSet::kNew;
-    removed += s == PixelSet::kRemoved;
-  }
-}
-
 namespace detail {
 
 float bandEndMetric(double z_m, double near_m, double far_m, double t_zbuf) {
@@ -233,6 +221,10 @@ float bandEndMetric(double z_m, double near_m, double far_m, double t_zbuf) {
   // Beyond the far plane a no-hit (d = 1) may be supporting: such rays are unbounded.
   const double t = d_lim < 1.0 ? metricFromZbuffer(d_lim, near_m, far_m) : std::numeric_limits<double>::infinity();
   return static_cast<float>(std::min(t * 1.0001 + 1e-4, 1e30));
+}
+
+float freeSpaceEndMetric(double near_m, double far_m, double t_zbuf) {
+  return static_cast<float>(std::min(metricFromZbuffer(1.0 - t_zbuf, near_m, far_m) * 1.0001 + 1e-4, far_m));
 }
 
 RunComponents runComponents(const PixelMask& mask, int W, int H) {
@@ -383,9 +375,7 @@ std::vector<std::uint8_t> overhangFlags(const DepthImage& D, const DepthImage& E
   // on a foreground edge of D (a 4-neighbour farther by more than the threshold, or unmeasured),
   // else kNone. Other pixels are never read.
   constexpr float kNone = -1e9f;
-  const float zn = static_cast<float>(K.min_depth_m), zf = static_cast<float>(K.max_depth_m);
-  const float za = zf / (zf - zn);
-  auto zb = [&](float z) { return za * (1.0f - zn / z); };  // zbufferFromMetric in float
+  auto zb = [&](float z) { return zbufferFloat(z, K.min_depth_m, K.max_depth_m); };  // as classifyAdaptive
   const float t = static_cast<float>(t_zbuf);
   // Reused from call to call (only the needed tiles are written and read): a fresh image-sized
   // buffer costs a page fault per touched page. Bound to a reference before the parallel loops.
@@ -594,8 +584,7 @@ void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics
     PixelSet* row = r.set.data() + static_cast<std::size_t>(run.row) * W;
     std::fill(row + run.c0, row + run.c1, v);
   };
-  // Blob analysis only where a blob could reach the minimum size (a static scene has next to
-  // nothing to analyse).
+  // Blob analysis only when there are candidates (a static scene has few).
   if (any.new_object > 0) {
     // D_n regions below the blob size are supporting: back to the far plane for the corners.
     const detail::RunComponents rc = detail::runComponents(is_new, W, H);

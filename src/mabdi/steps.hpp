@@ -92,12 +92,11 @@ struct AdaptiveParams {
 struct AdaptiveClassification {
   std::vector<PixelSet> set;     // per pixel
   PixelMask removal_candidates;  // per pixel: E in front of D by more than the threshold, before blobs
+  /// Pixels per set; whoever changes `set` afterwards (promotions, removals) keeps them in step.
   std::size_t unseen = 0, supporting = 0, new_object = 0, removed = 0;
   /// Per pixel: D in z-buffer units where the pixel is novel (D_u or D_n), 1 (the far plane)
-  /// elsewhere: the input of the corner rule (novelUsable). Whoever changes `set` afterwards
-  /// (removals) keeps it in step.
+  /// elsewhere: the input of the corner rule (novelUsable). Kept in step the same way.
   std::vector<float> novel_zbuf;
-  void recount();
 };
 
 namespace detail {
@@ -109,6 +108,9 @@ inline float zbufferFloat(float z_m, double near_m, double far_m) {
 /// pixel supporting (z-buffer z + t_zbuf), with a little slack; infinity when the band reaches the
 /// far plane (there, no hit may be supporting too).
 float bandEndMetric(double z_m, double near_m, double far_m, double t_zbuf);
+/// Metric end of a ray through a pixel without a measurement (free space): a hit beyond it could
+/// not be a removal candidate (z-buffer value 1 - t_zbuf), with the same slack; at most far_m.
+float freeSpaceEndMetric(double near_m, double far_m, double t_zbuf);
 /// A mask's 4-connected components as row runs: run i covers columns [c0, c1) of its row and
 /// belongs to component comp[i]; runs are in raster order, those of row y at
 /// [row_begin[y], row_begin[y + 1]).
