@@ -51,6 +51,33 @@ static void BM_ExpectedDepthGrownMap(benchmark::State& state) {
 }
 BENCHMARK(BM_ExpectedDepthGrownMap)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+// The expected depth of each MABDI mode on the grown map (a known static world: most pixels are
+// supporting): 0 reference (rays end at the band), 1 reference with hit ids, 2 adaptive (as its
+// mapper casts on a static scene: no ids), 3 adaptive with miss_is_free_space, 4 adaptive with ids
+// (while the removal memory is active). Compare as ratios to arg 0 of the same run, e.g.
+// --benchmark_filter=ByMode --benchmark_enable_random_interleaving=true --benchmark_repetitions=5.
+static void BM_ExpectedDepthByMode(benchmark::State& state) {
+  const auto& seq = bunniesSequence();
+  const RayScene& map = grownMap().mapRays();
+  const int variant = static_cast<int>(state.range(0));
+  const ClassifyParams cp;
+  const AdaptiveParams ap;
+  RayHits E;
+  std::size_t k = 0;
+  for (auto _ : state) {
+    const Frame& f = seq.frames[k % seq.frames.size()];
+    if (variant < 2) {
+      expectedDepth(map, f, E, variant == 1, &cp);
+    } else {
+      expectedDepthAdaptive(map, f, E, ap.classify_zbuf, variant == 3, variant == 4);
+    }
+    benchmark::DoNotOptimize(E.depth.depth_m.data());
+    ++k;
+  }
+  setPixelRate(state, k);
+}
+BENCHMARK(BM_ExpectedDepthByMode)->DenseRange(0, 4)->Unit(benchmark::kMillisecond)->UseRealTime();
+
 static void BM_Classify(benchmark::State& state) {
   const auto& seq = bunniesSequence();
   const RayScene& map = grownMap().mapRays();

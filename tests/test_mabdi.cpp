@@ -164,40 +164,96 @@ TEST(ExpectedDepth, MatchesTheSensorOnTheSameSurface) {
   EXPECT_GE(hits, (64 - 2) * (48 - 2));
 }
 
-TEST(ExpectedDepth, AdaptiveRaysFindTheFirstHitBehindTheBand) {
-  // The map: a 1.6 m wall at 3 m and a box in front; the frame: the box 0.4 m nearer (its rays must
-  // go past the band to the map's box: D_n), a wide wall (beyond the map's wall: D_u) and a few
-  // pixels without a measurement (cast only as free space, and only as far as a candidate could
-  // be: z-buffer 1 - threshold).
+TEST(ExpectedDepth, AdaptiveRaysFindTheFirstHitWithinTheSensorsRange) {
+  // The map: a box, a 1.6 m wall at 3 m and a wide wall at 4.5 m (beyond the 4 m far limit); the
+  // frame: the box 0.4 m nearer (its rays go past their band to the map's box: D_n), a wide wall at
+  // 3 m (past the map's wall only the far wall, out of range: D_u) and a few pixels without a
+  // measurement (cast only as free space, and only as far as a candidate could be: z-buffer
+  // 1 - threshold). Checked pixel by pixel against one unbounded cast of the map.
   const Intrinsics K = test::smallCamera(64, 48);
   RayScene map(RayScene::Layout::kInstanced);
   map.addMesh(makeBox(Vec3d(0.6, 0.6, 0.6), Vec3d(0, 0, -2.0)));
   map.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 1.6, 1.6));
+  map.addMesh(makePlane(Vec3d(0, 0, -4.5), Vec3d::UnitZ(), 20, 20));
   map.commit();
   RayScene world;
   world.addMesh(makeBox(Vec3d(0.6, 0.6, 0.6), Vec3d(0, 0, -1.6)));
   world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
   world.commit();
+  const double t = 0.01;
   Frame f = renderFrame(world, K, test::lookingDownMinusZ(Vec3d(0.05, 0.02, 0)));
   for (std::size_t i = 0; i < f.depth.size(); i += 37) f.depth.depth_m[i] = kInvalidDepth;
+  RayHits full;
+  map.render(K, f.T_W_C, full, true, /*clip_to_range=*/false);
+  const float free_end = detail::freeSpaceEndMetric(K.min_depth_m, K.max_depth_m, t);
   for (bool free_space : {false, true}) {
-    RayHits E;
-    expectedDepthAdaptive(map, f, E, 0.01, free_space);
-    std::size_t on_box = 0, unseen = 0, unmeasured_hits = 0;
-    for (std::size_t i = 0; i < f.depth.size(); ++i) {
-      const float z = f.depth.depth_m[i], e = E.depth.depth_m[i];
-      if (!isValidDepth(z)) {
-        unmeasured_hits += isValidDepth(e);
-        continue;
+    for (bool want_ids : {false, true}) {
+      RayHits E;
+      expectedDepthAdaptive(map, f, E, t, free_space, want_ids);
+      EXPECT_EQ(E.object_id.empty(), !want_ids);
+      std::size_t in_band = 0, past_band = 0, none = 0, unmeasured_hits = 0, wrong = 0;
+      for (std::size_t i = 0; i < f.depth.size(); ++i) {
+        const float z = f.depth.depth_m[i], e = E.depth.depth_m[i], h = full.depth.depth_m[i];
+        const bool hit = isValidDepth(h);
+        bool expect_hit = false;
+        if (!isValidDepth(z)) {
+          expect_hit = free_space && hit && h <= free_end;
+          unmeasured_hits += isValidDepth(e);
+        } else {
+          const float band_end = detail::bandEndMetric(z, K.min_depth_m, K.max_depth_m, t);
+          expect_hit = hit && h <= std::max(band_end, static_cast<float>(K.max_depth_m));
+          in_band += hit && h <= band_end;
+          past_band += expect_hit && h > band_end;
+          none += !expect_hit;
+        }
+        if (!expect_hit) {
+          wrong += isValidDepth(e);
+          continue;
+        }
+        wrong += e != h;
+        if (want_ids) wrong += E.object_id[i] != full.object_id[i] || E.prim_id[i] != full.prim_id[i];
       }
-      // Measured on the moved box's front, expected on the map's box front 0.4 m behind.
-      on_box += isValidDepth(e) && E.object_id[i] == 0u && std::abs(e - (z + 0.4f)) < 1e-3f;
-      unseen += !isValidDepth(e);
+      EXPECT_EQ(wrong, 0u) << free_space << want_ids;
+      EXPECT_GT(in_band, 100u);
+      EXPECT_GT(past_band, 100u);  // the moved box: D_n
+      EXPECT_GT(none, 100u);       // the wide wall: D_u, although the far wall lies behind it
+      EXPECT_EQ(unmeasured_hits > 0, free_space);
+      const AdaptiveClassification ac = classifyAdaptive(f.depth, E.depth, K, AdaptiveParams{});
+      EXPECT_GT(ac.new_object, 100u);
+      EXPECT_GT(ac.unseen, 100u);
     }
-    EXPECT_GT(on_box, 100u);
-    EXPECT_GT(unseen, 100u);
-    EXPECT_EQ(unmeasured_hits > 0, free_space);
   }
+}
+
+TEST(RayScene, ContinuedRaysFindTheFirstHitOverTheWholeInterval) {
+  // Rays cast to a first end and continued to a second report what one ray over the whole
+  // interval does, hidden triangles included; rays without a continuation stop at their end.
+  const Intrinsics K = test::smallCamera(64, 48);
+  RayScene map(RayScene::Layout::kInstanced, RayScene::BuildQuality::kMedium, /*hideable=*/true);
+  const std::uint32_t box = map.addMesh(makeBox(Vec3d(0.6, 0.6, 0.6), Vec3d(0.2, 0, -2.0)));
+  map.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 1.6, 1.6));
+  map.commit();
+  map.hideTriangles(box, {0, 1, 2, 3, 4, 5});  // half the box: some rays pass through its front
+  map.commit();
+  const Isometry3d T_W_C = test::lookingDownMinusZ(Vec3d(0.05, 0.02, 0));
+  const std::size_t n = K.numPixels();
+  std::vector<float> end(n), cont(n), whole(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    end[i] = i % 7 == 0 ? 0.0f : (i % 2 ? 1.5f : 2.2f);  // some rays are not cast at all
+    cont[i] = i % 3 == 0 ? 0.0f : (i % 5 ? 4.0f : 2.5f);  // some go on to the wall, some not
+    whole[i] = end[i] > 0.0f ? std::max(end[i], cont[i]) : 0.0f;
+  }
+  RayHits one, two;
+  map.render(K, T_W_C, one, true, false, &whole);
+  map.render(K, T_W_C, two, true, false, &end, &cont);
+  std::size_t continued_hits = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    EXPECT_EQ(two.depth.depth_m[i], one.depth.depth_m[i]) << "pixel " << i;
+    EXPECT_EQ(two.object_id[i], one.object_id[i]) << "pixel " << i;
+    EXPECT_EQ(two.prim_id[i], one.prim_id[i]) << "pixel " << i;
+    continued_hits += isValidDepth(two.depth.depth_m[i]) && two.depth.depth_m[i] > end[i];
+  }
+  EXPECT_GT(continued_hits, 100u);
 }
 
 TEST(Mabdi, SecondIdenticalFrameAddsNoFaces) {

@@ -106,7 +106,7 @@ float MabdiMapper::effectiveDepth(const Frame& frame, std::size_t px) const {
 }
 
 std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E,
-                                        const PixelMask& remembered) {
+                                        const PixelMask& remembered, bool have_ids) {
   const std::size_t n_px = ac.set.size();
   const int W = frame.K.width_px, H = frame.K.height_px;
   const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m;
@@ -124,6 +124,30 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
   std::vector<std::uint32_t> dr;
   for (std::size_t i = 0; i < n_px; ++i)
     if (ac.set[i] == PixelSet::kRemoved) dr.push_back(static_cast<std::uint32_t>(i));
+  // The end of a D_r ray: its band, or the free-space limit for a pixel without a measurement.
+  auto rayEnds = [&](const std::vector<std::uint32_t>& pixels) {
+    std::vector<float> t_far(pixels.size());
+    for (std::size_t j = 0; j < pixels.size(); ++j) {
+      const float z = frame.depth.depth_m[pixels[j]];
+      t_far[j] = isValidDepth(z) ? detail::bandEndMetric(z, zn, zf, t) : detail::freeSpaceEndMetric(zn, zf, t);
+    }
+    return t_far;
+  };
+  if (!have_ids) {
+    // The expected image was rendered without ids: cast the D_r rays once more (the same rays,
+    // bit for bit, so the same hits) for the triangles they hit.
+    if (E.object_id.size() != n_px) {
+      E.object_id.resize(n_px);
+      E.prim_id.resize(n_px);
+    }
+    RayScene::PixelHits hits;
+    map_rays_->castPixels(frame.K, frame.T_W_C, dr, {}, rayEnds(dr), hits);
+    for (std::size_t j = 0; j < dr.size(); ++j) {
+      E.depth.depth_m[dr[j]] = hits.depth_m[j];
+      E.object_id[dr[j]] = hits.object_id[j];
+      E.prim_id[dr[j]] = hits.prim_id[j];
+    }
+  }
   std::size_t removed = 0;
   // A few passes: each removes what the D_r rays hit now (and every triangle of the patches they
   // hit that lies inside the D_r region, in front of the measurement), then casts those rays again,
@@ -229,13 +253,8 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
     map_rays_->commit();  // only rebuilt patches need it
     // Cast the D_r rays again against the updated map, to the end of their band (a surface beyond
     // it, or none, leaves the pixel novel all the same), and classify them anew.
-    std::vector<float> t_far(dr.size());
-    for (std::size_t j = 0; j < dr.size(); ++j) {
-      const float z = frame.depth.depth_m[dr[j]];
-      t_far[j] = isValidDepth(z) ? detail::bandEndMetric(z, zn, zf, t) : detail::freeSpaceEndMetric(zn, zf, t);
-    }
     RayScene::PixelHits again;
-    map_rays_->castPixels(frame.K, frame.T_W_C, dr, {}, t_far, again);
+    map_rays_->castPixels(frame.K, frame.T_W_C, dr, {}, rayEnds(dr), again);
     std::vector<std::uint32_t> still;  // behind another stale layer: the next pass removes it
     for (std::size_t j = 0; j < dr.size(); ++j) {
       const std::uint32_t i = dr[j];
@@ -278,14 +297,8 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
 
 std::size_t MabdiMapper::promoteRemembered(AdaptiveClassification& ac, const RayHits& E, PixelMask& promoted) const {
   promoted.clear();
-  if (params_.removal_memory_frames <= 0 || removed_at_.empty()) return 0;
-  std::vector<std::uint8_t> remembered(removed_at_.size(), 0);
-  bool any = false;
-  for (std::size_t o = 0; o < removed_at_.size(); ++o) {
-    remembered[o] = removed_at_[o] >= 0 && frame_counter_ - removed_at_[o] <= params_.removal_memory_frames;
-    any = any || remembered[o];
-  }
-  if (!any) return 0;
+  const std::vector<std::uint8_t> remembered = rememberedPatches();
+  if (remembered.empty()) return 0;
   std::size_t n = 0;
   for (std::size_t i = 0; i < ac.set.size(); ++i) {
     const std::uint32_t obj = E.object_id[i];
@@ -299,6 +312,17 @@ std::size_t MabdiMapper::promoteRemembered(AdaptiveClassification& ac, const Ray
     ++n;
   }
   return n;
+}
+
+std::vector<std::uint8_t> MabdiMapper::rememberedPatches() const {
+  std::vector<std::uint8_t> remembered;
+  if (params_.removal_memory_frames <= 0) return remembered;
+  for (std::size_t o = 0; o < removed_at_.size(); ++o) {
+    if (removed_at_[o] < 0 || frame_counter_ - removed_at_[o] > params_.removal_memory_frames) continue;
+    if (remembered.empty()) remembered.assign(removed_at_.size(), 0);
+    remembered[o] = 1;
+  }
+  return remembered;  // empty: none
 }
 
 void MabdiMapper::collectGarbageIfDue() {
@@ -317,7 +341,10 @@ void MabdiMapper::collectGarbageIfDue() {
 FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   FrameResult r;
   auto t0 = Clock::now();
-  expectedDepthAdaptive(*map_rays_, frame, expected_, params_.classify_zbuf, params_.miss_is_free_space);
+  // Ids are rendered only while the removal memory needs them for every candidate; otherwise the
+  // D_r rays are cast again for theirs (a static scene has few D_r pixels, often none).
+  const bool want_ids = !rememberedPatches().empty();
+  expectedDepthAdaptive(*map_rays_, frame, expected_, params_.classify_zbuf, params_.miss_is_free_space, want_ids);
   r.stage("expected", msSince(t0));
 
   t0 = Clock::now();
@@ -331,7 +358,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
 
   t0 = Clock::now();
   std::size_t removed = 0;
-  if (ac.removed > 0) removed = removeHitFaces(frame, ac, expected_, promoted);
+  if (ac.removed > 0) removed = removeHitFaces(frame, ac, expected_, promoted, want_ids);
   collectGarbageIfDue();
   r.stage("remove", msSince(t0));
 

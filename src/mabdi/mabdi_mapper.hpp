@@ -82,10 +82,14 @@ class MabdiMapper : public Mapper {
   /// reclassifies them. Returns faces removed.
   /// A patch that loses at least min_blob_px faces to pixels of blob-confirmed D_r regions (not
   /// to `remembered` ones) is remembered for removal_memory_frames.
-  std::size_t removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E, const PixelMask& remembered);
+  /// Without `have_ids` (E's ids were not rendered), the D_r rays are cast once more for them.
+  std::size_t removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E, const PixelMask& remembered,
+                             bool have_ids);
   /// D_r candidates demoted by the blob analysis whose rays hit a remembered patch become D_r again;
   /// `promoted` marks them. Returns how many.
   std::size_t promoteRemembered(AdaptiveClassification& ac, const RayHits& E, PixelMask& promoted) const;
+  /// Per map object: whether it lost faces to a removal within removal_memory_frames.
+  std::vector<std::uint8_t> rememberedPatches() const;
   void collectGarbageIfDue();
   /// The measured depth, or the far limit for a pixel without one when misses are free space.
   float effectiveDepth(const Frame& frame, std::size_t px) const;

@@ -109,25 +109,31 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
 }
 
 void expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
-                           bool cast_unmeasured) {
+                           bool cast_unmeasured, bool want_ids) {
   const std::size_t n = frame.depth.size();
   if (map.numObjects() == 0) {
-    expectedDepth(map, frame, E, true);
+    expectedDepth(map, frame, E, want_ids);
     return;
   }
-  const double near_m = frame.K.min_depth_m;
-  const float far_m = static_cast<float>(frame.K.max_depth_m);
+  const double near_m = frame.K.min_depth_m, far_m = frame.K.max_depth_m;
+  const float far_t = static_cast<float>(far_m);
   const float* D = frame.depth.depth_m.data();
-  thread_local std::vector<float> max_t_scratch;  // reused; bound to a reference before the parallel loop
+  // Reused; bound to references before the parallel loop.
+  thread_local std::vector<float> max_t_scratch, cont_t_scratch;
   std::vector<float>& max_t = max_t_scratch;
+  std::vector<float>& cont_t = cont_t_scratch;
   max_t.resize(n);
+  cont_t.resize(n);
   // A hit without a measurement matters only as a removal candidate.
   const float unmeasured = cast_unmeasured ? detail::freeSpaceEndMetric(near_m, far_m, classify_zbuf) : 0.0f;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
-    for (std::size_t i = rg.begin(); i < rg.end(); ++i)
-      max_t[i] = isValidDepth(D[i]) ? std::numeric_limits<float>::infinity() : unmeasured;
+    for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
+      const bool measured = isValidDepth(D[i]);
+      max_t[i] = measured ? detail::bandEndMetric(D[i], near_m, far_m, classify_zbuf) : unmeasured;
+      cont_t[i] = measured ? far_t : 0.0f;
+    }
   });
-  map.render(frame.K, frame.T_W_C, E, true, /*clip_to_range=*/false, &max_t);
+  map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t, &cont_t);
 }
 
 namespace {

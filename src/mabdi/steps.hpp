@@ -58,12 +58,16 @@ PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t,
 void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool want_ids = false,
                    const ClassifyParams* cp = nullptr);
 
-/// Adaptive step 1: the exact first hit of every measured pixel's ray (unbounded), with ids: D_n
-/// must be told from D_u, and D_r pixels name the triangles they hit. With `cast_unmeasured`,
-/// pixels without a measurement get a ray too, as far as a hit could be a free-space removal
-/// candidate (z-buffer value below 1 - `classify_zbuf`).
+/// Adaptive step 1: the exact first hit of every measured pixel's ray up to the far limit (the
+/// expected image is rendered within the sensor's range, as the reference's OpenGL far plane clips
+/// it; a band that reaches beyond, as expectedDepth's, is cast to its end): D_n must be told from
+/// D_u. Each ray is cast to the end of its band first and goes on to the far limit only if it met
+/// nothing there (RayScene::render's continuation), so supporting rays stay short. With
+/// `cast_unmeasured`, pixels without a measurement get a ray too, as far as a hit could be a
+/// free-space removal candidate (z-buffer value below 1 - `classify_zbuf`). Ids (object and
+/// primitive) are filled only with `want_ids`; otherwise E's id arrays are left as they were.
 void expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
-                           bool cast_unmeasured);
+                           bool cast_unmeasured, bool want_ids = true);
 
 /// Step 2. `E` may be empty (no map yet: every valid pixel is novel).
 ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,

@@ -63,7 +63,24 @@ struct PixelRays {
     dir_row = R.col(1) * static_cast<float>(1.0 / K.fy);
     dir_c = R.col(2) - dir_col * static_cast<float>(K.cx) - dir_row * static_cast<float>(K.cy);
   }
+  // The direction of one pixel, computed as render() computes it for the tiles (from the tile's
+  // corner), so that every cast of a pixel is the same ray bit for bit.
+  Eigen::Vector3f dir(std::uint32_t col, std::uint32_t row) const {
+    const std::uint32_t col0 = col - col % kTile, row0 = row - row % kTile;
+    const Eigen::Vector3f d0 = dir_c + dir_col * static_cast<float>(col0) + dir_row * static_cast<float>(row0);
+    const float kc = static_cast<float>(col - col0), kr = static_cast<float>(row - row0);
+    return {d0.x() + dir_col.x() * kc + dir_row.x() * kr, d0.y() + dir_col.y() * kc + dir_row.y() * kr,
+            d0.z() + dir_col.z() * kc + dir_row.z() * kr};
+  }
 };
+
+void checkPixels(const Intrinsics& K, const std::vector<std::uint32_t>& pixels, const char* what) {
+  const std::size_t n_px = K.numPixels();
+  for (std::uint32_t p : pixels)
+    if (p >= n_px)
+      throw Error(std::string("RayScene::") + what + ": pixel index " + std::to_string(p) + " outside the " +
+                  std::to_string(K.width_px) + "x" + std::to_string(K.height_px) + " image");
+}
 
 // The fields of a 16-ray packet that no cast changes: origin, tnear 0, time, mask, id, flags
 // (Embree only writes tfar and the hit).
@@ -447,7 +464,8 @@ std::size_t RayScene::numTriangles() const {
 }
 
 void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out, bool want_ids,
-                      bool clip_to_range, const std::vector<float>* ray_max_t) const {
+                      bool clip_to_range, const std::vector<float>* ray_max_t,
+                      const std::vector<float>* ray_continue_t) const {
   if (impl_->dirty)
     throw Error("RayScene::render called before commit(); hint: call commit() after changing objects");
   const int W = K.width_px, H = K.height_px;
@@ -463,6 +481,7 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
   // that would hit farther reports a miss, which is invalid all the same).
   const float tfar = clip_to_range ? zmax * 1.0001f : std::numeric_limits<float>::infinity();
   const float* max_t = ray_max_t && ray_max_t->size() == K.numPixels() ? ray_max_t->data() : nullptr;
+  const float* cont_t = max_t && ray_continue_t && ray_continue_t->size() == K.numPixels() ? ray_continue_t->data() : nullptr;
   const int tiles_x = (W + kTile - 1) / kTile, tiles_y = (H + kTile - 1) / kTile;
   const bool instanced = impl_->layout == Layout::kInstanced;
   RTCScene scene = impl_->scene;
@@ -478,6 +497,7 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
     alignas(64) RTCRayHit16 rh;
     alignas(64) int valid[16];
+    alignas(64) int valid_on[16];  // the rays that go on past their first end
     initPacket(rh, pr.o);  // once per task
     alignas(64) float kc[16], kr[16];  // column and row offsets of the 16 pixels of a tile
     for (int k = 0; k < 16; ++k) {
@@ -539,6 +559,26 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
           continue;
         }
         rtcIntersect16(valid, scene, &ctx, &rh);
+        if (cont_t) {
+          // The rays that met nothing up to their end go on from there, in one more cast of the
+          // tile's packet while the nodes it just visited are in cache.
+          bool again = false;
+          for (int k = 0; k < 16; ++k) {
+            const int col = col0 + (k & 3), row = row0 + (k >> 2);
+            const float t_to = valid[k] && col < W && row < H ? cont_t[static_cast<std::size_t>(row) * W + col] : 0.0f;
+            const bool go_on = valid[k] && rh.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID && t_to > rh.ray.tfar[k];
+            valid_on[k] = go_on ? -1 : 0;
+            if (go_on) {
+              rh.ray.tnear[k] = rh.ray.tfar[k];  // a miss leaves tfar at the ray's end
+              rh.ray.tfar[k] = std::min(t_to, tfar);
+              again = true;
+            }
+          }
+          if (again) {
+            rtcIntersect16(valid_on, scene, &ctx, &rh);
+            for (int k = 0; k < 16; ++k) rh.ray.tnear[k] = 0.0f;
+          }
+        }
         if (full) {
           // Whole tile: branch-free depth (and ids) of the four rows.
           for (int rr = 0; rr < kTile; ++rr) {
@@ -584,11 +624,7 @@ void RayScene::castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const st
   if (t_far.size() != n || (!t_near.empty() && t_near.size() != n))
     throw Error("RayScene::castPixels: " + std::to_string(n) + " pixels but " + std::to_string(t_near.size()) + " t_near and " +
                 std::to_string(t_far.size()) + " t_far values (expected one each, t_near may be empty)");
-  const std::size_t n_px = K.numPixels();
-  for (std::uint32_t p : pixels)
-    if (p >= n_px)
-      throw Error("RayScene::castPixels: pixel index " + std::to_string(p) + " outside the " + std::to_string(K.width_px) + "x" +
-                  std::to_string(K.height_px) + " image");
+  checkPixels(K, pixels, "castPixels");
   out.depth_m.assign(n, kInvalidDepth);
   out.object_id.assign(n, RayHits::kNoHit);
   out.prim_id.assign(n, RayHits::kNoHit);
@@ -623,7 +659,7 @@ void RayScene::castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const st
           continue;
         }
         const std::uint32_t p = pixels[i];
-        const Eigen::Vector3f d = pr.dir_c + pr.dir_col * static_cast<float>(p % W) + pr.dir_row * static_cast<float>(p / W);
+        const Eigen::Vector3f d = pr.dir(p % W, p / W);
         rh.ray.dir_x[k] = d.x();
         rh.ray.dir_y[k] = d.y();
         rh.ray.dir_z[k] = d.z();

@@ -86,11 +86,17 @@ class RayScene {
   /// `clip_to_range`, hits outside [min_depth_m, max_depth_m] are invalid too.
   /// Optional `ray_max_t` (one value per pixel): a pixel with a value <= 0 casts no ray (left
   /// invalid); otherwise its ray ends there, and a farther hit reports a miss.
+  /// Optional `ray_continue_t` (with `ray_max_t`, one value per pixel): a ray that meets nothing
+  /// up to its end goes on to this farther end. The result is the first hit over the whole
+  /// interval, as one ray over it would give, but the rays that hit early stop early (a short
+  /// ray is cheaper: its packet culls the farther nodes).
   void render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out, bool want_ids,
-              bool clip_to_range, const std::vector<float>* ray_max_t = nullptr) const;
+              bool clip_to_range, const std::vector<float>* ray_max_t = nullptr,
+              const std::vector<float>* ray_continue_t = nullptr) const;
 
   /// Sparse cast: one ray through the centre of each listed pixel (index row * width_px + col),
   /// over [t_near[i], t_far[i]] (t_near may be empty: 0), listed pixels packed 16 to a packet.
+  /// The rays are render()'s, bit for bit, so a pixel cast both ways meets the same hit.
   /// Results per listed pixel: depth kInvalidDepth and ids kNoHit on a miss.
   struct PixelHits {
     std::vector<float> depth_m;
