@@ -559,7 +559,10 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
           continue;
         }
         rtcIntersect16(valid, scene, &ctx, &rh);
-        if (cont_t) {
+        bool missed = false;
+        if (cont_t)
+          for (int k = 0; k < 16; ++k) missed = missed || (valid[k] && rh.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID);
+        if (missed) {
           // The rays that met nothing up to their end go on from there, in one more cast of the
           // tile's packet while the nodes it just visited are in cache.
           bool again = false;
