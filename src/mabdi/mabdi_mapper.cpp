@@ -295,9 +295,9 @@ std::size_t MabdiMapper::removeHitFaces(const Frame& frame, AdaptiveClassificati
   return removed;
 }
 
-std::size_t MabdiMapper::promoteRemembered(AdaptiveClassification& ac, const RayHits& E, PixelMask& promoted) const {
+std::size_t MabdiMapper::promoteRemembered(AdaptiveClassification& ac, const RayHits& E,
+                                           const std::vector<std::uint8_t>& remembered, PixelMask& promoted) const {
   promoted.clear();
-  const std::vector<std::uint8_t> remembered = rememberedPatches();
   if (remembered.empty()) return 0;
   std::size_t n = 0;
   for (std::size_t i = 0; i < ac.set.size(); ++i) {
@@ -343,7 +343,8 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   auto t0 = Clock::now();
   // Ids are rendered only while the removal memory needs them for every candidate; otherwise the
   // D_r rays are cast again for theirs (a static scene has few D_r pixels, often none).
-  const bool want_ids = !rememberedPatches().empty();
+  const std::vector<std::uint8_t> remembered = rememberedPatches();
+  const bool want_ids = !remembered.empty();
   expectedDepthAdaptive(*map_rays_, frame, expected_, params_.classify_zbuf, params_.miss_is_free_space, want_ids);
   r.stage("expected", msSince(t0));
 
@@ -351,7 +352,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   AdaptiveClassification& ac = classification_;  // buffers reused from frame to frame
   classifyAdaptive(frame.depth, expected_.depth, frame.K, params_.adaptiveParams(), ac);
   PixelMask promoted;
-  const std::size_t n_remembered_px = promoteRemembered(ac, expected_, promoted);
+  const std::size_t n_remembered_px = promoteRemembered(ac, expected_, remembered, promoted);
   const std::size_t n_removed_px = ac.removed, n_new_px = ac.new_object, n_unseen_px = ac.unseen,
                     n_support_px = ac.supporting;
   r.stage("classify", msSince(t0));

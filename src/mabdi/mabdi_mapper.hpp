@@ -85,10 +85,11 @@ class MabdiMapper : public Mapper {
   /// Without `have_ids` (E's ids were not rendered), the D_r rays are cast once more for them.
   std::size_t removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E, const PixelMask& remembered,
                              bool have_ids);
-  /// D_r candidates demoted by the blob analysis whose rays hit a remembered patch become D_r again;
-  /// `promoted` marks them. Returns how many.
-  std::size_t promoteRemembered(AdaptiveClassification& ac, const RayHits& E, PixelMask& promoted) const;
-  /// Per map object: whether it lost faces to a removal within removal_memory_frames.
+  /// D_r candidates demoted by the blob analysis whose rays hit a `remembered` patch (see
+  /// rememberedPatches) become D_r again; `promoted` marks them. Returns how many.
+  std::size_t promoteRemembered(AdaptiveClassification& ac, const RayHits& E, const std::vector<std::uint8_t>& remembered,
+                                PixelMask& promoted) const;
+  /// Per map object: whether it lost faces to a removal within removal_memory_frames; empty if none.
   std::vector<std::uint8_t> rememberedPatches() const;
   void collectGarbageIfDue();
   /// The measured depth, or the far limit for a pixel without one when misses are free space.

@@ -169,7 +169,7 @@ void classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K, con
     // One pass gives the novel mask, the valid and novel counts, and the z-buffer image with
     // known pixels pushed to the far plane; a second gives the usable corners.
     const double zn = K.min_depth_m, zf = K.max_depth_m, thr = p.classify_zbuf;
-    thread_local std::vector<float> dD_scratch;  // reused; bound to a reference as in referenceUsable
+    thread_local std::vector<float> dD_scratch;  // reused; bound to a reference before the parallel loop
     std::vector<float>& dD = dD_scratch;
     dD.resize(n);
     struct Counts {

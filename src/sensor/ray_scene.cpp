@@ -74,14 +74,6 @@ struct PixelRays {
   }
 };
 
-void checkPixels(const Intrinsics& K, const std::vector<std::uint32_t>& pixels, const char* what) {
-  const std::size_t n_px = K.numPixels();
-  for (std::uint32_t p : pixels)
-    if (p >= n_px)
-      throw Error(std::string("RayScene::") + what + ": pixel index " + std::to_string(p) + " outside the " +
-                  std::to_string(K.width_px) + "x" + std::to_string(K.height_px) + " image");
-}
-
 // The fields of a 16-ray packet that no cast changes: origin, tnear 0, time, mask, id, flags
 // (Embree only writes tfar and the hit).
 void initPacket(RTCRayHit16& rh, const Eigen::Vector3f& o) {
@@ -627,7 +619,11 @@ void RayScene::castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const st
   if (t_far.size() != n || (!t_near.empty() && t_near.size() != n))
     throw Error("RayScene::castPixels: " + std::to_string(n) + " pixels but " + std::to_string(t_near.size()) + " t_near and " +
                 std::to_string(t_far.size()) + " t_far values (expected one each, t_near may be empty)");
-  checkPixels(K, pixels, "castPixels");
+  const std::size_t n_px = K.numPixels();
+  for (std::uint32_t p : pixels)
+    if (p >= n_px)
+      throw Error("RayScene::castPixels: pixel index " + std::to_string(p) + " outside the " + std::to_string(K.width_px) + "x" +
+                  std::to_string(K.height_px) + " image");
   out.depth_m.assign(n, kInvalidDepth);
   out.object_id.assign(n, RayHits::kNoHit);
   out.prim_id.assign(n, RayHits::kNoHit);
