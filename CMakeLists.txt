@@ -26,6 +26,7 @@ find_package(CLI11 CONFIG REQUIRED)
 find_package(PNG REQUIRED)
 list(APPEND CMAKE_MODULE_PATH /usr/lib/x86_64-linux-gnu/cmake/OpenVDB)
 find_package(OpenVDB REQUIRED)
+find_package(CGAL CONFIG REQUIRED)
 
 # Warnings for the project's own targets only; dependency headers come in as SYSTEM includes.
 add_library(mabdi_warnings INTERFACE)
@@ -75,11 +76,20 @@ add_library(mabdi_scene
 target_link_libraries(mabdi_scene PUBLIC mabdi_sensor PRIVATE mabdi_warnings)
 target_compile_definitions(mabdi_scene PUBLIC MABDI_SCENE_DIR="${CMAKE_SOURCE_DIR}/scenes")
 
-# ---- MABDI ----
+# ---- MABDI: one file per stage; CGAL (Delaunay) only in the sampled triangulation's unit ----
+add_library(mabdi_sampled OBJECT src/mabdi/triangulate_sampled.cpp)
+set_target_properties(mabdi_sampled PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_link_libraries(mabdi_sampled PUBLIC mabdi_sensor PRIVATE CGAL::CGAL mabdi_warnings)
 add_library(mabdi_method
-  src/mabdi/steps.cpp
-  src/mabdi/mabdi_mapper.cpp)
-target_link_libraries(mabdi_method PUBLIC mabdi_sensor PRIVATE mabdi_warnings)
+  src/mabdi/expected_depth.cpp
+  src/mabdi/classify.cpp
+  src/mabdi/classify_adaptive.cpp
+  src/mabdi/cracks.cpp
+  src/mabdi/triangulate.cpp
+  src/mabdi/map_update.cpp
+  src/mabdi/mabdi_mapper.cpp
+  $<TARGET_OBJECTS:mabdi_sampled>)
+target_link_libraries(mabdi_method PUBLIC mabdi_sensor PRIVATE CGAL::CGAL mabdi_warnings)
 
 # ---- baselines: append everything; the TSDF is the only includer of openvdb/ ----
 add_library(mabdi_baselines

@@ -5,7 +5,8 @@
 #include <string>
 
 #include "core/mapper.hpp"
-#include "mabdi/steps.hpp"
+#include "mabdi/triangulate.hpp"
+#include "mabdi/map_update.hpp"
 
 namespace mabdi {
 

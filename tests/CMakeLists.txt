@@ -7,7 +7,8 @@ set(MABDI_TEST_SOURCES
   test_tsdf.cpp
   test_harness.cpp
   test_tum.cpp
-  test_quality.cpp)
+  test_quality.cpp
+  test_sampled.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})

@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 PACKAGES=(
   build-essential cmake ccache git pkg-config
   libembree-dev libopenvdb-dev libboost-iostreams-dev libtbb-dev libopenmesh-dev libeigen3-dev
-  nlohmann-json3-dev libbenchmark-dev libgtest-dev libcli11-dev libpng-dev
+  nlohmann-json3-dev libcgal-dev libbenchmark-dev libgtest-dev libcli11-dev libpng-dev
   python3 python3-matplotlib
 )
 missing=()

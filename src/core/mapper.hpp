@@ -18,6 +18,9 @@ namespace mabdi {
 struct FrameResult {
   std::vector<std::pair<std::string, double>> stages_ms;
   std::vector<std::pair<std::string, double>> counters;
+  /// Time integrate() spent measuring for the report (counters such as crack pixels), not mapping:
+  /// the harness leaves it out of frame_ms and reports it as measure_ms.
+  double untimed_ms = 0;
   void stage(const std::string& name, double ms) { stages_ms.emplace_back(name, ms); }
   void counter(const std::string& name, double v) { counters.emplace_back(name, v); }
   double totalMs() const {

@@ -113,7 +113,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
       try {
         const auto tm = Clock::now();
         FrameResult fr = mr.mapper->integrate(frame);
-        const double ms = msSince(tm);
+        const double ms = msSince(tm) - fr.untimed_ms;
         const MapStats st = mr.mapper->stats();
         json rec = {{"frame", k},
                     {"vertices", optionalCount(st.vertices)},
@@ -122,6 +122,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                     {"map_bytes", st.map_bytes},
                     {"rss_bytes", currentRssBytes()},
                     {"frame_ms", ms}};
+        if (fr.untimed_ms > 0) rec["measure_ms"] = fr.untimed_ms;
         json stages = json::object();
         for (const auto& s : fr.stages_ms) stages[s.first] = s.second;
         rec["stages_ms"] = stages;

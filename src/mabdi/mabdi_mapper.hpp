@@ -1,7 +1,7 @@
 #pragma once
-// The MABDI mapper: expected depth from the map so far, classify, triangulate the novel pixels on
-// the image grid, append. Each frame's novel surface is its own Embree scene under a top-level
-// scene of instances, so a frame costs O(new triangles), never a rebuild over all of M.
+// The MABDI mapper, one frame as the pipeline of its stages (mabdi/steps.hpp): the frame, its
+// expected depth from the map so far, classify, triangulate the novel pixels (the image grid, or
+// sampled vertices with Delaunay connectivity), update the map (add; adaptive mode also removes).
 #include <memory>
 #include <string>
 
@@ -33,6 +33,26 @@ struct MabdiParams {
   int removal_memory_frames = 10;
   double gc_fraction = 0.1;   // adaptive: garbage-collect OpenMesh when this share of faces is deleted
   bool miss_is_free_space = false;  // adaptive: a pixel with no measurement is free space to the far limit
+  /// grid | sampled. grid: the thesis' pixel-grid triangles (with reference's corner rule);
+  /// sampled: the proposal's feature-driven vertices with Delaunay connectivity, joined to the map.
+  std::string triangulation = "grid";
+  // sampled (mabdi/triangulate_sampled.hpp):
+  double sensor_sigma_zbuf = 0.002;  // the sensor's noise in z-buffer units (reference, adaptive)
+  double sensor_sigma_m = 0.002;     // metric: in metres (times z^2 when scale_by_z2)
+  double max_error_sigmas = 3.0;     // greedy refinement tolerance in sensor sigmas; 0: none
+  double sample_floor = 0.002;       // vertex probability of an inner novel pixel without features
+  double sample_gain = 0.05;         // probability per unit of F / F_noise above 1.5
+  int feature_small_px = 1;          // K_S spacing
+  int feature_large_px = 4;          // K_L spacing
+  double feature_sigma_px = 1.5;     // K_G
+  bool smooth_vertices = true;       // vertex depth: symmetric mean of D over its surface's 8-neighbours
+  int min_region_px = 4;             // smaller novel regions (8-connected) are not meshed
+  bool join_borders = true;          // new regions start on the map's surface (no cracks)
+  int seed = 1;                      // of the vertex sampling
+  /// The map's patches are merged into one BVH once those added since the last merge hold this
+  /// share of its triangles (MeshMapParams::merge_ratio); 0: never; -1: 0.25 for sampled, never
+  /// for grid (whose millions of pixel triangles cost more to merge than the merge saves).
+  double merge_ratio = -1;
 
   template <class V>
   void forEachField(V&& v) {
@@ -51,11 +71,27 @@ struct MabdiParams {
     v("removal_memory_frames", removal_memory_frames);
     v("gc_fraction", gc_fraction);
     v("miss_is_free_space", miss_is_free_space);
+    v("triangulation", triangulation);
+    v("sensor_sigma_zbuf", sensor_sigma_zbuf);
+    v("sensor_sigma_m", sensor_sigma_m);
+    v("max_error_sigmas", max_error_sigmas);
+    v("sample_floor", sample_floor);
+    v("sample_gain", sample_gain);
+    v("feature_small_px", feature_small_px);
+    v("feature_large_px", feature_large_px);
+    v("feature_sigma_px", feature_sigma_px);
+    v("smooth_vertices", smooth_vertices);
+    v("min_region_px", min_region_px);
+    v("join_borders", join_borders);
+    v("seed", seed);
+    v("merge_ratio", merge_ratio);
   }
   /// Throws ConfigError naming the field and the expected range.
   void validate() const;
   ClassifyParams classifyParams() const;
   AdaptiveParams adaptiveParams() const;
+  SampledParams sampledParams() const;
+  CrackParams crackParams() const;
 };
 
 class MabdiMapper : public Mapper {
@@ -69,45 +105,27 @@ class MabdiMapper : public Mapper {
   std::string name() const override { return "mabdi"; }
   json params() const override { return paramsToJson(params_); }
 
-  const OmMesh& mesh() const { return mesh_; }
+  const OmMesh& mesh() const { return map_->mesh(); }
   /// The map's ray-cast copy (per-patch Embree scenes under a top-level scene).
-  const RayScene& mapRays() const { return *map_rays_; }
+  const RayScene& mapRays() const { return map_->rays(); }
 
  private:
-  /// Adds S to the mesh and its patches to the ray-cast map; returns faces added.
-  std::size_t addSurface(const TriangleMesh& S, int width_px);
-  /// Deletes the faces that the rays of the D_r pixels hit (and the faces of those patches that
-  /// project inside the D_r region in front of the measurement) and hides their triangles from the
-  /// rays, rebuilding a patch only once half of it is hidden; re-casts the D_r pixels and
-  /// reclassifies them. Returns faces removed.
-  /// A patch that loses at least min_blob_px faces to pixels of blob-confirmed D_r regions (not
-  /// to `remembered` ones) is remembered for removal_memory_frames.
-  /// Without `have_ids` (E's ids were not rendered), the D_r rays are cast once more for them.
-  std::size_t removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E, const PixelMask& remembered,
-                             bool have_ids);
-  /// D_r candidates demoted by the blob analysis whose rays hit a `remembered` patch (see
-  /// rememberedPatches) become D_r again; `promoted` marks them. Returns how many.
-  std::size_t promoteRemembered(AdaptiveClassification& ac, const RayHits& E, const std::vector<std::uint8_t>& remembered,
-                                PixelMask& promoted) const;
-  /// Per map object: whether it lost faces to a removal within removal_memory_frames; empty if none.
-  std::vector<std::uint8_t> rememberedPatches() const;
-  void collectGarbageIfDue();
-  /// The measured depth, or the far limit for a pixel without one when misses are free space.
-  float effectiveDepth(const Frame& frame, std::size_t px) const;
   FrameResult integrateAdaptive(const Frame& frame);
+  /// Step 3 for either triangulation, of the `novel` pixels (sampled) or the `usable` corners
+  /// (grid); fills tri_pixel_ and the triangulation's counters.
+  TriangleMesh triangulate(const Frame& frame, const PixelMask& novel, const PixelMask& usable, FrameResult& r);
+  /// The crack pixels of the map seen from this frame, timed apart from the method (untimed_ms).
+  void measureCracks(const Frame& frame, FrameResult& r) const;
 
   MabdiParams params_;
-  OmMesh mesh_;
-  std::unique_ptr<RayScene> map_rays_;
+  std::unique_ptr<MeshMap> map_;
   RayHits expected_;
   ClassifyResult classified_;              // reference / metric: reused from frame to frame
   AdaptiveClassification classification_;  // adaptive: reused from frame to frame
   PixelMask usable_;                       // adaptive: reused from frame to frame
+  PixelMask novel_;                        // adaptive, sampled: reused from frame to frame
   std::vector<std::uint32_t> tri_pixel_;
-  std::vector<std::vector<OmMesh::FaceHandle>> patch_faces_;  // per map object: its faces, by primitive id
-  std::size_t deleted_faces_ = 0, deleted_vertices_ = 0;      // awaiting garbage collection
-  std::vector<int> removed_at_;  // per map object: the last frame it lost faces to a removal (-1: never)
-  int frame_counter_ = 0;        // frames integrated since reset
+  int frame_counter_ = 0;  // frames integrated since reset
 };
 
 }  // namespace mabdi

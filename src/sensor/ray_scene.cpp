@@ -98,6 +98,7 @@ struct Object {
   bool filtered = false;        // the hidden-triangle filter is set on geom
   RTCScene child = nullptr;     // kInstanced: its own scene
   RTCGeometry inst = nullptr;   // kInstanced: the instance in the top-level scene
+  std::size_t num_vertices = 0;
   std::size_t num_triangles = 0;
   bool enabled = true;
   bool attached = false;
@@ -255,6 +256,7 @@ struct RayScene::Impl {
     rtcCommitGeometry(obj.geom);
     check("rtcCommitGeometry");
     obj.num_triangles = mesh.triangles.size();
+    obj.num_vertices = mesh.triangles.empty() ? 0 : mesh.vertices_W.size();
     if (layout == Layout::kFlat) {
       rtcAttachGeometryByID(scene, obj.geom, id);
       check("rtcAttachGeometryByID");
@@ -413,8 +415,27 @@ RayScene::MeshView RayScene::meshView(std::uint32_t object_id) const {
   if (!obj.geom || obj.num_triangles == 0) return v;
   v.vertices_xyz = static_cast<const float*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_VERTEX, 0));
   v.triangles = static_cast<const std::uint32_t*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_INDEX, 0));
+  v.num_vertices = obj.num_vertices;
   v.num_triangles = obj.num_triangles;
   return v;
+}
+
+void RayScene::clearObject(std::uint32_t object_id) {
+  if (object_id >= impl_->objects.size())
+    throw Error("RayScene::clearObject: object id " + std::to_string(object_id) + " does not exist (expected an id below " +
+                std::to_string(impl_->objects.size()) + ")");
+  Object& obj = impl_->objects[object_id];
+  if (obj.inst) {
+    rtcDetachGeometry(impl_->scene, object_id);
+    rtcReleaseGeometry(obj.inst);
+    obj.inst = nullptr;
+  }
+  impl_->releaseContent(obj, object_id);
+  obj.num_triangles = obj.num_vertices = 0;
+  if (obj.hidden) obj.hidden->clear();
+  obj.num_hidden = 0;
+  obj.filtered = false;
+  impl_->dirty = true;
 }
 
 void RayScene::setEnabled(std::uint32_t object_id, bool enabled) {
@@ -448,6 +469,12 @@ void RayScene::clear() {
 }
 
 std::size_t RayScene::numObjects() const { return impl_->objects.size(); }
+
+std::size_t RayScene::numLiveObjects() const {
+  std::size_t n = 0;
+  for (const auto& o : impl_->objects) n += o.geom != nullptr && o.num_triangles > 0;
+  return n;
+}
 
 std::size_t RayScene::numTriangles() const {
   std::size_t n = 0;

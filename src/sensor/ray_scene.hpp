@@ -69,16 +69,21 @@ class RayScene {
   struct MeshView {
     const float* vertices_xyz = nullptr;
     const std::uint32_t* triangles = nullptr;
+    std::size_t num_vertices = 0;
     std::size_t num_triangles = 0;
   };
   MeshView meshView(std::uint32_t object_id) const;
+  /// Releases an object's triangles (and its instance); its id stays taken, and it is never hit
+  /// until replaceMesh() gives it triangles again. Call commit() before the next render.
+  void clearObject(std::uint32_t object_id);
   void setEnabled(std::uint32_t object_id, bool enabled);
   bool isEnabled(std::uint32_t object_id) const;
   void commit();
   /// Removes every object.
   void clear();
 
-  std::size_t numObjects() const;
+  std::size_t numObjects() const;  // ids handed out, cleared ones included
+  std::size_t numLiveObjects() const;  // objects with triangles
   std::size_t numTriangles() const;
 
   /// Ray-cast a depth image with exactly the camera (K, T_W_C): one ray per pixel centre.

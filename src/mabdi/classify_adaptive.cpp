@@ -1,239 +1,21 @@
-#include "mabdi/steps.hpp"
+// Step 2 of a MABDI frame, adaptive mode (the 2013 proposal): the four sets D_u, D_s, D_n, D_r, with
+// blob analysis of the changes.
+#include "mabdi/classify.hpp"
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 
-#include <OpenMesh/Core/System/omstream.hh>
 #include <algorithm>
 #include <cmath>
 #include <functional>
-#include <limits>
 
-#include "core/errors.hpp"
 #include "sensor/noise.hpp"
 
 namespace mabdi {
 namespace detail {
 
-PixelMask discontinuities(const std::vector<float>& img, int W, int H, double t, bool scale_by_z2,
-                          bool valid_only) {
-  PixelMask out(img.size(), 0);
-  tbb::parallel_for(tbb::blocked_range<int>(0, H, 32), [&](const tbb::blocked_range<int>& r) {
-    for (int row = r.begin(); row < r.end(); ++row) {
-      for (int col = 0; col < W; ++col) {
-        const std::size_t p = static_cast<std::size_t>(row) * W + col;
-        const float z = img[p];
-        if (valid_only && !isValidDepth(z)) continue;
-        const double thr = scale_by_z2 ? t * z * z : t;
-        bool jump = false;
-        if (col + 1 < W) {
-          const float zr = img[p + 1];
-          if (!(valid_only && !isValidDepth(zr))) jump = jump || std::abs(z - zr) > thr;
-        }
-        if (row + 1 < H) {
-          const float zd = img[p + W];
-          if (!(valid_only && !isValidDepth(zd))) jump = jump || std::abs(z - zd) > thr;
-        }
-        out[p] = jump ? 1 : 0;
-      }
-    }
-  });
-  return out;
-}
-
-namespace {
-// The reference's corners from its z-buffer image dD (known and invalid pixels at the far plane):
-// d < far_plane_zbuf and no jump above discontinuity_zbuf to the right or lower neighbour, in one
-// pass. Returns the number of usable pixels.
-std::size_t usableFromZbuffer(const std::vector<float>& dD, int W, int H, const ClassifyParams& p, PixelMask& usable) {
-  usable.assign(dD.size(), 0);
-  const double t = p.discontinuity_zbuf, far_d = p.far_plane_zbuf;  // compared in double, as before
-  return tbb::parallel_reduce(
-      tbb::blocked_range<int>(0, H, 16), std::size_t{0},
-      [&](const tbb::blocked_range<int>& r, std::size_t acc) {
-        for (int row = r.begin(); row < r.end(); ++row) {
-          const float* d = dD.data() + static_cast<std::size_t>(row) * W;
-          const float* down = row + 1 < H ? d + W : d;  // the last row compares with itself
-          std::uint8_t* u = usable.data() + static_cast<std::size_t>(row) * W;
-          for (int col = 0; col < W; ++col) {
-            const float v = d[col];
-            const float right = col + 1 < W ? d[col + 1] : v;
-            const bool ok = v < far_d && std::abs(v - right) <= t && std::abs(v - down[col]) <= t;
-            u[col] = ok;
-            acc += ok;
-          }
-        }
-        return acc;
-      },
-      std::plus<std::size_t>());
-}
-}  // namespace
-
-}  // namespace detail
-
-void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool want_ids,
-                   const ClassifyParams* cp) {
-  const std::size_t n = frame.depth.size();
-  if (map.numObjects() == 0) {
-    E.depth = DepthImage(frame.K.width_px, frame.K.height_px);
-    if (want_ids) {
-      E.object_id.assign(n, RayHits::kNoHit);
-      E.prim_id.assign(n, RayHits::kNoHit);
-    }
-    return;
-  }
-  // One ray per measured pixel, ending just past the farthest expectation that could still call
-  // the pixel known: a map surface beyond it leaves the pixel novel exactly as no surface does.
-  // Filled in parallel into a buffer reused from call to call (bound to a reference first).
-  thread_local std::vector<float> max_t_scratch;
-  std::vector<float>& max_t = max_t_scratch;
-  max_t.resize(n);
-  const double near_m = frame.K.min_depth_m, far_m = frame.K.max_depth_m;
-  const bool reference = cp && cp->mode == "reference";
-  const float* D = frame.depth.depth_m.data();
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
-    for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
-      const float z = D[i];
-      if (!isValidDepth(z)) {
-        max_t[i] = 0.0f;
-      } else if (reference) {
-        max_t[i] = detail::bandEndMetric(z, near_m, far_m, cp->classify_zbuf);
-      } else {
-        const double t = cp ? z + (cp->scale_by_z2 ? cp->classify_m * z * z : cp->classify_m) : std::numeric_limits<double>::infinity();
-        max_t[i] = static_cast<float>(std::min(t * 1.0001 + 1e-4, 1e30));
-      }
-    }
-  });
-  map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t);
-}
-
-void expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
-                           bool cast_unmeasured, bool want_ids) {
-  const std::size_t n = frame.depth.size();
-  if (map.numObjects() == 0) {
-    expectedDepth(map, frame, E, want_ids);
-    return;
-  }
-  const double near_m = frame.K.min_depth_m, far_m = frame.K.max_depth_m;
-  const float far_t = static_cast<float>(far_m);
-  const float* D = frame.depth.depth_m.data();
-  // Reused; bound to references before the parallel loop.
-  thread_local std::vector<float> max_t_scratch, cont_t_scratch;
-  std::vector<float>& max_t = max_t_scratch;
-  std::vector<float>& cont_t = cont_t_scratch;
-  max_t.resize(n);
-  cont_t.resize(n);
-  // A hit without a measurement matters only as a removal candidate.
-  const float unmeasured = cast_unmeasured ? detail::freeSpaceEndMetric(near_m, far_m, classify_zbuf) : 0.0f;
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
-    for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
-      const bool measured = isValidDepth(D[i]);
-      max_t[i] = measured ? detail::bandEndMetric(D[i], near_m, far_m, classify_zbuf) : unmeasured;
-      cont_t[i] = measured ? far_t : 0.0f;
-    }
-  });
-  map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t, &cont_t);
-}
-
-namespace {
-template <class F>
-void parallelPixels(std::size_t n, F&& f) {
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 8192), [&](const tbb::blocked_range<std::size_t>& r) {
-    for (std::size_t i = r.begin(); i < r.end(); ++i) f(i);
-  });
-}
-std::size_t countSet(const PixelMask& m) {
-  std::size_t n = 0;
-  for (auto v : m) n += v;
-  return n;
-}
-}  // namespace
-
-ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K,
-                        const ClassifyParams& p) {
-  ClassifyResult r;
-  classify(D, E, K, p, r);
-  return r;
-}
-
-void classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K, const ClassifyParams& p,
-              ClassifyResult& r) {
-  const int W = D.width_px, H = D.height_px;
-  const std::size_t n = D.size();
-  const bool have_e = E.size() == n;
-  // Buffers reused from call to call (a fresh image-sized buffer costs a page fault per page).
-  r.novel.assign(n, 0);
-  r.usable.assign(n, 0);
-  if (p.mode == "reference") {
-    // One pass gives the novel mask, the valid and novel counts, and the z-buffer image with
-    // known pixels pushed to the far plane; a second gives the usable corners.
-    const double zn = K.min_depth_m, zf = K.max_depth_m, thr = p.classify_zbuf;
-    thread_local std::vector<float> dD_scratch;  // reused; bound to a reference before the parallel loop
-    std::vector<float>& dD = dD_scratch;
-    dD.resize(n);
-    struct Counts {
-      std::size_t valid = 0, novel = 0;
-    };
-    const Counts c = tbb::parallel_reduce(
-        tbb::blocked_range<std::size_t>(0, n, 8192), Counts{},
-        [&](const tbb::blocked_range<std::size_t>& rg, Counts acc) {
-          for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
-            const float z = D.depth_m[i];
-            const bool valid = isValidDepth(z);
-            const float dz = valid ? static_cast<float>(zbufferFromMetric(z, zn, zf)) : 1.0f;
-            const float ez = have_e ? E.depth_m[i] : kInvalidDepth;
-            const float de = isValidDepth(ez) ? static_cast<float>(zbufferFromMetric(ez, zn, zf)) : 1.0f;
-            const bool novel = valid && std::abs(dz - de) > thr;
-            r.novel[i] = novel;
-            dD[i] = novel ? dz : 1.0f;
-            acc.valid += valid;
-            acc.novel += novel;
-          }
-          return acc;
-        },
-        [](Counts x, const Counts& y) {
-          x.valid += y.valid;
-          x.novel += y.novel;
-          return x;
-        });
-    r.valid_pixels = c.valid;
-    r.novel_pixels = c.novel;
-    r.usable_pixels = detail::usableFromZbuffer(dD, W, H, p, r.usable);
-    return;
-  } else if (p.mode == "metric") {
-    const PixelMask disc = detail::discontinuities(D.depth_m, W, H, p.discontinuity_m, p.scale_by_z2, true);
-    parallelPixels(n, [&](std::size_t i) {
-      const float z = D.depth_m[i];
-      if (!isValidDepth(z)) return;
-      const float e = have_e ? E.depth_m[i] : kInvalidDepth;
-      const double thr = p.scale_by_z2 ? p.classify_m * z * z : p.classify_m;
-      const bool novel = !isValidDepth(e) || std::abs(z - e) > thr;
-      r.novel[i] = novel;
-      r.usable[i] = novel && !disc[i];
-    });
-  } else {
-    throw ConfigError("mabdi", "mode", "\"" + p.mode + "\"", "one of: reference, metric, adaptive");
-  }
-  r.valid_pixels = D.countValid();
-  r.novel_pixels = countSet(r.novel);
-  r.usable_pixels = countSet(r.usable);
-}
-
-namespace detail {
-
-float bandEndMetric(double z_m, double near_m, double far_m, double t_zbuf) {
-  const double d_lim = zbufferFromMetric(z_m, near_m, far_m) + t_zbuf;
-  // Beyond the far plane a no-hit (d = 1) may be supporting: such rays are unbounded.
-  const double t = d_lim < 1.0 ? metricFromZbuffer(d_lim, near_m, far_m) : std::numeric_limits<double>::infinity();
-  return static_cast<float>(std::min(t * 1.0001 + 1e-4, 1e30));
-}
-
-float freeSpaceEndMetric(double near_m, double far_m, double t_zbuf) {
-  return static_cast<float>(std::min(metricFromZbuffer(1.0 - t_zbuf, near_m, far_m) * 1.0001 + 1e-4, far_m));
-}
-
-RunComponents runComponents(const PixelMask& mask, int W, int H) {
+RunComponents runComponents(const PixelMask& mask, int W, int H, bool eight_connected) {
   RunComponents rc;
   rc.row_begin.assign(static_cast<std::size_t>(H) + 1, 0);
   // Runs row by row (the scan skips empty stretches quickly: candidate masks are sparse).
@@ -257,16 +39,18 @@ RunComponents runComponents(const PixelMask& mask, int W, int H) {
     while (parent[x] != x) x = parent[x] = parent[parent[x]];
     return x;
   };
+  // Eight-connected: a run of the row above reaches one column further on each side.
+  const int reach = eight_connected ? 1 : 0;
   for (int row = 1; row < H; ++row) {
     std::uint32_t a = rc.row_begin[row - 1], b = rc.row_begin[row];
     const std::uint32_t a_end = rc.row_begin[row], b_end = rc.row_begin[row + 1];
     while (a < a_end && b < b_end) {
       const Run &ra = rc.runs[a], &rb = rc.runs[b];
-      if (ra.c0 < rb.c1 && rb.c0 < ra.c1) {
+      if (ra.c0 - reach < rb.c1 && rb.c0 < ra.c1 + reach) {
         const std::uint32_t x = find(a), y = find(b);
         if (x != y) parent[std::max(x, y)] = std::min(x, y);
       }
-      if (ra.c1 < rb.c1) ++a; else ++b;
+      if (ra.c1 + reach < rb.c1) ++a; else ++b;
     }
   }
   rc.comp.resize(nr);
@@ -653,185 +437,23 @@ void novelUsable(const AdaptiveClassification& ac, int W, int H, const ClassifyP
   detail::usableFromZbuffer(ac.novel_zbuf, W, H, p, usable);
 }
 
-PixelMask validNonDiscontinuous(const DepthImage& D, double discontinuity_m, bool scale_by_z2,
-                                std::size_t* usable) {
-  PixelMask m = detail::discontinuities(D.depth_m, D.width_px, D.height_px, discontinuity_m, scale_by_z2, true);
+std::size_t promoteRemembered(AdaptiveClassification& ac, const RayHits& E, const std::vector<std::uint8_t>& remembered,
+                              PixelMask& promoted) {
+  promoted.clear();
+  if (remembered.empty()) return 0;
   std::size_t n = 0;
-  for (std::size_t i = 0; i < D.size(); ++i) {
-    const bool ok = isValidDepth(D.depth_m[i]) && !m[i];
-    m[i] = ok;
-    n += ok;
+  for (std::size_t i = 0; i < ac.set.size(); ++i) {
+    const std::uint32_t obj = E.object_id[i];
+    if (!ac.removal_candidates[i] || ac.set[i] == PixelSet::kRemoved || obj >= remembered.size() || !remembered[obj])
+      continue;
+    if (promoted.empty()) promoted.assign(ac.set.size(), 0);
+    ac.supporting -= ac.set[i] == PixelSet::kSupporting;  // else unmeasured (free space)
+    ++ac.removed;
+    ac.set[i] = PixelSet::kRemoved;
+    promoted[i] = 1;
+    ++n;
   }
-  if (usable) *usable = n;
-  return m;
-}
-
-TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const Intrinsics& K,
-                             const Isometry3d& T_W_C, std::vector<std::uint32_t>* tri_pixel) {
-  const int W = D.width_px, H = D.height_px;
-  TriangleMesh S;
-  if (W < 2 || H < 2) return S;
-  // Only the columns between a row's first and last usable pixel are visited (late MABDI frames
-  // have a few novel slivers only); rows without one are skipped.
-  std::vector<int> col_lo(H, W), col_hi(H, -1);
-  for (int row = 0; row < H; ++row) {
-    const std::uint8_t* u = usable.data() + static_cast<std::size_t>(row) * W;
-    const std::uint8_t* first = std::find(u, u + W, std::uint8_t{1});
-    if (first == u + W) continue;
-    int last = W - 1;
-    while (!u[last]) --last;
-    col_lo[row] = static_cast<int>(first - u);
-    col_hi[row] = last;
-  }
-  auto rowUsable = [&](int row) { return col_hi[row] >= 0; };
-  auto pairUsable = [&](int row) { return rowUsable(row) && rowUsable(row + 1); };
-  // Columns c of the 2x2 blocks (c, c + 1) of rows (row, row + 1) that can hold a triangle.
-  auto pairCols = [&](int row, int& c0, int& c1) {
-    c0 = std::max(0, std::min(col_lo[row], col_lo[row + 1]) - 1);
-    c1 = std::min(W - 2, std::max(col_hi[row], col_hi[row + 1]));
-  };
-  // Pass 1: triangles kept and the pixels they reference.
-  // Per-thread scratch, reused from call to call: fresh image-sized buffers every frame cost page
-  // faults and cache misses that dominate a frame with few novel pixels.
-  // The buffers are moved out of the scratch into locals (which the compiler can keep in
-  // registers, unlike a reference to a thread_local) and handed back at the end.
-  thread_local std::vector<std::uint8_t> tri_ok_scratch;
-  thread_local std::vector<std::uint32_t> vid_scratch;
-  std::vector<std::uint8_t> tri_ok = std::move(tri_ok_scratch);  // bit0: upper, bit1: lower
-  std::vector<std::uint32_t> vid = std::move(vid_scratch);
-  struct GiveBack {
-    std::vector<std::uint8_t>& a;
-    std::vector<std::uint32_t>& b;
-    ~GiveBack() {
-      tri_ok_scratch = std::move(a);
-      vid_scratch = std::move(b);
-    }
-  } give_back{tri_ok, vid};
-  tri_ok.assign(static_cast<std::size_t>(W - 1) * (H - 1), 0);
-  vid.assign(D.size(), 0);
-  std::size_t n_tris = 0;
-  for (int row = 0; row + 1 < H; ++row) {
-    if (!pairUsable(row)) continue;
-    const std::uint8_t* u0 = usable.data() + static_cast<std::size_t>(row) * W;
-    const std::uint8_t* u1 = u0 + W;
-    int c0, c1;
-    pairCols(row, c0, c1);
-    for (int col = c0; col <= c1; ++col) {
-      const bool a = u0[col], b = u0[col + 1], c = u1[col], d = u1[col + 1];
-      const std::uint8_t t = static_cast<std::uint8_t>((a && b && c ? 1 : 0) | (b && d && c ? 2 : 0));
-      if (!t) continue;
-      tri_ok[static_cast<std::size_t>(row) * (W - 1) + col] = t;
-      const std::size_t p = static_cast<std::size_t>(row) * W + col;
-      if (t & 1) vid[p] = vid[p + 1] = vid[p + W] = 1, ++n_tris;
-      if (t & 2) vid[p + 1] = vid[p + W + 1] = vid[p + W] = 1, ++n_tris;
-    }
-  }
-  // Pass 2: compact the referenced pixels into vertices, back-projected to the world.
-  const Eigen::Matrix3d R = T_W_C.linear();
-  const Vec3d t_W = T_W_C.translation();
-  std::uint32_t next = 0;
-  // Every vertex is a usable pixel, so it lies within its row's usable span.
-  for (int row = 0; row < H; ++row) {
-    if (!rowUsable(row)) continue;
-    const std::size_t base = static_cast<std::size_t>(row) * W;
-    for (std::size_t p = base + col_lo[row]; p <= base + col_hi[row]; ++p)
-      if (vid[p]) vid[p] = ++next;  // 1-based while counting
-  }
-  S.vertices_W.resize(next);
-  S.triangles.reserve(n_tris);
-  if (tri_pixel) {
-    tri_pixel->clear();
-    tri_pixel->reserve(n_tris);
-  }
-  for (int row = 0; row < H; ++row) {
-    if (!rowUsable(row)) continue;
-    for (int col = col_lo[row]; col <= col_hi[row]; ++col) {
-      const std::size_t p = static_cast<std::size_t>(row) * W + col;
-      if (!vid[p]) continue;
-      const double z = D.depth_m[p];
-      S.vertices_W[vid[p] - 1] = (R * (K.ray_C(col, row) * z) + t_W).cast<float>();
-    }
-  }
-  for (int row = 0; row + 1 < H; ++row) {
-    if (!pairUsable(row)) continue;
-    int c0, c1;
-    pairCols(row, c0, c1);
-    for (int col = c0; col <= c1; ++col) {
-      const std::uint8_t t = tri_ok[static_cast<std::size_t>(row) * (W - 1) + col];
-      if (!t) continue;
-      const std::size_t p = static_cast<std::size_t>(row) * W + col;
-      if (t & 1) S.triangles.push_back({vid[p] - 1, vid[p + 1] - 1, vid[p + W] - 1});
-      if (t & 2) S.triangles.push_back({vid[p + 1] - 1, vid[p + W + 1] - 1, vid[p + W] - 1});
-      if (tri_pixel) {
-        if (t & 1) tri_pixel->push_back(static_cast<std::uint32_t>(p));
-        if (t & 2) tri_pixel->push_back(static_cast<std::uint32_t>(p));
-      }
-    }
-  }
-  return S;
-}
-
-std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel,
-                                            int width_px, int tile_px) {
-  std::vector<SurfacePatch> out;
-  if (S.empty()) return out;
-  const int tiles_x = (width_px + tile_px - 1) / tile_px;
-  std::vector<int> patch_of_tile;
-  std::vector<std::uint32_t> local(S.vertices_W.size(), 0);
-  std::vector<int> local_owner(S.vertices_W.size(), -1);
-  for (std::size_t f = 0; f < S.triangles.size(); ++f) {
-    const std::uint32_t p = tri_pixel[f];
-    const int tile = static_cast<int>((p / width_px) / tile_px) * tiles_x + static_cast<int>((p % width_px) / tile_px);
-    if (tile >= static_cast<int>(patch_of_tile.size())) patch_of_tile.resize(tile + 1, -1);
-    if (patch_of_tile[tile] < 0) {
-      patch_of_tile[tile] = static_cast<int>(out.size());
-      out.emplace_back();
-    }
-    const int pi = patch_of_tile[tile];
-    SurfacePatch& patch = out[pi];
-    std::array<std::uint32_t, 3> t{};
-    for (int k = 0; k < 3; ++k) {
-      const std::uint32_t v = S.triangles[f][k];
-      if (local_owner[v] != pi) {  // vertices on a tile border are copied into each patch
-        local_owner[v] = pi;
-        local[v] = static_cast<std::uint32_t>(patch.mesh.vertices_W.size());
-        patch.mesh.vertices_W.push_back(S.vertices_W[v]);
-      }
-      t[k] = local[v];
-    }
-    patch.mesh.triangles.push_back(t);
-    patch.source_face.push_back(static_cast<std::uint32_t>(f));
-  }
-  return out;
-}
-
-std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces) {
-  if (faces) faces->clear();
-  if (S.empty()) return 0;
-  // OpenMesh prints every refused add_face; the fallback below handles them, so keep it quiet.
-  static const bool quiet = [] {
-    omerr().disable();
-    return true;
-  }();
-  (void)quiet;
-  std::vector<OmMesh::VertexHandle> vh(S.vertices_W.size());
-  for (std::size_t i = 0; i < S.vertices_W.size(); ++i) {
-    const Vec3f& v = S.vertices_W[i];
-    vh[i] = M.add_vertex(OmMesh::Point(v.x(), v.y(), v.z()));
-  }
-  std::size_t added = 0;
-  for (const auto& t : S.triangles) {
-    auto f = M.add_face(vh[t[0]], vh[t[1]], vh[t[2]]);
-    if (!f.is_valid()) {
-      // Non-manifold configuration for OpenMesh: give this face its own vertices.
-      OmMesh::VertexHandle c[3];
-      for (int k = 0; k < 3; ++k) c[k] = M.add_vertex(M.point(vh[t[k]]));
-      f = M.add_face(c[0], c[1], c[2]);
-    }
-    added += f.is_valid() ? 1 : 0;
-    if (faces) faces->push_back(f);
-  }
-  return added;
+  return n;
 }
 
 }  // namespace mabdi

@@ -1,0 +1,391 @@
+// Step 4 of a MABDI frame: the map update (OpenMesh plus the Embree patches: add, remove, hide).
+#include "mabdi/map_update.hpp"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <OpenMesh/Core/System/omstream.hh>
+#include <algorithm>
+#include <cmath>
+
+#include "mabdi/expected_depth.hpp"
+#include "sensor/noise.hpp"
+
+namespace mabdi {
+
+std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel,
+                                            int width_px, int tile_px) {
+  std::vector<SurfacePatch> out;
+  if (S.empty()) return out;
+  const int tiles_x = (width_px + tile_px - 1) / tile_px;
+  std::vector<int> patch_of_tile;
+  std::vector<std::uint32_t> local(S.vertices_W.size(), 0);
+  std::vector<int> local_owner(S.vertices_W.size(), -1);
+  for (std::size_t f = 0; f < S.triangles.size(); ++f) {
+    const std::uint32_t p = tri_pixel[f];
+    const int tile = static_cast<int>((p / width_px) / tile_px) * tiles_x + static_cast<int>((p % width_px) / tile_px);
+    if (tile >= static_cast<int>(patch_of_tile.size())) patch_of_tile.resize(tile + 1, -1);
+    if (patch_of_tile[tile] < 0) {
+      patch_of_tile[tile] = static_cast<int>(out.size());
+      out.emplace_back();
+    }
+    const int pi = patch_of_tile[tile];
+    SurfacePatch& patch = out[pi];
+    std::array<std::uint32_t, 3> t{};
+    for (int k = 0; k < 3; ++k) {
+      const std::uint32_t v = S.triangles[f][k];
+      if (local_owner[v] != pi) {  // vertices on a tile border are copied into each patch
+        local_owner[v] = pi;
+        local[v] = static_cast<std::uint32_t>(patch.mesh.vertices_W.size());
+        patch.mesh.vertices_W.push_back(S.vertices_W[v]);
+      }
+      t[k] = local[v];
+    }
+    patch.mesh.triangles.push_back(t);
+    patch.source_face.push_back(static_cast<std::uint32_t>(f));
+  }
+  return out;
+}
+
+std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces) {
+  if (faces) faces->clear();
+  if (S.empty()) return 0;
+  // OpenMesh prints every refused add_face; the fallback below handles them, so keep it quiet.
+  static const bool quiet = [] {
+    omerr().disable();
+    return true;
+  }();
+  (void)quiet;
+  std::vector<OmMesh::VertexHandle> vh(S.vertices_W.size());
+  for (std::size_t i = 0; i < S.vertices_W.size(); ++i) {
+    const Vec3f& v = S.vertices_W[i];
+    vh[i] = M.add_vertex(OmMesh::Point(v.x(), v.y(), v.z()));
+  }
+  std::size_t added = 0;
+  for (const auto& t : S.triangles) {
+    auto f = M.add_face(vh[t[0]], vh[t[1]], vh[t[2]]);
+    if (!f.is_valid()) {
+      // Non-manifold configuration for OpenMesh: give this face its own vertices.
+      OmMesh::VertexHandle c[3];
+      for (int k = 0; k < 3; ++k) c[k] = M.add_vertex(M.point(vh[t[k]]));
+      f = M.add_face(c[0], c[1], c[2]);
+    }
+    added += f.is_valid() ? 1 : 0;
+    if (faces) faces->push_back(f);
+  }
+  return added;
+}
+MeshMap::MeshMap(const MeshMapParams& params) : params_(params) { clear(); }
+
+MeshMap::~MeshMap() = default;
+
+void MeshMap::clear() {
+  mesh_ = OmMesh();
+  // A removable map hides removed triangles from the rays instead of rebuilding their patches.
+  rays_ = std::make_unique<RayScene>(RayScene::Layout::kInstanced, params_.quality, params_.removable);
+  rays_->commit();
+  patch_faces_.clear();
+  deleted_faces_ = deleted_vertices_ = 0;
+  removed_at_.clear();
+  merged_tris_ = recent_tris_ = merges_ = 0;
+}
+
+std::size_t MeshMap::add(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel, int width_px) {
+  if (S.empty()) return 0;
+  std::vector<OmMesh::FaceHandle> handles;
+  const bool track = params_.removable;  // only a removable map keeps each patch's face handles
+  const std::size_t added = appendSurface(mesh_, S, track ? &handles : nullptr);
+  // Each patch is its own small Embree scene (a BVH over its triangles only) instanced in the
+  // top-level scene: compact boxes keep rays from wading through overlapping surfaces.
+  for (SurfacePatch& patch : splitByImageTiles(S, tri_pixel, width_px, params_.patch_px)) {
+    const std::uint32_t id = rays_->addMesh(patch.mesh);
+    if (!track) continue;
+    if (patch_faces_.size() <= id) patch_faces_.resize(id + 1);
+    auto& pf = patch_faces_[id];
+    pf.reserve(patch.source_face.size());
+    for (std::uint32_t f : patch.source_face) pf.push_back(handles[f]);
+  }
+  rays_->commit();
+  recent_tris_ += S.numFaces();
+  return added;
+}
+
+bool MeshMap::mergeIfDue(bool allowed) {
+  if (!allowed || !(params_.merge_ratio > 0) || recent_tris_ == 0 ||
+      static_cast<double>(recent_tris_) <= params_.merge_ratio * static_cast<double>(merged_tris_))
+    return false;
+  // Every live object's vertices and remaining triangles (removed ones are left out) into one
+  // mesh, with its faces' handles in the same order.
+  TriangleMesh all;
+  std::vector<OmMesh::FaceHandle> handles;
+  std::vector<std::uint32_t> merged;
+  for (std::uint32_t obj = 0; obj < rays_->numObjects(); ++obj) {
+    const RayScene::MeshView mv = rays_->meshView(obj);
+    if (mv.num_triangles == 0) continue;
+    merged.push_back(obj);
+    const auto base = static_cast<std::uint32_t>(all.vertices_W.size());
+    for (std::size_t v = 0; v < mv.num_vertices; ++v)
+      all.vertices_W.emplace_back(mv.vertices_xyz[3 * v], mv.vertices_xyz[3 * v + 1], mv.vertices_xyz[3 * v + 2]);
+    for (std::size_t prim = 0; prim < mv.num_triangles; ++prim) {
+      if (params_.removable) {
+        const OmMesh::FaceHandle fh = prim < patch_faces_[obj].size() ? patch_faces_[obj][prim] : OmMesh::FaceHandle();
+        if (!fh.is_valid()) continue;
+        handles.push_back(fh);
+      }
+      const std::uint32_t* t = mv.triangles + 3 * prim;
+      all.triangles.push_back({base + t[0], base + t[1], base + t[2]});
+    }
+  }
+  for (std::uint32_t obj : merged) {
+    rays_->clearObject(obj);
+    if (params_.removable) patch_faces_[obj].clear();
+  }
+  const std::uint32_t id = rays_->addMesh(all);
+  if (params_.removable) {
+    if (patch_faces_.size() <= id) patch_faces_.resize(id + 1);
+    patch_faces_[id] = std::move(handles);
+  }
+  rays_->commit();
+  merged_tris_ = all.numFaces();
+  recent_tris_ = 0;
+  ++merges_;
+  return true;
+}
+
+float MeshMap::effectiveDepth(const Frame& frame, std::size_t px, bool miss_is_free_space) {
+  const float z = frame.depth.depth_m[px];
+  if (isValidDepth(z) || !miss_is_free_space) return z;
+  return static_cast<float>(frame.K.max_depth_m);
+}
+
+std::vector<std::vector<std::uint8_t>> MeshMap::facesToRemove(const Frame& frame, const AdaptiveClassification& ac,
+                                                              const std::vector<std::uint32_t>& objs,
+                                                              const std::vector<std::vector<Hit>>& hit,
+                                                              const PixelMask& remembered, bool inside_region_too,
+                                                              const RemovalParams& p) const {
+  const int W = frame.K.width_px, H = frame.K.height_px;
+  const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m, t = p.classify_zbuf;
+  const Isometry3d T_C_W = frame.T_W_C.inverse();
+  std::vector<std::vector<std::uint8_t>> gone_of(objs.size());
+  // In parallel over the patches hit: reads only.
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, objs.size(), 1), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t j = rg.begin(); j < rg.end(); ++j) {
+      const std::uint32_t obj = objs[j];
+      const auto& faces = patch_faces_[obj];  // per primitive; invalid once removed
+      const RayScene::MeshView mv = rays_->meshView(obj);
+      auto& gone = gone_of[j];
+      gone.assign(faces.size(), 0);
+      for (const Hit& h : hit[obj]) gone[h.prim] = std::max<std::uint8_t>(gone[h.prim], h.confirmed ? 2 : 1);
+      if (!inside_region_too) continue;
+      // Inside the D_r region and in front of the measured depth: stale as well.
+      for (std::size_t prim = 0; prim < faces.size() && prim < mv.num_triangles; ++prim) {
+        if (gone[prim] || !faces[prim].is_valid()) continue;
+        Vec3d c = Vec3d::Zero();
+        for (int k = 0; k < 3; ++k) {
+          const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(mv.triangles[3 * prim + k]);
+          c += Vec3d(v[0], v[1], v[2]) / 3.0;
+        }
+        const Vec3d c_C = T_C_W * c;
+        if (c_C.z() <= 1e-6) continue;
+        const int col = static_cast<int>(std::floor(frame.K.fx * c_C.x() / c_C.z() + frame.K.cx + 0.5));
+        const int row = static_cast<int>(std::floor(frame.K.fy * c_C.y() / c_C.z() + frame.K.cy + 0.5));
+        if (col < 0 || row < 0 || col >= W || row >= H) continue;
+        const std::size_t px = static_cast<std::size_t>(row) * W + col;
+        const float z = effectiveDepth(frame, px, p.miss_is_free_space);
+        if (ac.set[px] == PixelSet::kRemoved && isValidDepth(z) &&
+            zbufferFromMetric(c_C.z(), zn, zf) < zbufferFromMetric(z, zn, zf) - t)
+          gone[prim] = remembered.empty() || !remembered[px] ? 2 : 1;
+      }
+    }
+  });
+  return gone_of;
+}
+
+std::pair<std::size_t, std::size_t> MeshMap::deleteFaces(std::uint32_t obj, const std::vector<std::uint8_t>& gone) {
+  auto& faces = patch_faces_[obj];
+  const RayScene::MeshView mv = rays_->meshView(obj);
+  std::size_t removed = 0, confirmed = 0;
+  std::vector<std::uint32_t> hide;
+  for (std::size_t prim = 0; prim < faces.size(); ++prim) {
+    if (!gone[prim] || !faces[prim].is_valid()) continue;
+    confirmed += gone[prim] == 2;
+    const OmMesh::FaceHandle fh = faces[prim];
+    OmMesh::VertexHandle vs[3];
+    int k = 0;
+    for (const auto vh : mesh_.fv_range(fh))
+      if (k < 3) vs[k++] = vh;
+    mesh_.delete_face(fh, true);
+    ++removed;
+    ++deleted_faces_;
+    for (int m = 0; m < k; ++m)
+      if (mesh_.status(vs[m]).deleted() && !mesh_.status(vs[m]).tagged()) {
+        mesh_.status(vs[m]).set_tagged(true);  // counted once
+        ++deleted_vertices_;
+      }
+    faces[prim] = OmMesh::FaceHandle();
+    hide.push_back(static_cast<std::uint32_t>(prim));
+  }
+  if (hide.empty()) return {0, 0};
+  // Removed triangles are hidden from the rays at once (no rebuild); a patch is rebuilt over its
+  // remaining triangles only once half of it is hidden (amortised), never the whole map.
+  rays_->hideTriangles(obj, hide);
+  if (2 * rays_->numHidden(obj) > mv.num_triangles) {
+    TriangleMesh rebuilt;
+    std::vector<OmMesh::FaceHandle> kept;
+    for (std::size_t prim = 0; prim < faces.size() && prim < mv.num_triangles; ++prim) {
+      if (!faces[prim].is_valid()) continue;
+      kept.push_back(faces[prim]);
+      const auto base = static_cast<std::uint32_t>(rebuilt.vertices_W.size());
+      for (int m = 0; m < 3; ++m) {
+        const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(mv.triangles[3 * prim + m]);
+        rebuilt.vertices_W.emplace_back(v[0], v[1], v[2]);
+      }
+      rebuilt.triangles.push_back({base, base + 1, base + 2});
+    }
+    rays_->replaceMesh(obj, rebuilt);
+    faces = std::move(kept);
+  }
+  return {removed, confirmed};
+}
+
+std::size_t MeshMap::removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E, const PixelMask& remembered,
+                                    bool have_ids, const RemovalParams& p, int frame_index) {
+  const std::size_t n_px = ac.set.size();
+  const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m;
+  const double t = p.classify_zbuf;
+  if (!mesh_.has_face_status()) {
+    // Deleting faces needs status flags on faces, edges and vertices (OpenMesh's delete_face and
+    // garbage_collection; halfedges need none). They are added at the first removal: until then
+    // every append would carry them for nothing.
+    mesh_.request_face_status();
+    mesh_.request_edge_status();
+    mesh_.request_vertex_status();
+  }
+  // The D_r pixels in raster order; the later passes re-cast only these.
+  std::vector<std::uint32_t> dr;
+  for (std::size_t i = 0; i < n_px; ++i)
+    if (ac.set[i] == PixelSet::kRemoved) dr.push_back(static_cast<std::uint32_t>(i));
+  // The end of a D_r ray: its band, or the free-space limit for a pixel without a measurement.
+  const detail::BandEnd band(zn, zf, t);
+  const float free_end = detail::freeSpaceEndMetric(zn, zf, t);
+  auto rayEnds = [&](const std::vector<std::uint32_t>& pixels) {
+    std::vector<float> t_far(pixels.size());
+    for (std::size_t j = 0; j < pixels.size(); ++j) {
+      const float z = frame.depth.depth_m[pixels[j]];
+      t_far[j] = isValidDepth(z) ? band(z) : free_end;
+    }
+    return t_far;
+  };
+  if (!have_ids) {
+    // The expected image was rendered without ids: cast the D_r rays once more (the same rays,
+    // bit for bit, so the same hits) for the triangles they hit.
+    if (E.object_id.size() != n_px) {
+      E.object_id.resize(n_px);
+      E.prim_id.resize(n_px);
+    }
+    RayScene::PixelHits hits;
+    rays_->castPixels(frame.K, frame.T_W_C, dr, {}, rayEnds(dr), hits);
+    for (std::size_t j = 0; j < dr.size(); ++j) {
+      E.depth.depth_m[dr[j]] = hits.depth_m[j];
+      E.object_id[dr[j]] = hits.object_id[j];
+      E.prim_id[dr[j]] = hits.prim_id[j];
+    }
+  }
+  std::size_t removed = 0;
+  // A few passes: each removes what the D_r rays hit now (and, in the first, every triangle of the
+  // patches they hit that lies inside the D_r region, in front of the measurement), then casts
+  // those rays again, so stale layers behind the first one (the far side of a vanished object) go
+  // too.
+  for (int pass = 0; pass < 4 && !dr.empty(); ++pass) {
+    // Per patch: the primitives the D_r rays hit, and whether the pixel was blob-confirmed.
+    std::vector<std::vector<Hit>> hit(patch_faces_.size());
+    std::vector<std::uint32_t> objs;  // the patches hit
+    for (std::uint32_t i : dr) {
+      const std::uint32_t obj = E.object_id[i], prim = E.prim_id[i];
+      if (obj >= hit.size() || prim >= patch_faces_[obj].size()) continue;
+      if (hit[obj].empty()) objs.push_back(obj);
+      hit[obj].push_back({prim, remembered.empty() || !remembered[i]});
+    }
+    const auto gone_of = facesToRemove(frame, ac, objs, hit, remembered, pass == 0, p);
+    std::size_t removed_pass = 0;
+    for (std::size_t j = 0; j < objs.size(); ++j) {
+      const auto [n_removed, n_confirmed] = deleteFaces(objs[j], gone_of[j]);
+      removed_pass += n_removed;
+      // A real removal takes a blob's worth of faces from a patch; silhouette noise takes a few.
+      if (n_confirmed >= static_cast<std::size_t>(p.min_blob_px)) {
+        if (removed_at_.size() <= objs[j]) removed_at_.resize(objs[j] + 1, -1);
+        removed_at_[objs[j]] = frame_index;
+      }
+    }
+    removed += removed_pass;
+    if (removed_pass == 0) break;
+    rays_->commit();  // only rebuilt patches need it
+    // Cast the D_r rays again against the updated map, to the end of their band (a surface beyond
+    // it, or none, leaves the pixel novel all the same), and classify them anew.
+    RayScene::PixelHits again;
+    rays_->castPixels(frame.K, frame.T_W_C, dr, {}, rayEnds(dr), again);
+    std::vector<std::uint32_t> still;  // behind another stale layer: the next pass removes it
+    for (std::size_t j = 0; j < dr.size(); ++j) {
+      const std::uint32_t i = dr[j];
+      const float e = again.depth_m[j], z = effectiveDepth(frame, i, p.miss_is_free_space);
+      E.depth.depth_m[i] = e;
+      E.object_id[i] = again.object_id[j];
+      E.prim_id[i] = again.prim_id[j];
+      const bool measured = isValidDepth(frame.depth.depth_m[i]);
+      auto becomeNovel = [&](PixelSet v) {  // the corners' input and the counts follow
+        ac.set[i] = v;
+        ac.novel_zbuf[i] = detail::zbufferFloat(z, zn, zf);
+        (v == PixelSet::kUnseen ? ac.unseen : ac.new_object) += 1;
+      };
+      if (!isValidDepth(e)) {
+        // Nothing known up to the end of the band: novel (D_u or D_n alike), or free space.
+        if (measured)
+          becomeNovel(PixelSet::kUnseen);
+        else
+          ac.set[i] = PixelSet::kInvalid;
+        continue;
+      }
+      const double ch = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);
+      if (ch < -t) {
+        still.push_back(i);
+      } else if (!measured) {
+        ac.set[i] = PixelSet::kInvalid;
+      } else if (ch > t) {
+        becomeNovel(PixelSet::kNew);
+      } else {
+        ac.set[i] = PixelSet::kSupporting;
+      }
+    }
+    dr = std::move(still);
+  }
+  // Pixels still behind a stale layer after the last pass wait for the next frame.
+  for (std::uint32_t i : dr)
+    ac.set[i] = isValidDepth(frame.depth.depth_m[i]) ? PixelSet::kSupporting : PixelSet::kInvalid;
+  return removed;
+}
+
+std::vector<std::uint8_t> MeshMap::rememberedPatches(int frame_index, int memory_frames) const {
+  std::vector<std::uint8_t> remembered;
+  if (memory_frames <= 0) return remembered;
+  for (std::size_t o = 0; o < removed_at_.size(); ++o) {
+    if (removed_at_[o] < 0 || frame_index - removed_at_[o] > memory_frames) continue;
+    if (remembered.empty()) remembered.assign(removed_at_.size(), 0);
+    remembered[o] = 1;
+  }
+  return remembered;  // empty: none
+}
+
+void MeshMap::collectGarbageIfDue() {
+  if (deleted_faces_ == 0 || static_cast<double>(deleted_faces_) < params_.gc_fraction * mesh_.n_faces()) return;
+  // Amortised: the handles the patches hold are updated in place.
+  std::vector<OmMesh::VertexHandle*> vh;
+  std::vector<OmMesh::HalfedgeHandle*> hh;
+  std::vector<OmMesh::FaceHandle*> fh;
+  for (auto& pf : patch_faces_)
+    for (auto& f : pf)
+      if (f.is_valid()) fh.push_back(&f);  // removed faces keep their invalid handle
+  mesh_.garbage_collection(vh, hh, fh, true, true, true);
+  deleted_faces_ = deleted_vertices_ = 0;
+}
+
+}  // namespace mabdi

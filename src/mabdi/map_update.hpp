@@ -1,0 +1,122 @@
+#pragma once
+// Step 4 of a MABDI frame: the map update. The map is the global mesh M in OpenMesh and its
+// ray-cast copy in Embree: each frame's novel surface is split into image-tile patches, each its
+// own small BVH instanced under a top-level scene, so adding a surface costs a BVH build over its
+// new triangles plus a top-level recommit, never a rebuild over the whole map. Removals (adaptive
+// MABDI) delete faces from OpenMesh and hide their triangles from the rays.
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "core/mesh.hpp"
+#include "core/types.hpp"
+#include "mabdi/classify.hpp"
+#include "sensor/ray_scene.hpp"
+
+namespace mabdi {
+
+/// A piece of a surface: its triangles (local vertex indices) and, per triangle, its index in the
+/// surface it came from.
+struct SurfacePatch {
+  TriangleMesh mesh;
+  std::vector<std::uint32_t> source_face;
+};
+/// Split a surface into spatially compact patches by square image tiles of `tile_px` pixels (each
+/// triangle goes to the tile of its pixel `tri_pixel`), so every patch gets a tight bounding box in
+/// the map's BVH. Vertices on a tile border are copied into each patch that uses them.
+std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel,
+                                            int width_px, int tile_px);
+
+/// Append S to M; returns the number of faces added (always S's face count: a face that OpenMesh
+/// cannot link non-manifoldly is added on its own copies of its vertices). `faces`, if given,
+/// receives the handle of each triangle of S.
+std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces = nullptr);
+
+struct MeshMapParams {
+  int patch_px = 64;  // surfaces enter the BVH as patches of patch_px^2 image pixels
+  RayScene::BuildQuality quality = RayScene::BuildQuality::kMedium;
+  /// Faces can be removed (adaptive MABDI): each patch keeps its faces' handles, and removed
+  /// triangles are hidden from the rays.
+  bool removable = false;
+  double gc_fraction = 0.1;  // garbage-collect OpenMesh when this share of its faces is deleted
+  /// Merging: once the patches added since the last merge hold more than merge_ratio times the
+  /// triangles of the merged part, every patch is merged into one BVH (amortised: a geometric
+  /// schedule, so a map that levels off stops merging). Rays through one BVH over a map of few,
+  /// large triangles cost a third of rays through its overlapping per-frame patches; over the
+  /// grid's millions of pixel triangles a merge costs more to build than it saves. 0: never.
+  double merge_ratio = 0;
+};
+
+/// What a removal needs to know of the classification.
+struct RemovalParams {
+  double classify_zbuf = 0.01;
+  int min_blob_px = 100;            // a patch that loses this many faces to confirmed pixels is remembered
+  bool miss_is_free_space = false;  // a pixel without a measurement is free space to the far limit
+};
+
+class MeshMap {
+ public:
+  explicit MeshMap(const MeshMapParams& params = {});
+  ~MeshMap();
+  MeshMap(const MeshMap&) = delete;
+  MeshMap& operator=(const MeshMap&) = delete;
+
+  /// Empties the map.
+  void clear();
+  /// Adds S (its triangles' pixels in `tri_pixel`, for the patches) to the mesh and to the rays,
+  /// and commits the rays. Returns the faces added.
+  std::size_t add(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel, int width_px);
+
+  /// Deletes the faces that the rays of the D_r pixels hit (and the faces of those patches that
+  /// project inside the D_r region in front of the measurement) and hides their triangles from the
+  /// rays, rebuilding a patch only once half of it is hidden; re-casts the D_r pixels and
+  /// reclassifies them, up to 4 passes. Returns faces removed. A patch that loses at least
+  /// min_blob_px faces to pixels of blob-confirmed D_r regions (not to `remembered` ones) is
+  /// remembered from `frame_index` on. Without `have_ids` (E's ids were not rendered), the D_r rays
+  /// are cast once more for them.
+  std::size_t removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E, const PixelMask& remembered,
+                             bool have_ids, const RemovalParams& p, int frame_index);
+  /// Per map object: whether it lost faces to a removal within `memory_frames` of `frame_index`;
+  /// empty if none did.
+  std::vector<std::uint8_t> rememberedPatches(int frame_index, int memory_frames) const;
+  /// Garbage-collects OpenMesh once gc_fraction of its faces are deleted (amortised).
+  void collectGarbageIfDue();
+  /// Merges the patches into one BVH when merge_ratio says so (see MeshMapParams) and `allowed`
+  /// (no patch is remembered by a removal). Returns whether it merged.
+  bool mergeIfDue(bool allowed);
+  std::size_t numMerges() const { return merges_; }
+
+  const OmMesh& mesh() const { return mesh_; }
+  const RayScene& rays() const { return *rays_; }
+  std::size_t numFaces() const { return mesh_.n_faces() - deleted_faces_; }
+  std::size_t numVertices() const { return mesh_.n_vertices() - deleted_vertices_; }
+  std::size_t bytes() const { return omMeshBytes(mesh_); }
+
+ private:
+  struct Hit {
+    std::uint32_t prim;
+    bool confirmed;  // by a blob-confirmed pixel (not only a remembered one)
+  };
+  /// Per hit patch (`objs`), per primitive: 0 stays, 1 goes, 2 goes to a confirmed pixel.
+  std::vector<std::vector<std::uint8_t>> facesToRemove(const Frame& frame, const AdaptiveClassification& ac,
+                                                       const std::vector<std::uint32_t>& objs,
+                                                       const std::vector<std::vector<Hit>>& hit, const PixelMask& remembered,
+                                                       bool inside_region_too, const RemovalParams& p) const;
+  /// Deletes the marked faces of one patch and hides them (rebuilding it once half is hidden).
+  /// Returns {faces removed, of them confirmed}.
+  std::pair<std::size_t, std::size_t> deleteFaces(std::uint32_t obj, const std::vector<std::uint8_t>& gone);
+  /// The depth a removal compares with: measured, or the far limit where misses are free space.
+  static float effectiveDepth(const Frame& frame, std::size_t px, bool miss_is_free_space);
+
+  MeshMapParams params_;
+  OmMesh mesh_;
+  std::unique_ptr<RayScene> rays_;
+  std::vector<std::vector<OmMesh::FaceHandle>> patch_faces_;  // removable: per map object, by primitive id
+  std::size_t deleted_faces_ = 0, deleted_vertices_ = 0;      // awaiting garbage collection
+  std::vector<int> removed_at_;  // per map object: the last frame it lost faces to a removal (-1: never)
+  std::size_t merged_tris_ = 0;  // triangles in the merged object at its merge
+  std::size_t recent_tris_ = 0;  // triangles added since
+  std::size_t merges_ = 0;
+};
+
+}  // namespace mabdi

@@ -1,0 +1,696 @@
+// Step 3 of a MABDI frame, sampled: feature image, vertex sampling, greedy refinement, Delaunay
+// connectivity, merged borders. The only translation unit that includes CGAL.
+#include "mabdi/triangulate_sampled.hpp"
+
+#include <CGAL/Delaunay_triangulation_2.h>
+#include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
+#include <CGAL/Triangulation_face_base_2.h>
+#include <CGAL/Triangulation_vertex_base_with_info_2.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <queue>
+
+#include "core/timing.hpp"
+#include "mabdi/depth_units.hpp"
+#include "sensor/noise.hpp"
+
+namespace mabdi {
+namespace {
+
+using Kernel = CGAL::Exact_predicates_inexact_constructions_kernel;
+using VertexBase = CGAL::Triangulation_vertex_base_with_info_2<std::uint32_t, Kernel>;  // info: pixel index
+using Tds = CGAL::Triangulation_data_structure_2<VertexBase, CGAL::Triangulation_face_base_2<Kernel>>;
+using Delaunay = CGAL::Delaunay_triangulation_2<Kernel, Tds>;
+
+// Per-pixel flags of the domain.
+enum : std::uint8_t {
+  kOmega = 1,    // in the domain: novel, or the ring
+  kNovel = 2,    // to be meshed
+  kRing = 4,     // known, on the map's surface, next to a novel pixel
+  kContour = 8,  // a domain pixel with a 4-neighbour outside the domain, outside the image, or across a discontinuity
+  kVertex = 16,
+};
+
+constexpr int kTile = 8;  // the feature image is computed on the tiles that hold inner novel pixels
+
+using Units = DepthUnits;
+
+std::vector<std::uint8_t> dilateTiles(const std::vector<std::uint8_t>& t, int TW, int TH, int r) {
+  if (r <= 0) return t;
+  std::vector<std::uint8_t> out(t.size(), 0);
+  for (int y = 0; y < TH; ++y)
+    for (int x = 0; x < TW; ++x) {
+      if (!t[static_cast<std::size_t>(y) * TW + x]) continue;
+      for (int yy = std::max(0, y - r); yy <= std::min(TH - 1, y + r); ++yy)
+        for (int xx = std::max(0, x - r); xx <= std::min(TW - 1, x + r); ++xx) out[static_cast<std::size_t>(yy) * TW + xx] = 1;
+    }
+  return out;
+}
+
+std::vector<std::uint32_t> listTiles(const std::vector<std::uint8_t>& t) {
+  std::vector<std::uint32_t> v;
+  for (std::size_t i = 0; i < t.size(); ++i)
+    if (t[i]) v.push_back(static_cast<std::uint32_t>(i));
+  return v;
+}
+
+// Runs f(pixel index, col, row) over every pixel of the listed tiles, in parallel over tiles.
+template <class F>
+void forTilePixels(const std::vector<std::uint32_t>& tiles, int W, int H, F&& f) {
+  const int TW = (W + kTile - 1) / kTile;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, tiles.size(), 4), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t k = rg.begin(); k < rg.end(); ++k) {
+      const int tx = static_cast<int>(tiles[k] % TW), ty = static_cast<int>(tiles[k] / TW);
+      for (int row = ty * kTile; row < std::min(H, ty * kTile + kTile); ++row)
+        for (int col = tx * kTile; col < std::min(W, tx * kTile + kTile); ++col)
+          f(static_cast<std::size_t>(row) * W + col, col, row);
+    }
+  });
+}
+
+// The feature image on scratch buffers: `code` (D in the mode's units, 0 where invalid) and `lap`
+// (|D * K_S| + |D * K_L|) on the tiles that need them, F at the pixels of `where`.
+struct FeatureWork {
+  std::vector<float> code, lap, F;
+};
+
+void computeFeature(const DepthImage& D, const Intrinsics& K, const PixelMask& where, const SampledParams& p, const Units& u,
+                    FeatureWork& fw) {
+  const int W = D.width_px, H = D.height_px;
+  const std::size_t n = D.size();
+  const int TW = (W + kTile - 1) / kTile, TH = (H + kTile - 1) / kTile;
+  std::vector<std::uint8_t> need_f(static_cast<std::size_t>(TW) * TH, 0);
+  for (int row = 0; row < H; ++row) {
+    const std::uint8_t* m = where.data() + static_cast<std::size_t>(row) * W;
+    for (int col = 0; col < W; col += kTile) {
+      const int end = std::min(W, col + kTile);
+      if (std::find(m + col, m + end, std::uint8_t{1}) != m + end) need_f[static_cast<std::size_t>(row / kTile) * TW + col / kTile] = 1;
+    }
+  }
+  const int rg = std::max(1, static_cast<int>(std::ceil(3.0 * p.feature_sigma_px)));
+  const int rl = std::max(p.feature_small_px, p.feature_large_px);
+  const auto need_l = dilateTiles(need_f, TW, TH, (rg + kTile - 1) / kTile);
+  const auto need_c = dilateTiles(need_l, TW, TH, (rl + kTile - 1) / kTile);
+  if (fw.code.size() != n) fw.code.assign(n, 0.0f);
+  if (fw.lap.size() != n) fw.lap.assign(n, 0.0f);
+  fw.F.assign(n, 0.0f);
+  std::vector<float>& code = fw.code;
+  std::vector<float>& lap = fw.lap;
+  std::vector<float>& F = fw.F;
+  const float* z = D.depth_m.data();
+  forTilePixels(listTiles(need_c), W, H, [&](std::size_t i, int, int) { code[i] = isValidDepth(z[i]) ? u.code(z[i]) : 0.0f; });
+  // A stencil pair counts only if both taps are measured and on the surface of the centre.
+  auto laplacian = [&](std::size_t i, int col, int row, int s) {
+    const float c = code[i];
+    const float t = u.thr(p.discontinuity, z[i]) * static_cast<float>(s);
+    float sum = 0.0f;
+    auto pair = [&](bool inside, std::size_t a, std::size_t b) {
+      if (!inside || !isValidDepth(z[a]) || !isValidDepth(z[b])) return;
+      if (std::abs(code[a] - c) > t || std::abs(code[b] - c) > t) return;
+      sum += code[a] + code[b] - 2.0f * c;
+    };
+    const std::size_t ss = static_cast<std::size_t>(s), sw = ss * static_cast<std::size_t>(W);
+    pair(col - s >= 0 && col + s < W, i - ss, i + ss);
+    pair(row - s >= 0 && row + s < H, i - sw, i + sw);
+    return std::abs(sum) / static_cast<float>(s * s);
+  };
+  forTilePixels(listTiles(need_l), W, H, [&](std::size_t i, int col, int row) {
+    lap[i] = isValidDepth(z[i]) ? laplacian(i, col, row, p.feature_small_px) + laplacian(i, col, row, p.feature_large_px) : 0.0f;
+  });
+  // K_G: a separable Gaussian (zero where D is unmeasured), per tile with a margin of rg rows.
+  std::vector<float> g(static_cast<std::size_t>(2 * rg) + 1);
+  float gsum = 0.0f;
+  for (int k = -rg; k <= rg; ++k) gsum += g[k + rg] = static_cast<float>(std::exp(-0.5 * k * k / (p.feature_sigma_px * p.feature_sigma_px)));
+  for (float& v : g) v /= gsum;
+  const std::vector<std::uint32_t> f_tiles = listTiles(need_f);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, f_tiles.size(), 2), [&](const tbb::blocked_range<std::size_t>& rgn) {
+    std::vector<float> hbuf;  // the horizontal pass over the tile's rows and rg rows above and below
+    for (std::size_t k = rgn.begin(); k < rgn.end(); ++k) {
+      const int x0 = static_cast<int>(f_tiles[k] % TW) * kTile, y0 = static_cast<int>(f_tiles[k] / TW) * kTile;
+      const int x1 = std::min(W, x0 + kTile), y1 = std::min(H, y0 + kTile);
+      const int hy0 = std::max(0, y0 - rg), hy1 = std::min(H, y1 + rg), tw = x1 - x0;
+      hbuf.assign(static_cast<std::size_t>(hy1 - hy0) * tw, 0.0f);
+      for (int row = hy0; row < hy1; ++row) {
+        const float* l = lap.data() + static_cast<std::size_t>(row) * W;
+        float* h = hbuf.data() + static_cast<std::size_t>(row - hy0) * tw;
+        for (int col = x0; col < x1; ++col) {
+          float acc = 0.0f;
+          for (int d = std::max(-rg, -col); d <= std::min(rg, W - 1 - col); ++d) acc += g[d + rg] * l[col + d];
+          h[col - x0] = acc;
+        }
+      }
+      for (int row = y0; row < y1; ++row)
+        for (int col = x0; col < x1; ++col) {
+          const std::size_t i = static_cast<std::size_t>(row) * W + col;
+          if (!where[i]) continue;
+          float acc = 0.0f;
+          for (int rr = std::max(hy0, row - rg); rr <= std::min(hy1 - 1, row + rg); ++rr)
+            acc += g[rr - row + rg] * hbuf[static_cast<std::size_t>(rr - hy0) * tw + (col - x0)];
+          F[i] = acc;
+        }
+    }
+  });
+}
+
+std::uint64_t pixelHash(std::uint64_t seed, int frame, std::size_t px) {
+  return detail::splitmix64(detail::splitmix64(seed * 0x9E3779B97F4A7C15ull + static_cast<std::uint64_t>(frame)) ^
+                            static_cast<std::uint64_t>(px));
+}
+
+// 8-connected components of `mask` with fewer than min_px pixels are cleared from it (and from the
+// flags); returns the pixels left.
+std::size_t dropSmallRegions(PixelMask& mask, int W, int H, int min_px) {
+  const detail::RunComponents rc = detail::runComponents(mask, W, H, /*eight_connected=*/true);
+  std::size_t left = 0;
+  for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+    const detail::Run& r = rc.runs[k];
+    if (rc.size_px[rc.comp[k]] >= static_cast<std::uint32_t>(std::max(min_px, 1))) {
+      left += static_cast<std::size_t>(r.c1 - r.c0);
+      continue;
+    }
+    std::uint8_t* m = mask.data() + static_cast<std::size_t>(r.row) * W;
+    std::fill(m + r.c0, m + r.c1, std::uint8_t{0});
+  }
+  return left;
+}
+
+// A novel pixel on a depth edge of D (a 4-neighbour unmeasured, outside the image, beyond the far
+// plane or across a discontinuity) next to a pixel the map explains on its surface is the map's
+// own silhouette seen again: a pose that moves by a fraction of a pixel moves the silhouette's
+// pixel centres in and out of the map's border, so such strips of pixels would be meshed anew
+// every frame. They are cleared from `novel`, unless they touch a novel pixel that is neither on
+// an edge nor next to the map (then they are the corner of a wide new region). In parallel over
+// rows; `sil` is scratch. Returns how many.
+std::size_t dropSilhouettes(const DepthImage& D, const DepthImage& E, const DepthUnits& u, const SampledParams& p,
+                            float z_far, PixelMask& novel, PixelMask& sil) {
+  const int W = D.width_px, H = D.height_px;
+  const float* z = D.depth_m.data();
+  const float* e = E.depth_m.data();
+  auto explained = [&](std::size_t i) {
+    return isValidDepth(z[i]) && isValidDepth(e[i]) && std::abs(u.code(z[i]) - u.code(e[i])) <= u.thr(p.explained, z[i]);
+  };
+  enum : std::uint8_t { kEdge = 1, kNearMap = 2 };
+  sil.assign(D.size(), 0);
+  auto forNovel = [&](auto&& f) {
+    return tbb::parallel_reduce(
+        tbb::blocked_range<int>(0, H, 8), std::size_t{0},
+        [&](const tbb::blocked_range<int>& rg, std::size_t acc) {
+          for (int row = rg.begin(); row < rg.end(); ++row) {
+            const std::uint8_t* m = novel.data() + static_cast<std::size_t>(row) * W;
+            for (const std::uint8_t* q = std::find(m, m + W, std::uint8_t{1}); q != m + W; q = std::find(q + 1, m + W, std::uint8_t{1}))
+              acc += f(static_cast<int>(q - m), row);
+          }
+          return acc;
+        },
+        std::plus<std::size_t>());
+  };
+  const std::size_t candidates = forNovel([&](int col, int row) -> std::size_t {
+    const std::size_t i = static_cast<std::size_t>(row) * W + col;
+    const float c = u.code(z[i]), t = u.thr(p.discontinuity, z[i]);
+    auto edge = [&](bool inside, std::size_t j) {
+      return !inside || !isValidDepth(z[j]) || z[j] >= z_far || std::abs(u.code(z[j]) - c) > t;
+    };
+    const bool on_edge = edge(col > 0, i - 1) || edge(col + 1 < W, i + 1) || edge(row > 0, i - W) || edge(row + 1 < H, i + W);
+    bool near_map = false;
+    for (int dy = -1; dy <= 1 && !near_map; ++dy)
+      for (int dx = -1; dx <= 1 && !near_map; ++dx) {
+        const int rr = row + dy, cc = col + dx;
+        if (rr < 0 || rr >= H || cc < 0 || cc >= W || (dx == 0 && dy == 0)) continue;
+        const std::size_t j = static_cast<std::size_t>(rr) * W + cc;
+        near_map = !novel[j] && explained(j) && std::abs(u.code(z[j]) - c) <= t;
+      }
+    sil[i] = static_cast<std::uint8_t>((on_edge ? kEdge : 0) | (near_map ? kNearMap : 0));
+    return on_edge && near_map;
+  });
+  if (candidates == 0) return 0;
+  // A candidate stays if a novel 8-neighbour lies deeper in a region (no edge, not next to the map).
+  thread_local std::vector<std::uint32_t> drop_scratch;
+  std::vector<std::uint32_t>& drop = drop_scratch;
+  drop.clear();
+  for (int row = 0; row < H; ++row) {
+    const std::uint8_t* s = sil.data() + static_cast<std::size_t>(row) * W;
+    for (int col = 0; col < W; ++col) {
+      if (s[col] != (kEdge | kNearMap)) continue;
+      bool deep = false;
+      for (int dy = -1; dy <= 1 && !deep; ++dy)
+        for (int dx = -1; dx <= 1 && !deep; ++dx) {
+          const int rr = row + dy, cc = col + dx;
+          if (rr < 0 || rr >= H || cc < 0 || cc >= W) continue;
+          const std::size_t j = static_cast<std::size_t>(rr) * W + cc;
+          deep = novel[j] && sil[j] == 0;
+        }
+      if (!deep) drop.push_back(static_cast<std::uint32_t>(row * W + col));
+    }
+  }
+  for (std::uint32_t i : drop) novel[i] = 0;
+  return drop.size();
+}
+
+// Floor division for integers (b != 0).
+inline std::int64_t floorDiv(std::int64_t a, std::int64_t b) {
+  std::int64_t q = a / b;
+  if ((a % b != 0) && ((a < 0) != (b < 0))) --q;
+  return q;
+}
+
+// The domain of one frame and the scans of its triangles.
+struct Domain {
+  int W = 0, H = 0;
+  const Units* u = nullptr;
+  const SampledParams* p = nullptr;
+  std::vector<std::uint8_t> flags;
+  std::vector<float> z;  // vertex depth (metres) of domain pixels: D (smoothed) for novel, E for the ring
+  std::vector<float> w;  // the affine value of z (see Units)
+
+  float codeAt(std::size_t i) const { return u->zbuf ? w[i] : z[i]; }
+  float tolAt(std::size_t i) const { return u->thr(p->max_error_sigmas * p->sensor_sigma, z[i]); }
+
+  struct Scan {
+    bool valid = true;         // every pixel strictly inside is in the domain, and no edge spans a discontinuity
+    bool touches_novel = false;  // a vertex or a covered pixel is novel
+    float worst = 0.0f;        // largest error / tolerance over the covered novel non-vertex pixels
+    std::uint32_t worst_px = 0;
+    std::uint32_t novel_px = 0;  // a novel pixel strictly inside (for an invalid face), if any
+    bool has_novel_px = false;
+  };
+
+  bool edgeOnOneSurface(std::uint32_t a, std::uint32_t b) const {
+    const std::int64_t x0 = a % W, y0 = a / W, dx = static_cast<std::int64_t>(b % W) - x0, dy = static_cast<std::int64_t>(b / W) - y0;
+    const std::int64_t steps = std::max(std::abs(dx), std::abs(dy));
+    std::size_t prev = a;
+    std::int64_t px = x0, py = y0;
+    for (std::int64_t k = 1; k <= steps; ++k) {
+      // Nearest lattice point, in integers: round(k d / steps).
+      const std::int64_t x = x0 + floorDiv(2 * k * dx + steps, 2 * steps), y = y0 + floorDiv(2 * k * dy + steps, 2 * steps);
+      const std::size_t i = static_cast<std::size_t>(y) * W + x;
+      if (!(flags[i] & kOmega)) return false;
+      const float t = u->thr(p->discontinuity, z[prev]) * static_cast<float>(std::abs(x - px) + std::abs(y - py));
+      if (std::abs(codeAt(i) - codeAt(prev)) > t) return false;
+      prev = i;
+      px = x;
+      py = y;
+    }
+    return true;
+  }
+
+  // Scans the triangle of pixels a, b, c (counterclockwise in (col, row)). With `mark`, the novel
+  // pixels it covers are set in `mark` (the final pass, for the uncovered count).
+  Scan scan(std::uint32_t a, std::uint32_t b, std::uint32_t c, bool want_error, std::vector<std::uint8_t>* mark) const {
+    Scan s;
+    const std::uint32_t id[3] = {a, b, c};
+    std::int64_t x[3], y[3];
+    for (int k = 0; k < 3; ++k) {
+      x[k] = id[k] % W;
+      y[k] = id[k] / W;
+      s.touches_novel = s.touches_novel || (flags[id[k]] & kNovel);
+    }
+    // No edge may leave the domain or span a discontinuity: the pixels along it (one per step of
+    // its longer axis, rounded) are domain pixels, each on the surface of the one before.
+    for (int k = 0; k < 3 && s.valid; ++k) s.valid = edgeOnOneSurface(id[k], id[(k + 1) % 3]);
+    if (!s.valid && !want_error) return s;
+    const std::int64_t area2 = (x[1] - x[0]) * (y[2] - y[0]) - (y[1] - y[0]) * (x[2] - x[0]);
+    if (area2 <= 0) {
+      s.valid = false;
+      return s;
+    }
+    const std::int64_t ymin = std::max<std::int64_t>(0, std::min({y[0], y[1], y[2]}));
+    const std::int64_t ymax = std::min<std::int64_t>(H - 1, std::max({y[0], y[1], y[2]}));
+    const double inv_area = 1.0 / static_cast<double>(area2);
+    for (std::int64_t yy = ymin; yy <= ymax; ++yy) {
+      // Each edge (i -> j) keeps e(x) = (xj - xi)(yy - yi) - (yj - yi)(x - xi) >= 0 (inside or on
+      // it); strictly inside where > 0. Exact in integers.
+      std::int64_t lo = 0, hi = W - 1, slo = 0, shi = W - 1;
+      bool empty = false;
+      for (int k = 0; k < 3 && !empty; ++k) {
+        const int l = (k + 1) % 3;
+        const std::int64_t dy = y[l] - y[k];
+        const std::int64_t C = (x[l] - x[k]) * (yy - y[k]) + dy * x[k];  // e(x) = C - dy x
+        if (dy > 0) {
+          hi = std::min(hi, floorDiv(C, dy));
+          shi = std::min(shi, -floorDiv(-C, dy) - 1);  // x < C / dy
+        } else if (dy < 0) {
+          lo = std::max(lo, -floorDiv(C, -dy));  // x >= C / dy: ceil(C / dy) = -floor(C / -dy)
+          slo = std::max(slo, floorDiv(C, dy) + 1);
+        } else if (C < 0) {
+          empty = true;
+        } else if (C == 0) {
+          slo = W;  // on the edge's line: nothing strictly inside this row
+        }
+      }
+      if (empty || lo > hi) continue;
+      const std::size_t row0 = static_cast<std::size_t>(yy) * W;
+      // Strictly inside: never a vertex (a Delaunay face holds none), so an inner domain pixel.
+      for (std::int64_t xx = std::max(slo, lo); xx <= std::min(shi, hi); ++xx) {
+        const std::uint8_t f = flags[row0 + xx];
+        if (!(f & kOmega)) {
+          s.valid = false;
+          if (!want_error) return s;
+        }
+        if ((f & kNovel) && !s.has_novel_px) {
+          s.touches_novel = s.has_novel_px = true;
+          s.novel_px = static_cast<std::uint32_t>(row0 + xx);
+        }
+      }
+      if (!want_error && !mark && s.touches_novel) continue;
+      // Inside or on an edge: a novel pixel on an edge (between two ring vertices, say) counts too.
+      for (std::int64_t xx = lo; xx <= hi; ++xx) {
+        const std::size_t i = row0 + xx;
+        const std::uint8_t f = flags[i];
+        if ((f & (kNovel | kVertex)) != kNovel) continue;
+        s.touches_novel = true;
+        if (mark) (*mark)[i] = 1;
+        if (!want_error) continue;
+        // Barycentric weights from the edge functions, the interpolated affine value, its error.
+        const double l0 = static_cast<double>((x[2] - x[1]) * (yy - y[1]) - (y[2] - y[1]) * (xx - x[1])) * inv_area;
+        const double l1 = static_cast<double>((x[0] - x[2]) * (yy - y[2]) - (y[0] - y[2]) * (xx - x[2])) * inv_area;
+        const double wi = l0 * w[a] + l1 * w[b] + (1.0 - l0 - l1) * w[c];
+        const double err = u->zbuf ? std::abs(w[i] - wi) : std::abs(z[i] - 1.0 / wi);
+        const float ratio = static_cast<float>(err / tolAt(i));
+        if (ratio > s.worst) {
+          s.worst = ratio;
+          s.worst_px = static_cast<std::uint32_t>(i);
+        }
+      }
+    }
+    return s;
+  }
+};
+
+// Symmetric mean of the affine values around a novel pixel: each pair of opposite 8-neighbours
+// counts if both are measured and on the centre's surface, so a plane keeps its value exactly (in
+// z-buffer units) even at a region's border.
+float smoothedAffine(const DepthImage& D, const Units& u, double disc, int col, int row, int W, int H) {
+  const std::size_t i = static_cast<std::size_t>(row) * W + col;
+  const float z0 = D.depth_m[i];
+  const float c0 = u.code(z0), w0 = u.affine(z0);
+  const float t = u.thr(disc, z0);
+  float sum = w0;
+  int n = 1;
+  static constexpr int kPairs[4][2] = {{1, 0}, {0, 1}, {1, 1}, {1, -1}};
+  for (const auto& d : kPairs) {
+    const int c1 = col + d[0], r1 = row + d[1], c2 = col - d[0], r2 = row - d[1];
+    if (c1 < 0 || c1 >= W || c2 < 0 || c2 >= W || r1 < 0 || r1 >= H || r2 < 0 || r2 >= H) continue;
+    const float za = D.depth_m[static_cast<std::size_t>(r1) * W + c1], zb = D.depth_m[static_cast<std::size_t>(r2) * W + c2];
+    if (!isValidDepth(za) || !isValidDepth(zb)) continue;
+    if (std::abs(u.code(za) - c0) > t || std::abs(u.code(zb) - c0) > t) continue;
+    sum += u.affine(za) + u.affine(zb);
+    n += 2;
+  }
+  return sum / static_cast<float>(n);
+}
+
+}  // namespace
+
+namespace detail {
+
+double featureNoiseFloor(const SampledParams& p, double sigma) {
+  // A 5-point Laplacian of white noise has sigma sqrt(20) (divided by s^2 at spacing s); its mean
+  // absolute value is sqrt(2/pi) times that, and the Gaussian keeps the mean.
+  const double k = std::sqrt(2.0 / M_PI) * std::sqrt(20.0) * sigma;
+  const double s = p.feature_small_px, l = p.feature_large_px;
+  return k * (1.0 / (s * s) + 1.0 / (l * l));
+}
+
+std::vector<float> featureImage(const DepthImage& D, const Intrinsics& K, const PixelMask& where, const SampledParams& p) {
+  FeatureWork fw;
+  computeFeature(D, K, where, p, Units(p.zbuffer_units, p.scale_by_z2, K), fw);
+  return fw.F;
+}
+
+}  // namespace detail
+
+TriangleMesh triangulateSampled(const DepthImage& D, const DepthImage& E, const PixelMask& novel_in, const Intrinsics& K,
+                                const Isometry3d& T_W_C, const SampledParams& p, int frame_index,
+                                std::vector<std::uint32_t>* tri_pixel, SampledStats* stats) {
+  SampledStats st;
+  TriangleMesh S;
+  if (tri_pixel) tri_pixel->clear();
+  const int W = D.width_px, H = D.height_px;
+  const std::size_t n = D.size();
+  const Units u(p.zbuffer_units, p.scale_by_z2, K);
+  const bool have_e = E.size() == n;
+  auto t0 = Clock::now();
+
+  // ---- the novel pixels to mesh -------------------------------------------------------------
+  thread_local PixelMask novel_scratch;  // reused; bound to references before parallel code
+  PixelMask& novel = novel_scratch;
+  novel.resize(n);
+  // The far plane as a metric depth (z-buffer units only): d < far_plane <=> z < z_far.
+  const float z_far = u.zbuf ? static_cast<float>(metricFromZbuffer(p.far_plane, K.min_depth_m, K.max_depth_m))
+                             : std::numeric_limits<float>::infinity();
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
+      const float z = D.depth_m[i];
+      novel[i] = novel_in[i] && z > 0.0f && z < z_far;
+    }
+  });
+  thread_local PixelMask sil_scratch;
+  if (have_e) st.silhouette_px = dropSilhouettes(D, E, u, p, z_far, novel, sil_scratch);
+  st.novel_px = dropSmallRegions(novel, W, H, p.min_region_px);
+  st.select_ms = msSince(t0);
+  t0 = Clock::now();
+  if (st.novel_px == 0) {
+    if (stats) *stats = st;
+    return S;
+  }
+
+  // ---- the domain: novel pixels and the ring, their vertex depths, the contour -----------------
+  thread_local Domain dom_scratch;
+  Domain& dom = dom_scratch;
+  dom.W = W;
+  dom.H = H;
+  dom.u = &u;
+  dom.p = &p;
+  dom.flags.assign(n, 0);
+  if (dom.z.size() != n) {
+    dom.z.assign(n, 0.0f);
+    dom.w.assign(n, 0.0f);
+  }
+  std::vector<std::uint8_t>& flags = dom.flags;
+  std::vector<float>& zv = dom.z;
+  std::vector<float>& wv = dom.w;
+  // Rows that can hold domain pixels: those with novel pixels, and their neighbours.
+  std::vector<std::uint8_t> row_used(H, 0);
+  for (int row = 0; row < H; ++row) {
+    const std::uint8_t* m = novel.data() + static_cast<std::size_t>(row) * W;
+    if (std::find(m, m + W, std::uint8_t{1}) == m + W) continue;
+    for (int r = std::max(0, row - 1); r <= std::min(H - 1, row + 1); ++r) row_used[r] = 1;
+  }
+  tbb::parallel_for(tbb::blocked_range<int>(0, H, 8), [&](const tbb::blocked_range<int>& rg) {
+    for (int row = rg.begin(); row < rg.end(); ++row) {
+      if (!row_used[row]) continue;
+      for (int col = 0; col < W; ++col) {
+        const std::size_t i = static_cast<std::size_t>(row) * W + col;
+        if (!novel[i]) continue;
+        flags[i] = kOmega | kNovel;
+        const float w = p.smooth_vertices ? smoothedAffine(D, u, p.discontinuity, col, row, W, H) : u.affine(D.depth_m[i]);
+        wv[i] = w;
+        zv[i] = u.depthFromAffine(w);
+      }
+    }
+  });
+  if (p.join_borders && have_e) {
+    // A known pixel joins the domain when the map explains it (|D - E| within the threshold) and a
+    // novel 8-neighbour lies on its surface; its vertex is the map's own point, at E.
+    tbb::parallel_for(tbb::blocked_range<int>(0, H, 8), [&](const tbb::blocked_range<int>& rg) {
+      for (int row = rg.begin(); row < rg.end(); ++row) {
+        if (!row_used[row]) continue;
+        const std::uint8_t* up = row > 0 ? novel.data() + static_cast<std::size_t>(row - 1) * W : nullptr;
+        const std::uint8_t* mid = novel.data() + static_cast<std::size_t>(row) * W;
+        const std::uint8_t* down = row + 1 < H ? novel.data() + static_cast<std::size_t>(row + 1) * W : nullptr;
+        for (int col = 0; col < W; ++col) {
+          if (mid[col]) continue;
+          // Next to a novel pixel at all? (bytes only; most pixels are not)
+          const int c0 = std::max(col - 1, 0), c1 = std::min(col + 1, W - 1);
+          bool near = false;
+          for (int cc = c0; cc <= c1; ++cc) near = near || mid[cc] || (up && up[cc]) || (down && down[cc]);
+          if (!near) continue;
+          const std::size_t i = static_cast<std::size_t>(row) * W + col;
+          const float zd = D.depth_m[i], ze = E.depth_m[i];
+          if (!isValidDepth(zd) || !isValidDepth(ze)) continue;
+          const float ce = u.code(ze);
+          if (std::abs(u.code(zd) - ce) > u.thr(p.explained, zd)) continue;
+          const float t = u.thr(p.discontinuity, ze);
+          bool next_to = false;
+          for (int dy = -1; dy <= 1 && !next_to; ++dy) {
+            const int rr = row + dy;
+            if (rr < 0 || rr >= H) continue;
+            for (int dx = -1; dx <= 1; ++dx) {
+              const int cc = col + dx;
+              if (cc < 0 || cc >= W) continue;
+              const std::size_t q = static_cast<std::size_t>(rr) * W + cc;
+              if (novel[q] && std::abs((u.zbuf ? wv[q] : zv[q]) - ce) <= t) {
+                next_to = true;
+                break;
+              }
+            }
+          }
+          if (!next_to) continue;
+          flags[i] = kOmega | kRing;
+          zv[i] = ze;
+          wv[i] = u.affine(ze);
+        }
+      }
+    });
+  }
+  // The contour: domain pixels with a 4-neighbour outside the domain or the image, or across a
+  // discontinuity. All of them are vertices, so every pixel strictly inside a Delaunay triangle
+  // is an inner domain pixel.
+  tbb::parallel_for(tbb::blocked_range<int>(0, H, 8), [&](const tbb::blocked_range<int>& rg) {
+    for (int row = rg.begin(); row < rg.end(); ++row) {
+      if (!row_used[row]) continue;
+      for (int col = 0; col < W; ++col) {
+        const std::size_t i = static_cast<std::size_t>(row) * W + col;
+        if (!(flags[i] & kOmega)) continue;
+        const float c = dom.codeAt(i), t = u.thr(p.discontinuity, zv[i]);
+        auto apart = [&](bool inside, std::size_t q) {
+          return !inside || !(flags[q] & kOmega) || std::abs(dom.codeAt(q) - c) > t;
+        };
+        if (apart(col > 0, i - 1) || apart(col + 1 < W, i + 1) || apart(row > 0, i - W) || apart(row + 1 < H, i + W))
+          flags[i] |= kContour | kVertex;
+      }
+    }
+  });
+  st.domain_ms = msSince(t0);
+  t0 = Clock::now();
+
+  // ---- the feature image F at the inner novel pixels (those a draw can make vertices) -----------
+  thread_local PixelMask inner_scratch;
+  PixelMask& inner = inner_scratch;
+  inner.assign(n, 0);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t i = rg.begin(); i < rg.end(); ++i) inner[i] = (flags[i] & (kNovel | kContour)) == kNovel;
+  });
+  thread_local FeatureWork fw_scratch;
+  FeatureWork& fw = fw_scratch;
+  computeFeature(D, K, inner, p, u, fw);
+  st.feature_ms = msSince(t0);
+  t0 = Clock::now();
+  // Inner novel pixels are drawn with a probability that grows with F above its noise floor.
+  const double noise_unit = detail::featureNoiseFloor(p, 1.0);
+  tbb::parallel_for(tbb::blocked_range<int>(0, H, 8), [&](const tbb::blocked_range<int>& rg) {
+    for (int row = rg.begin(); row < rg.end(); ++row) {
+      if (!row_used[row]) continue;
+      for (int col = 0; col < W; ++col) {
+        const std::size_t i = static_cast<std::size_t>(row) * W + col;
+        if ((flags[i] & (kNovel | kContour)) != kNovel) continue;
+        const double f_noise = noise_unit * u.thr(p.sensor_sigma, D.depth_m[i]);
+        const double excess = f_noise > 0 ? fw.F[i] / f_noise - 1.5 : (fw.F[i] > 0 ? 1e9 : 0.0);
+        const double prob = std::min(1.0, p.sample_floor + p.sample_gain * std::max(0.0, excess));
+        const double draw = static_cast<double>(pixelHash(p.seed, frame_index, i) >> 11) * 0x1.0p-53;
+        if (draw < prob) flags[i] |= kVertex;
+      }
+    }
+  });
+  std::vector<std::pair<Kernel::Point_2, std::uint32_t>> pts;
+  for (int row = 0; row < H; ++row) {
+    if (!row_used[row]) continue;
+    for (int col = 0; col < W; ++col) {
+      const std::size_t i = static_cast<std::size_t>(row) * W + col;
+      const std::uint8_t f = flags[i];
+      if (f & kRing) ++st.ring_px;
+      if (!(f & kVertex)) continue;
+      pts.emplace_back(Kernel::Point_2(col, row), static_cast<std::uint32_t>(i));
+      (f & kContour ? st.forced_vertices : st.sampled_vertices) += 1;
+    }
+  }
+  st.sample_ms = msSince(t0);
+  t0 = Clock::now();
+
+  // ---- Delaunay connectivity ------------------------------------------------------------------
+  Delaunay dt;
+  dt.insert(pts.begin(), pts.end());  // spatially sorted inside
+  st.delaunay_ms = msSince(t0);
+  t0 = Clock::now();
+  auto pix = [](Delaunay::Face_handle f, int k) { return f->vertex(k)->info(); };
+
+  // ---- greedy refinement: the pixel of largest error goes in until all are within tolerance ----
+  if (p.max_error_sigmas > 0 && dt.dimension() == 2) {
+    struct Entry {
+      float key;
+      std::uint32_t px;
+      Delaunay::Vertex_handle v[3];
+      bool operator<(const Entry& o) const { return key < o.key || (key == o.key && px > o.px); }
+    };
+    std::priority_queue<Entry> heap;
+    auto consider = [&](Delaunay::Face_handle f) {
+      if (dt.is_infinite(f)) return;
+      const Domain::Scan s = dom.scan(pix(f, 0), pix(f, 1), pix(f, 2), true, nullptr);
+      // A valid face goes in by its worst error; an invalid one with novel pixels strictly inside
+      // (which no kept face would cover) must be split whatever their error.
+      if (s.valid && s.worst > 1.0f)
+        heap.push({s.worst, s.worst_px, {f->vertex(0), f->vertex(1), f->vertex(2)}});
+      else if (!s.valid && s.has_novel_px)
+        heap.push({1e6f, s.novel_px, {f->vertex(0), f->vertex(1), f->vertex(2)}});
+    };
+    for (auto f = dt.finite_faces_begin(); f != dt.finite_faces_end(); ++f) consider(f);
+    while (!heap.empty() && st.inserted_vertices < static_cast<std::size_t>(p.max_refine_vertices)) {
+      const Entry e = heap.top();
+      heap.pop();
+      Delaunay::Face_handle f;
+      if (!dt.is_face(e.v[0], e.v[1], e.v[2], f)) continue;  // split since
+      if (flags[e.px] & kVertex) continue;
+      const Delaunay::Vertex_handle v = dt.insert(Kernel::Point_2(e.px % W, e.px / W), f);
+      v->info() = e.px;
+      flags[e.px] |= kVertex;
+      ++st.inserted_vertices;
+      // The faces the insertion made are exactly the faces around the new vertex.
+      Delaunay::Face_circulator fc = dt.incident_faces(v), done = fc;
+      do consider(fc); while (++fc != done);
+    }
+  }
+  st.refine_ms = msSince(t0);
+  t0 = Clock::now();
+
+  // ---- keep the faces inside the domain, back-project ----------------------------------------
+  thread_local std::vector<std::uint8_t> covered_scratch;
+  std::vector<std::uint8_t>& covered = covered_scratch;
+  covered.assign(n, 0);
+  thread_local std::vector<std::uint32_t> vid_scratch;
+  std::vector<std::uint32_t>& vid = vid_scratch;
+  if (vid.size() != n) vid.assign(n, 0);
+  std::vector<std::uint32_t> used;  // pixels of the output vertices, in order
+  const Eigen::Matrix3d R = T_W_C.linear();
+  const Vec3d t_W = T_W_C.translation();
+  auto vertexOf = [&](std::uint32_t px) {
+    if (!vid[px]) {
+      used.push_back(px);
+      vid[px] = static_cast<std::uint32_t>(used.size());
+      S.vertices_W.push_back((R * (K.ray_C(px % W, px / W) * static_cast<double>(zv[px])) + t_W).cast<float>());
+    }
+    return vid[px] - 1;
+  };
+  if (dt.dimension() == 2) {
+    for (auto f = dt.finite_faces_begin(); f != dt.finite_faces_end(); ++f) {
+      ++st.delaunay_faces;
+      const std::uint32_t a = pix(f, 0), b = pix(f, 1), c = pix(f, 2);
+      const Domain::Scan s = dom.scan(a, b, c, false, nullptr);
+      if (!s.valid || !s.touches_novel) continue;
+      dom.scan(a, b, c, false, &covered);
+      S.triangles.push_back({vertexOf(a), vertexOf(b), vertexOf(c)});
+      for (std::uint32_t v : {a, b, c}) covered[v] = 1;
+      if (tri_pixel) {
+        const std::uint32_t cx = (a % W + b % W + c % W + 1) / 3, cy = (a / W + b / W + c / W + 1) / 3;
+        tri_pixel->push_back(cy * static_cast<std::uint32_t>(W) + cx);
+      }
+    }
+  }
+  for (std::uint32_t px : used) vid[px] = 0;  // the scratch stays zero between calls
+  st.kept_faces = S.triangles.size();
+  for (int row = 0; row < H; ++row) {
+    if (!row_used[row]) continue;
+    for (std::size_t i = static_cast<std::size_t>(row) * W, e = i + W; i < e; ++i) st.uncovered_px += novel[i] && !covered[i];
+  }
+  st.filter_ms = msSince(t0);
+  if (stats) *stats = st;
+  return S;
+}
+
+}  // namespace mabdi

@@ -1,0 +1,246 @@
+// The sampled triangulation (the 2013 proposal), the crack measure and merged borders, on small
+// analytic scenes where the right answer is known.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <set>
+
+#include "mabdi/mabdi_mapper.hpp"
+#include "mabdi/steps.hpp"
+#include "scene/primitives.hpp"
+#include "sensor/depth_sensor.hpp"
+#include "sensor/noise.hpp"
+#include "test_util.hpp"
+
+using namespace mabdi;
+
+namespace {
+
+Frame renderFrame(const RayScene& scene, const Intrinsics& K, const Isometry3d& T, int index = 0,
+                  const NoiseParams& noise = {}) {
+  DepthSensor sensor(scene, K, noise, 7);
+  return sensor.capture(index, {index / 30.0, T});
+}
+
+PixelMask validMask(const DepthImage& D) {
+  PixelMask m(D.size(), 0);
+  for (std::size_t i = 0; i < D.size(); ++i) m[i] = isValidDepth(D.depth_m[i]);
+  return m;
+}
+
+// The mesh rendered with the frame's camera.
+DepthImage renderMesh(const TriangleMesh& S, const Frame& f) {
+  RayScene rs(RayScene::Layout::kFlat);
+  rs.addMesh(S);
+  rs.commit();
+  RayHits h;
+  rs.render(f.K, f.T_W_C, h, false, false);
+  return h.depth;
+}
+
+double zbuf(double z, const Intrinsics& K) { return zbufferFromMetric(z, K.min_depth_m, K.max_depth_m); }
+
+// A slanted wall, the camera at the origin looking down -z.
+struct SlantedWall {
+  RayScene world;
+  SlantedWall() {
+    world.addMesh(makePlane(Vec3d(0, 0, -2.2), Vec3d(0.25, 0.15, 1.0).normalized(), 20, 20));
+    world.commit();
+  }
+};
+
+}  // namespace
+
+TEST(Feature, NearZeroInsideAPlaneAndHighOnABoxEdge) {
+  const Intrinsics K = test::smallCamera(96, 72);
+  // A box seen from above a corner: three faces meet in creases; a plane fills the rest.
+  RayScene world;
+  world.addMesh(makeBox(Vec3d(0.8, 0.8, 0.8), Vec3d(0, 0, -2.4)));
+  world.commit();
+  const Isometry3d T = lookAt(Vec3d(0.9, 0.9, -1.0), Vec3d(0, 0, -2.4), Vec3d::UnitY());
+  const Frame f = renderFrame(world, K, T);
+  SampledParams p;
+  const std::vector<float> F = detail::featureImage(f.depth, K, validMask(f.depth), p);
+  const double floor1 = detail::featureNoiseFloor(p, p.sensor_sigma);
+  // The box's creases: pixels whose 3x3 neighbourhood spans two faces (by their normals).
+  RayScene plane_only;
+  plane_only.addMesh(makePlane(Vec3d(0, 0, -2.2), Vec3d(0.25, 0.15, 1.0).normalized(), 20, 20));
+  plane_only.commit();
+  const Frame fp = renderFrame(plane_only, K, test::lookingDownMinusZ(Vec3d::Zero()));
+  const std::vector<float> Fp = detail::featureImage(fp.depth, K, validMask(fp.depth), p);
+  float plane_max = 0;
+  for (int r = 6; r < K.height_px - 6; ++r)
+    for (int c = 6; c < K.width_px - 6; ++c) plane_max = std::max(plane_max, Fp[static_cast<std::size_t>(r) * K.width_px + c]);
+  // Exact on a plane in z-buffer units (up to float rounding): far below the noise floor.
+  EXPECT_LT(plane_max, 0.01 * floor1);
+  // On the box, the largest F lies on a crease, thousands of times the plane's largest value.
+  std::size_t best = 0;
+  for (std::size_t i = 0; i < F.size(); ++i)
+    if (F[i] > F[best]) best = i;
+  EXPECT_GT(F[best], 1000 * plane_max);
+  const Vec3d hit = backProject_W(K, T, static_cast<int>(best % K.width_px), static_cast<int>(best / K.width_px), f.depth.depth_m[best]);
+  // Within a few pixels (about 2 cm here) of two faces at once: an edge.
+  const Vec3d q = (hit - Vec3d(0, 0, -2.4)).cwiseAbs();
+  int on_faces = 0;
+  for (int k = 0; k < 3; ++k) on_faces += std::abs(q[k] - 0.4) < 0.04;
+  EXPECT_GE(on_faces, 2) << hit.transpose();
+}
+
+TEST(Sampled, APlaneNeedsFewTrianglesWithinTheTolerance) {
+  const Intrinsics K = test::smallCamera(160, 120);
+  SlantedWall wall;
+  const Frame f = renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d::Zero()));
+  SampledParams p;
+  SampledStats st;
+  const TriangleMesh S = triangulateSampled(f.depth, DepthImage(), validMask(f.depth), K, f.T_W_C, p, 0, nullptr, &st);
+  const std::size_t grid = 2u * (160 - 1) * (120 - 1);
+  // The outline (the image border) and a floor density of inner vertices; nothing to refine.
+  EXPECT_LT(S.numFaces(), grid / 20) << S.numFaces();
+  EXPECT_EQ(st.uncovered_px, 0u);
+  // Every pixel of the rendered triangles lies within the tolerance of the measured depth.
+  const DepthImage R = renderMesh(S, f);
+  const double tol = p.max_error_sigmas * p.sensor_sigma;
+  std::size_t hits = 0;
+  for (std::size_t i = 0; i < R.size(); ++i) {
+    if (!isValidDepth(R.depth_m[i])) continue;
+    ++hits;
+    EXPECT_LE(std::abs(zbuf(R.depth_m[i], K) - zbuf(f.depth.depth_m[i], K)), tol) << i;
+  }
+  EXPECT_GE(hits, static_cast<std::size_t>(158 * 118));
+}
+
+TEST(Sampled, RefinementBoundsTheErrorOnACurvedSurface) {
+  // A cylinder seen side-on: sampling at the floor density alone leaves errors above the
+  // tolerance; greedy insertion brings every covered pixel under it.
+  const Intrinsics K = test::smallCamera(128, 96);
+  RayScene world;
+  world.addMesh(makeCylinder(0.5, 3.0, 256, Vec3d(0, 0, -2.2)));
+  world.addMesh(makePlane(Vec3d(0, 0, -3.2), Vec3d::UnitZ(), 20, 20));
+  world.commit();
+  const Frame f = renderFrame(world, K, test::lookingDownMinusZ(Vec3d::Zero()));
+  SampledParams p;
+  p.sample_gain = 0;  // the floor density only
+  auto worst = [&](const TriangleMesh& S) {
+    const DepthImage R = renderMesh(S, f);
+    double w = 0;
+    for (std::size_t i = 0; i < R.size(); ++i)
+      if (isValidDepth(R.depth_m[i])) w = std::max(w, std::abs(zbuf(R.depth_m[i], K) - zbuf(f.depth.depth_m[i], K)));
+    return w;
+  };
+  const double tol = p.max_error_sigmas * p.sensor_sigma;
+  SampledParams none = p;
+  none.max_error_sigmas = 0;
+  EXPECT_GT(worst(triangulateSampled(f.depth, DepthImage(), validMask(f.depth), K, f.T_W_C, none, 0)), tol);
+  SampledStats st;
+  const TriangleMesh S = triangulateSampled(f.depth, DepthImage(), validMask(f.depth), K, f.T_W_C, p, 0, nullptr, &st);
+  EXPECT_GT(st.inserted_vertices, 0u);
+  // The rendered triangles' rays meet pixel centres exactly where the scan measured them; allow
+  // float rounding.
+  EXPECT_LE(worst(S), tol * 1.01);
+}
+
+TEST(Sampled, NoTriangleSpansADepthStep) {
+  const Intrinsics K = test::smallCamera(96, 72);
+  // A box standing 0.6 m in front of a wall: its silhouette is a depth step.
+  RayScene world;
+  world.addMesh(makeBox(Vec3d(0.8, 0.8, 0.4), Vec3d(0.1, 0, -2.0)));
+  world.addMesh(makePlane(Vec3d(0, 0, -2.8), Vec3d::UnitZ(), 20, 20));
+  world.commit();
+  const Frame f = renderFrame(world, K, test::lookingDownMinusZ(Vec3d::Zero()));
+  SampledStats st;
+  const TriangleMesh S = triangulateSampled(f.depth, DepthImage(), validMask(f.depth), K, f.T_W_C, SampledParams{}, 0, nullptr, &st);
+  ASSERT_GT(S.numFaces(), 0u);
+  std::size_t on_box = 0, on_wall = 0;
+  for (const auto& t : S.triangles) {
+    int box = 0;
+    for (auto v : t) box += S.vertices_W[v].z() > -2.4f;  // box front at z = -1.8, the wall at -2.8
+    EXPECT_TRUE(box == 0 || box == 3);
+    (box ? on_box : on_wall) += 1;
+  }
+  EXPECT_GT(on_box, 0u);
+  EXPECT_GT(on_wall, 0u);
+  EXPECT_EQ(st.uncovered_px, 0u);
+}
+
+TEST(Sampled, TheSameSeedGivesTheSameTriangles) {
+  const Intrinsics K = test::smallCamera(96, 72);
+  NoiseParams noise;
+  noise.model = NoiseModel::kZBuffer;
+  SlantedWall wall;
+  const Frame f = renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 3, noise);
+  SampledParams p;
+  p.sample_floor = 0.05;
+  auto run = [&](std::uint64_t seed) {
+    SampledParams q = p;
+    q.seed = seed;
+    return triangulateSampled(f.depth, DepthImage(), validMask(f.depth), K, f.T_W_C, q, 3);
+  };
+  const TriangleMesh a = run(11), b = run(11), c = run(12);
+  ASSERT_EQ(a.numFaces(), b.numFaces());
+  ASSERT_EQ(a.numVertices(), b.numVertices());
+  for (std::size_t i = 0; i < a.numFaces(); ++i) EXPECT_EQ(a.triangles[i], b.triangles[i]);
+  for (std::size_t i = 0; i < a.numVertices(); ++i) EXPECT_EQ(a.vertices_W[i], b.vertices_W[i]);
+  // Another seed draws other inner vertices.
+  std::set<std::tuple<float, float, float>> va, vc;
+  for (const auto& v : a.vertices_W) va.insert({v.x(), v.y(), v.z()});
+  for (const auto& v : c.vertices_W) vc.insert({v.x(), v.y(), v.z()});
+  EXPECT_NE(va, vc);
+}
+
+namespace {
+
+// Two frames of one wall: the first sees only the left 60% of the image (the rest has no
+// measurement), the second, from a pose 5 cm to the right, sees all of it. Returns the crack pixels
+// of the map seen from a third pose, for a triangulation.
+std::size_t cracksAfterTwoRegions(const std::string& triangulation, std::size_t* faces = nullptr) {
+  const Intrinsics K = test::smallCamera(160, 120);
+  SlantedWall wall;
+  MabdiParams mp;
+  mp.triangulation = triangulation;
+  MabdiMapper mapper(mp);
+  Frame f0 = renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d(0, 0, 0)), 0);
+  for (int r = 0; r < K.height_px; ++r)
+    for (int c = 96; c < K.width_px; ++c) f0.depth.at(c, r) = kInvalidDepth;
+  mapper.integrate(f0);
+  mapper.integrate(renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d(0.05, 0.01, 0)), 1));
+  if (faces) *faces = mapper.stats().faces.value_or(0);
+  const Frame f2 = renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d(0.02, -0.03, 0.05)), 2);
+  RayHits E;
+  const ClassifyParams cp = mp.classifyParams();
+  expectedDepth(mapper.mapRays(), f2, E, false, &cp);
+  return countCrackPixels(f2.depth, E.depth, K, mp.crackParams());
+}
+
+}  // namespace
+
+TEST(Sampled, TwoRegionsAddedInSuccessiveFramesLeaveNoCrack) {
+  std::size_t grid_faces = 0, sampled_faces = 0;
+  // The grid leaves the reference's one-pixel gap between the two frames' surfaces: the measure
+  // sees it (so this test can fail).
+  EXPECT_GT(cracksAfterTwoRegions("grid", &grid_faces), 50u);
+  EXPECT_EQ(cracksAfterTwoRegions("sampled", &sampled_faces), 0u);
+  EXPECT_LT(sampled_faces * 10, grid_faces);
+}
+
+TEST(Cracks, AGapBetweenTwoExplainedPixelsOnOneSurfaceIsACrackAStepIsNot) {
+  const Intrinsics K = test::smallCamera(20, 10);
+  DepthImage D(20, 10, 2.0f), E(20, 10, 2.0f);
+  // A 2-pixel vertical gap in the map (columns 8, 9): rays pass through to nothing.
+  for (int r = 0; r < 10; ++r) E.at(8, r) = E.at(9, r) = kInvalidDepth;
+  EXPECT_EQ(countCrackPixels(D, E, K, CrackParams{}), 20u);
+  // A gap of 4 pixels is wider than a crack (reach 2 sees at most 3).
+  for (int r = 0; r < 10; ++r) E.at(7, r) = E.at(10, r) = kInvalidDepth;
+  EXPECT_EQ(countCrackPixels(D, E, K, CrackParams{}), 0u);
+  // A depth step in D next to the map's border is an edge, not a crack.
+  DepthImage D2(20, 10, 2.0f), E2(20, 10, 2.0f);
+  for (int r = 0; r < 10; ++r) {
+    for (int c = 10; c < 20; ++c) D2.at(c, r) = 3.0f, E2.at(c, r) = 3.0f;
+    E2.at(9, r) = kInvalidDepth;  // the near surface's last column is missing from the map
+  }
+  EXPECT_EQ(countCrackPixels(D2, E2, K, CrackParams{}), 0u);
+  // An expectation in front of D (an occluder) is no crack either.
+  DepthImage E3 = E;
+  for (int r = 0; r < 10; ++r) E3.at(7, r) = E3.at(8, r) = E3.at(9, r) = E3.at(10, r) = 2.0f;
+  for (int r = 0; r < 10; ++r) E3.at(8, r) = 1.5f;
+  EXPECT_EQ(countCrackPixels(D, E3, K, CrackParams{}), 0u);
+}
