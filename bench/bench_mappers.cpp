@@ -158,4 +158,85 @@ static void BM_TsdfIntegrate(benchmark::State& state) {
 }
 BENCHMARK(BM_TsdfIntegrate)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(50)->Repetitions(3)->ReportAggregatesOnly(true);
 
+// ---- the sampled triangulation (the 2013 proposal) on real frames of the bunnies run ----------
+
+namespace {
+// What the sampled triangulation gets in the bunnies run: per frame, D, the expected depth of the
+// sampled map grown over the frames before it, and the novel pixels (reference classification).
+struct SampledInputs {
+  std::vector<DepthImage> expected;
+  std::vector<PixelMask> novel;
+};
+const SampledInputs& sampledInputs() {
+  static SampledInputs in = [] {
+    SampledInputs s;
+    MabdiParams mp;
+    mp.triangulation = "sampled";
+    MabdiMapper mapper(mp);
+    const ClassifyParams cp = mp.classifyParams();
+    for (const Frame& f : bunniesSequence().frames) {
+      RayHits E;
+      expectedDepth(mapper.mapRays(), f, E, false, &cp);
+      s.novel.push_back(classify(f.depth, E.depth, f.K, cp).novel);
+      s.expected.push_back(E.depth);
+      mapper.integrate(f);
+    }
+    return s;
+  }();
+  return in;
+}
+// Arg 0: the frames from 10 on (a known world: slivers of novel pixels); arg 1: frame 0 (all new).
+std::size_t sampledFrame(const benchmark::State& state, std::size_t k) {
+  return state.range(0) == 1 ? 0 : 10 + k % (bunniesSequence().frames.size() - 10);
+}
+}  // namespace
+
+static void BM_SampledFeature(benchmark::State& state) {
+  const auto& seq = bunniesSequence();
+  const SampledInputs& in = sampledInputs();
+  const SampledParams p = MabdiParams{}.sampledParams();
+  std::size_t k = 0;
+  for (auto _ : state) {
+    const std::size_t i = sampledFrame(state, k);
+    benchmark::DoNotOptimize(detail::featureImage(seq.frames[i].depth, seq.spec.K, in.novel[i], p).data());
+    ++k;
+  }
+  setPixelRate(state, k);
+}
+BENCHMARK(BM_SampledFeature)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The whole sampled triangulation of one frame. range(0): 0 late frames, 1 frame 0; range(1): 0
+// sampling and greedy refinement (the default), 1 sampling only, 2 greedy insertion only.
+static void BM_SampledTriangulate(benchmark::State& state) {
+  const auto& seq = bunniesSequence();
+  const SampledInputs& in = sampledInputs();
+  MabdiParams mp;
+  mp.triangulation = "sampled";
+  if (state.range(1) == 1) mp.max_error_sigmas = 0;
+  if (state.range(1) == 2) mp.sample_floor = mp.sample_gain = 0;
+  const SampledParams p = mp.sampledParams();
+  std::size_t k = 0, faces = 0, vertices = 0;
+  for (auto _ : state) {
+    const std::size_t i = sampledFrame(state, k);
+    const Frame& f = seq.frames[i];
+    const TriangleMesh S = triangulateSampled(f.depth, in.expected[i], in.novel[i], f.K, f.T_W_C, p, f.index);
+    faces += S.numFaces();
+    vertices += S.numVertices();
+    ++k;
+  }
+  setPixelRate(state, k);
+  state.counters["faces_per_frame"] = static_cast<double>(faces) / std::max<std::size_t>(k, 1);
+  state.counters["vertices_per_frame"] = static_cast<double>(vertices) / std::max<std::size_t>(k, 1);
+}
+BENCHMARK(BM_SampledTriangulate)->ArgsProduct({{0, 1}, {0, 1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime();
+
+static void BM_MabdiSampledFrame(benchmark::State& state) {
+  methodFrames<MabdiMapper>(state, [] {
+    MabdiParams mp;
+    mp.triangulation = "sampled";
+    return std::make_unique<MabdiMapper>(mp);
+  });
+}
+BENCHMARK(BM_MabdiSampledFrame)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(50)->Repetitions(3)->ReportAggregatesOnly(true);
+
 BENCHMARK_MAIN();

@@ -52,7 +52,7 @@ TEST(Harness, TinySuiteRunsEndToEndAndMatchesTheSchema) {
     const json rep = readJsonFile(dir + "/" + run + "/report.json");
     EXPECT_EQ(validateReport(rep), "") << run;
     EXPECT_EQ(rep["run"]["camera"]["width_px"], 64);
-    for (const char* m : {"mabdi", "append", "tsdf"}) {
+    for (const char* m : {"mabdi", "mabdi_sampled", "append", "tsdf"}) {
       const json& mj = rep["methods"][m];
       EXPECT_EQ(mj["status"], "ok") << m;
       EXPECT_EQ(mj["frames"].size(), rep["run"]["frames"].get<std::size_t>()) << m;

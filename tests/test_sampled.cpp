@@ -5,6 +5,7 @@
 #include <cmath>
 #include <set>
 
+#include "core/errors.hpp"
 #include "mabdi/mabdi_mapper.hpp"
 #include "mabdi/steps.hpp"
 #include "scene/primitives.hpp"
@@ -119,7 +120,8 @@ TEST(Sampled, RefinementBoundsTheErrorOnACurvedSurface) {
   world.commit();
   const Frame f = renderFrame(world, K, test::lookingDownMinusZ(Vec3d::Zero()));
   SampledParams p;
-  p.sample_gain = 0;  // the floor density only
+  p.sample_gain = 0;         // the floor density only
+  p.smooth_vertices = false;  // the bound is on D itself (with smoothing: on the smoothed depths)
   auto worst = [&](const TriangleMesh& S) {
     const DepthImage R = renderMesh(S, f);
     double w = 0;
@@ -243,4 +245,126 @@ TEST(Cracks, AGapBetweenTwoExplainedPixelsOnOneSurfaceIsACrackAStepIsNot) {
   for (int r = 0; r < 10; ++r) E3.at(7, r) = E3.at(8, r) = E3.at(9, r) = E3.at(10, r) = 2.0f;
   for (int r = 0; r < 10; ++r) E3.at(8, r) = 1.5f;
   EXPECT_EQ(countCrackPixels(D, E3, K, CrackParams{}), 0u);
+}
+
+TEST(Sampled, ASecondIdenticalFrameAddsNothingInEveryMode) {
+  const Intrinsics K = test::smallCamera(96, 72);
+  RayScene world;
+  world.addMesh(makeBox(Vec3d(0.6, 0.6, 0.6), Vec3d(0.1, 0, -2.0)));
+  world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
+  world.commit();
+  const Frame f = renderFrame(world, K, lookAt(Vec3d(0.3, 0.4, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY()));
+  for (const char* mode : {"reference", "metric", "adaptive"}) {
+    MabdiParams p;
+    p.mode = mode;
+    p.triangulation = "sampled";
+    MabdiMapper m(p);
+    m.integrate(f);
+    const std::size_t faces1 = *m.stats().faces;
+    EXPECT_GT(faces1, 20u) << mode;
+    EXPECT_LT(faces1, 2u * 95 * 71 / 10) << mode;  // a tenth of the grid's
+    m.integrate(f);
+    // The same rays meet the map's own vertices: inside, the watertight test hits them; on its
+    // outline the edge rule may let a ray pass, but such pixels lie on a depth edge next to the
+    // map (the silhouette rule) or form regions below min_region_px. Nothing is meshed again.
+    EXPECT_EQ(*m.stats().faces, faces1) << mode;
+  }
+}
+
+TEST(Sampled, UnknownTriangulationAndImpossibleParametersAreErrors) {
+  auto message = [](const MabdiParams& p) {
+    try {
+      MabdiMapper m(p);
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  MabdiParams p;
+  p.triangulation = "delaunay";
+  EXPECT_NE(message(p).find("one of: grid, sampled"), std::string::npos) << message(p);
+  p = MabdiParams{};
+  p.sample_floor = 1.5;
+  EXPECT_NE(message(p).find("sample_floor"), std::string::npos);
+  p = MabdiParams{};
+  p.feature_large_px = 0;
+  EXPECT_NE(message(p).find("feature_large_px"), std::string::npos);
+  p = MabdiParams{};
+  p.merge_ratio = -2;
+  EXPECT_NE(message(p).find("merge_ratio"), std::string::npos);
+  p = MabdiParams{};
+  p.triangulation = "sampled";
+  p.sample_floor = p.sample_gain = p.max_error_sigmas = 0;
+  EXPECT_NE(message(p).find("outlines only"), std::string::npos) << message(p);
+}
+
+TEST(MeshMap, MergingKeepsEveryHitAndRemovalsStillWork) {
+  const Intrinsics K = test::smallCamera(96, 72);
+  SlantedWall wall;
+  std::vector<Frame> frames;
+  for (int k = 0; k < 3; ++k) frames.push_back(renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d(0.04 * k, 0, 0)), k));
+  MeshMapParams mp;
+  mp.removable = true;
+  MeshMap patches(mp);
+  mp.merge_ratio = 0.25;
+  MeshMap merged(mp);
+  for (const Frame& f : frames) {
+    const PixelMask all(f.depth.size(), 1);
+    std::vector<std::uint32_t> tri_pixel;
+    const TriangleMesh S = triangulateGrid(f.depth, all, K, f.T_W_C, &tri_pixel);
+    patches.add(S, tri_pixel, K.width_px);
+    merged.add(S, tri_pixel, K.width_px);
+    merged.mergeIfDue(true);
+  }
+  EXPECT_EQ(merged.numMerges(), 3u);  // each surface grew the map by more than a quarter
+  EXPECT_EQ(merged.rays().numLiveObjects(), 1u);
+  EXPECT_GT(patches.rays().numLiveObjects(), 3u);
+  EXPECT_EQ(merged.rays().numTriangles(), patches.rays().numTriangles());
+  RayHits a, b;
+  const Frame probe = renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d(0.02, 0.01, 0)), 9);
+  patches.rays().render(K, probe.T_W_C, a, false, false);
+  merged.rays().render(K, probe.T_W_C, b, false, false);
+  for (std::size_t i = 0; i < a.depth.size(); ++i) EXPECT_NEAR(a.depth.depth_m[i], b.depth.depth_m[i], 1e-5) << i;
+  // A removal over the merged object deletes the faces its rays hit, and hides them.
+  AdaptiveClassification ac;
+  ac.set.assign(probe.depth.size(), PixelSet::kSupporting);
+  ac.novel_zbuf.assign(probe.depth.size(), 1.0f);
+  for (int r = 30; r < 40; ++r)
+    for (int c = 40; c < 50; ++c) ac.set[static_cast<std::size_t>(r) * K.width_px + c] = PixelSet::kRemoved;
+  ac.removed = 100;
+  Frame far = probe;  // the wall measured 0.5 m farther there: the map's wall is in front (D_r)
+  for (auto& z : far.depth.depth_m) z += 0.5f;
+  RayHits E = b;
+  const std::size_t before = merged.numFaces();
+  const std::size_t removed = merged.removeHitFaces(far, ac, E, PixelMask(), false, RemovalParams{}, 0);
+  EXPECT_GT(removed, 0u);
+  EXPECT_EQ(merged.numFaces(), before - removed);
+}
+
+TEST(BandEnd, ClosedFormEqualsTheZBufferFormula) {
+  const double n = 0.8, f = 4.0, t = 0.01;
+  const detail::BandEnd band(n, f, t);
+  for (double z = 0.8; z < 4.0; z += 0.013) {
+    const double d = zbufferFromMetric(z, n, f) + t;
+    const float got = band(static_cast<float>(z));
+    if (d >= 1.0) {
+      EXPECT_TRUE(std::isinf(got)) << z;
+      continue;
+    }
+    const double exact = metricFromZbuffer(d, n, f);
+    // Never short of the band's edge, and past it by the slack only.
+    EXPECT_GE(got, exact) << z;
+    EXPECT_LE(got, exact * 1.0002 + 2e-4) << z;
+  }
+}
+
+TEST(Blobs, EightConnectedComponentsJoinDiagonalNeighbours) {
+  const int W = 6, H = 4;
+  PixelMask m(W * H, 0);
+  m[0] = m[W + 1] = m[2 * W + 2] = 1;  // a diagonal line
+  m[5] = 1;                           // apart
+  EXPECT_EQ(detail::runComponents(m, W, H).size_px.size(), 4u);
+  const detail::RunComponents rc = detail::runComponents(m, W, H, true);
+  ASSERT_EQ(rc.size_px.size(), 2u);
+  EXPECT_EQ(rc.size_px[0] + rc.size_px[1], 4u);
 }

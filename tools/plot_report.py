@@ -7,6 +7,7 @@ usage: plot_report.py DIR   -- DIR is a run folder (DIR/report.json) or a suite 
   map_memory.png        map memory (MB) against frame
   frame_time.png        method time per frame (ms, log scale) against frame
   stale_faces.png       stale faces against frame (when the report has them)
+  crack_pixels.png      MABDI's crack pixels against frame
   quality.png           F-score against frame (when quality was sampled over time)
 Files are written under a temporary name and renamed into place.
 """
@@ -84,6 +85,8 @@ def plot_run(run_dir):
                      logy=True)
     n += plot_metric(report, run_dir, "stale_faces", "stale faces (> 2 cm from the final scene)", "stale faces",
                      "stale_faces.png")
+    n += plot_metric(report, run_dir, "crack_pixels", "pixels seen through the map's cracks", "crack pixels",
+                     "crack_pixels.png")
     n += plot_metric(report, run_dir, "fscore", "F-score at the first tau", "quality over time", "quality.png")
     return n
 

@@ -50,8 +50,8 @@ std::string num(const json& v, const char* fmt) {
 std::string formatTable(const json& summary) {
   std::ostringstream os;
   char line[512];
-  std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s %8s %8s\n", "run", "method", "status", "faces",
-                "map MB", "median ms", "p95 ms", "F-score", "complete");
+  std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s %8s %8s %8s\n", "run", "method", "status", "faces",
+                "map MB", "median ms", "p95 ms", "F-score", "complete", "cracks");
   os << line;
   for (const auto& run : summary["runs"]) {
     if (run["methods"].empty()) {
@@ -71,10 +71,11 @@ std::string formatTable(const json& summary) {
         if (t0.contains("fscore")) fscore = t0["fscore"];
         complete = t0.contains("completion_ratio") ? t0["completion_ratio"] : t0.value("explained_ratio", json(nullptr));
       }
-      std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s %8s %8s\n", run["name"].get<std::string>().c_str(),
+      std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s %8s %8s %8s\n", run["name"].get<std::string>().c_str(),
                     it.key().c_str(), m["status"].get<std::string>().c_str(), num(m["faces"], "%.0f").c_str(),
                     num(mb, "%.1f").c_str(), num(m["frame_ms_median"], "%.2f").c_str(),
-                    num(m["frame_ms_p95"], "%.2f").c_str(), num(fscore, "%.3f").c_str(), num(complete, "%.3f").c_str());
+                    num(m["frame_ms_p95"], "%.2f").c_str(), num(fscore, "%.3f").c_str(), num(complete, "%.3f").c_str(),
+                    num(m.value("crack_pixels_median", json(nullptr)), "%.0f").c_str());
       os << line;
     }
   }

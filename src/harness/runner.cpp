@@ -261,6 +261,10 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                       {"frame_ms", sensor_ms}};
   json mj = json::object();
   for (auto& mr : methods) {
+    // The median crack pixels per frame, for methods that count them (MABDI).
+    std::vector<double> cracks;
+    for (const auto& f : mr.frames)
+      if (f.contains("crack_pixels")) cracks.push_back(f["crack_pixels"].get<double>());
     json summary = {{"vertices", optionalCount(mr.last.vertices)},
                     {"faces", optionalCount(mr.last.faces)},
                     {"voxels", optionalCount(mr.last.voxels)},
@@ -270,6 +274,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                     {"total_s", (mr.total_ms + mr.finish_ms) / 1000.0},
                     {"finish_ms", mr.finish_ms},
                     {"frames_done", mr.frame_ms.size()},
+                    {"crack_pixels_median", cracks.empty() ? json(nullptr) : json(percentile(cracks, 0.5))},
                     {"mesh_file", mr.mesh_file.empty() ? json(nullptr) : json(mr.mesh_file)},
                     {"quality", mr.quality}};
     json params = mr.mapper ? mr.mapper->params() : mr.spec.params;

@@ -39,7 +39,7 @@ struct MabdiParams {
   // sampled (mabdi/triangulate_sampled.hpp):
   double sensor_sigma_zbuf = 0.002;  // the sensor's noise in z-buffer units (reference, adaptive)
   double sensor_sigma_m = 0.002;     // metric: in metres (times z^2 when scale_by_z2)
-  double max_error_sigmas = 3.0;     // greedy refinement tolerance in sensor sigmas; 0: none
+  double max_error_sigmas = 1.5;     // greedy refinement tolerance in sensor sigmas; 0: none
   double sample_floor = 0.002;       // vertex probability of an inner novel pixel without features
   double sample_gain = 0.05;         // probability per unit of F / F_noise above 1.5
   int feature_small_px = 1;          // K_S spacing

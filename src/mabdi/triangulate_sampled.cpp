@@ -38,6 +38,7 @@ enum : std::uint8_t {
   kVertex = 16,
 };
 
+constexpr std::int64_t kSplitSearchPx = 64;  // see Domain::scan
 constexpr int kTile = 8;  // the feature image is computed on the tiles that hold inner novel pixels
 
 using Units = DepthUnits;
@@ -300,10 +301,15 @@ struct Domain {
     return true;
   }
 
-  // Scans the triangle of pixels a, b, c (counterclockwise in (col, row)). With `mark`, the novel
-  // pixels it covers are set in `mark` (the final pass, for the uncovered count).
-  Scan scan(std::uint32_t a, std::uint32_t b, std::uint32_t c, bool want_error, std::vector<std::uint8_t>* mark) const {
+  enum class ScanMode {
+    kKeep,    // validity, and whether it touches a novel pixel (stops at the first pixel outside)
+    kRefine,  // also the largest error of a valid face; for an invalid one, a novel pixel strictly inside
+  };
+  // Scans the triangle of pixels a, b, c (counterclockwise in (col, row)). `covered`, if given,
+  // receives the novel non-vertex pixels inside or on the edges.
+  Scan scan(std::uint32_t a, std::uint32_t b, std::uint32_t c, ScanMode mode, std::vector<std::uint32_t>* covered = nullptr) const {
     Scan s;
+    const bool refine = mode == ScanMode::kRefine;
     const std::uint32_t id[3] = {a, b, c};
     std::int64_t x[3], y[3];
     for (int k = 0; k < 3; ++k) {
@@ -314,8 +320,11 @@ struct Domain {
     // No edge may leave the domain or span a discontinuity: the pixels along it (one per step of
     // its longer axis, rounded) are domain pixels, each on the surface of the one before.
     for (int k = 0; k < 3 && s.valid; ++k) s.valid = edgeOnOneSurface(id[k], id[(k + 1) % 3]);
-    if (!s.valid && !want_error) return s;
+    // An invalid face is searched for a novel pixel to split it only while it is small: large ones
+    // bridge gaps between regions and hold none (searching them cost more than the pixels gained).
     const std::int64_t area2 = (x[1] - x[0]) * (y[2] - y[0]) - (y[1] - y[0]) * (x[2] - x[0]);
+    const bool split_search = refine && area2 <= 2 * kSplitSearchPx;
+    if (!s.valid && !split_search) return s;
     if (area2 <= 0) {
       s.valid = false;
       return s;
@@ -351,25 +360,28 @@ struct Domain {
         const std::uint8_t f = flags[row0 + xx];
         if (!(f & kOmega)) {
           s.valid = false;
-          if (!want_error) return s;
+          if (!split_search || s.has_novel_px) return s;
         }
         if ((f & kNovel) && !s.has_novel_px) {
           s.touches_novel = s.has_novel_px = true;
           s.novel_px = static_cast<std::uint32_t>(row0 + xx);
+          if (!s.valid) return s;  // an invalid face to split: this pixel goes in
         }
       }
-      if (!want_error && !mark && s.touches_novel) continue;
+      if (!s.valid || (!refine && !covered && s.touches_novel)) continue;
       // Inside or on an edge: a novel pixel on an edge (between two ring vertices, say) counts too.
+      // The weights are linear along the row: l0 = l0_0 + dl0 xx, l1 likewise.
+      const double l0_0 = static_cast<double>((x[2] - x[1]) * (yy - y[1]) + (y[2] - y[1]) * x[1]) * inv_area;
+      const double l1_0 = static_cast<double>((x[0] - x[2]) * (yy - y[2]) + (y[0] - y[2]) * x[2]) * inv_area;
+      const double dl0 = -static_cast<double>(y[2] - y[1]) * inv_area, dl1 = -static_cast<double>(y[0] - y[2]) * inv_area;
       for (std::int64_t xx = lo; xx <= hi; ++xx) {
         const std::size_t i = row0 + xx;
-        const std::uint8_t f = flags[i];
-        if ((f & (kNovel | kVertex)) != kNovel) continue;
+        if ((flags[i] & (kNovel | kVertex)) != kNovel) continue;
         s.touches_novel = true;
-        if (mark) (*mark)[i] = 1;
-        if (!want_error) continue;
-        // Barycentric weights from the edge functions, the interpolated affine value, its error.
-        const double l0 = static_cast<double>((x[2] - x[1]) * (yy - y[1]) - (y[2] - y[1]) * (xx - x[1])) * inv_area;
-        const double l1 = static_cast<double>((x[0] - x[2]) * (yy - y[2]) - (y[0] - y[2]) * (xx - x[2])) * inv_area;
+        if (covered) covered->push_back(static_cast<std::uint32_t>(i));
+        if (!refine) continue;
+        // The interpolated affine value (exact over the rendered triangle) and its error.
+        const double l0 = l0_0 + dl0 * static_cast<double>(xx), l1 = l1_0 + dl1 * static_cast<double>(xx);
         const double wi = l0 * w[a] + l1 * w[b] + (1.0 - l0 - l1) * w[c];
         const double err = u->zbuf ? std::abs(w[i] - wi) : std::abs(z[i] - 1.0 / wi);
         const float ratio = static_cast<float>(err / tolAt(i));
@@ -622,7 +634,7 @@ TriangleMesh triangulateSampled(const DepthImage& D, const DepthImage& E, const 
     std::priority_queue<Entry> heap;
     auto consider = [&](Delaunay::Face_handle f) {
       if (dt.is_infinite(f)) return;
-      const Domain::Scan s = dom.scan(pix(f, 0), pix(f, 1), pix(f, 2), true, nullptr);
+      const Domain::Scan s = dom.scan(pix(f, 0), pix(f, 1), pix(f, 2), Domain::ScanMode::kRefine);
       // A valid face goes in by its worst error; an invalid one with novel pixels strictly inside
       // (which no kept face would cover) must be split whatever their error.
       if (s.valid && s.worst > 1.0f)
@@ -657,6 +669,7 @@ TriangleMesh triangulateSampled(const DepthImage& D, const DepthImage& E, const 
   std::vector<std::uint32_t>& vid = vid_scratch;
   if (vid.size() != n) vid.assign(n, 0);
   std::vector<std::uint32_t> used;  // pixels of the output vertices, in order
+  std::vector<std::uint32_t> covered_px;
   const Eigen::Matrix3d R = T_W_C.linear();
   const Vec3d t_W = T_W_C.translation();
   auto vertexOf = [&](std::uint32_t px) {
@@ -671,9 +684,10 @@ TriangleMesh triangulateSampled(const DepthImage& D, const DepthImage& E, const 
     for (auto f = dt.finite_faces_begin(); f != dt.finite_faces_end(); ++f) {
       ++st.delaunay_faces;
       const std::uint32_t a = pix(f, 0), b = pix(f, 1), c = pix(f, 2);
-      const Domain::Scan s = dom.scan(a, b, c, false, nullptr);
+      covered_px.clear();
+      const Domain::Scan s = dom.scan(a, b, c, Domain::ScanMode::kKeep, &covered_px);
       if (!s.valid || !s.touches_novel) continue;
-      dom.scan(a, b, c, false, &covered);
+      for (std::uint32_t i : covered_px) covered[i] = 1;
       S.triangles.push_back({vertexOf(a), vertexOf(b), vertexOf(c)});
       for (std::uint32_t v : {a, b, c}) covered[v] = 1;
       if (tri_pixel) {

@@ -47,8 +47,9 @@ struct SampledParams {
   double sample_floor = 0.002;
   double sample_gain = 0.05;
   /// Greedy refinement: insert the worst pixel until every triangle lies within
-  /// max_error_sigmas * sensor_sigma of the depths it covers. 0: no refinement.
-  double max_error_sigmas = 3.0;
+  /// max_error_sigmas * sensor_sigma of the depths it covers (the vertex depths: smoothed ones
+  /// with smooth_vertices, so that noise does not drive the count). 0: no refinement.
+  double max_error_sigmas = 1.5;
   int max_refine_vertices = 200000;  // a bound on the insertions of one frame
   /// A vertex takes the mean of D over the symmetric pairs of its 8 neighbours on the same surface
   /// (exact on planes in z-buffer units; noise down by up to 3x); false: D at the pixel.
