@@ -44,6 +44,15 @@ void MabdiParams::validate() const {
   if (feature_small_px < 1 || feature_small_px > 16) bad("feature_small_px", feature_small_px, "a stencil spacing in [1, 16] pixels");
   if (feature_large_px < 1 || feature_large_px > 16) bad("feature_large_px", feature_large_px, "a stencil spacing in [1, 16] pixels");
   if (!(feature_sigma_px >= 0.3 && feature_sigma_px <= 5)) bad("feature_sigma_px", feature_sigma_px, "a Gaussian sigma in [0.3, 5] pixels");
+  if (vertex_update != "none" && vertex_update != "qem")
+    throw ConfigError("mabdi params", "vertex_update", "\"" + vertex_update + "\"", "one of: none, qem");
+  if (qem_normal_px < 1 || qem_normal_px > 16) bad("qem_normal_px", qem_normal_px, "a gradient reach in [1, 16] pixels");
+  if (qem_stride_px < 1 || qem_stride_px > 16) bad("qem_stride_px", qem_stride_px, "a stride in [1, 16] pixels");
+  if (!(qem_max_move_sigmas > 0 && qem_max_move_sigmas <= 100))
+    bad("qem_max_move_sigmas", qem_max_move_sigmas, "a bound in (0, 100] sigmas");
+  if (!(qem_min_move_sigmas >= 0 && qem_min_move_sigmas < qem_max_move_sigmas))
+    bad("qem_min_move_sigmas", qem_min_move_sigmas, "a threshold in [0, qem_max_move_sigmas) sigmas");
+  if (!(qem_min_sigma_n >= 0 && qem_min_sigma_n <= 1)) bad("qem_min_sigma_n", qem_min_sigma_n, "a normal sigma in [0, 1] rad");
   if (!(merge_ratio == -1 || (merge_ratio >= 0 && merge_ratio <= 100)))
     bad("merge_ratio", merge_ratio, "-1 (automatic), 0 (never) or a ratio in (0, 100]");
   if (min_region_px < 1 || min_region_px > 100000) bad("min_region_px", min_region_px, "a region size in [1, 100000] pixels");
@@ -107,6 +116,22 @@ CrackParams MabdiParams::crackParams() const {
   return c;
 }
 
+VertexUpdateParams MabdiParams::vertexUpdateParams() const {
+  VertexUpdateParams v;
+  const bool zbuf = mode != "metric";
+  v.zbuffer_units = zbuf;
+  v.scale_by_z2 = scale_by_z2;
+  v.explained = zbuf ? classify_zbuf : classify_m;
+  v.discontinuity = zbuf ? discontinuity_zbuf : discontinuity_m;
+  v.sensor_sigma = zbuf ? sensor_sigma_zbuf : sensor_sigma_m;
+  v.normal_px = qem_normal_px;
+  v.stride_px = qem_stride_px;
+  v.max_move_sigmas = qem_max_move_sigmas;
+  v.min_move_sigmas = qem_min_move_sigmas;
+  v.min_sigma_n = qem_min_sigma_n;
+  return v;
+}
+
 MabdiMapper::MabdiMapper(const MabdiParams& params) : params_(params) {
   params_.validate();
   reset();
@@ -122,6 +147,7 @@ void MabdiMapper::reset() {
                                                  : RayScene::BuildQuality::kLow;
   mp.removable = params_.mode == "adaptive";  // only the adaptive mode removes faces
   mp.gc_fraction = params_.gc_fraction;
+  mp.vertex_state = params_.vertex_update == "qem";
   mp.merge_ratio = params_.merge_ratio >= 0 ? params_.merge_ratio : (params_.triangulation == "sampled" ? 0.25 : 0.0);
   map_ = std::make_unique<MeshMap>(mp);
   frame_counter_ = 0;
@@ -133,11 +159,35 @@ void MabdiMapper::measureCracks(const Frame& frame, FrameResult& r) const {
   r.untimed_ms += msSince(t0);
 }
 
+void MabdiMapper::adaptVertices(const Frame& frame, FrameResult& r) {
+  if (params_.vertex_update != "qem") return;
+  const auto t0 = Clock::now();
+  const VertexUpdateStats st = updateVertices(*map_, frame, expected_, params_.vertexUpdateParams(), frame_counter_);
+  r.stage("adapt", msSince(t0));
+  r.counter("qem_measurements", static_cast<double>(st.measurements));
+  r.counter("vertices_touched", static_cast<double>(st.vertices_touched));
+  r.counter("vertices_updated", static_cast<double>(st.vertices_moved));
+  r.counter("vertices_clamped", static_cast<double>(st.vertices_clamped));
+  r.counter("vertex_move_mean_mm", st.mean_move_m * 1000.0);
+  r.counter("patches_recommitted", static_cast<double>(st.patches_updated));
+  r.counter("qem_gather_ms", st.gather_ms);
+  r.counter("qem_accumulate_ms", st.accumulate_ms);
+  r.counter("qem_solve_ms", st.solve_ms);
+  r.counter("qem_move_ms", st.move_ms);
+}
+
+std::size_t MabdiMapper::addSurface(const Frame& frame, const TriangleMesh& S) {
+  if (params_.vertex_update != "qem") return map_->add(S, tri_pixel_, frame.K.width_px);
+  const std::vector<FirstObservation> first = firstObservations(frame, S, vertex_pixel_, params_.vertexUpdateParams());
+  return map_->add(S, tri_pixel_, frame.K.width_px, &first);
+}
+
 TriangleMesh MabdiMapper::triangulate(const Frame& frame, const PixelMask& novel, const PixelMask& usable, FrameResult& r) {
-  if (params_.triangulation == "grid") return triangulateGrid(frame.depth, usable, frame.K, frame.T_W_C, &tri_pixel_);
+  if (params_.triangulation == "grid")
+    return triangulateGrid(frame.depth, usable, frame.K, frame.T_W_C, &tri_pixel_, &vertex_pixel_);
   SampledStats st;
   TriangleMesh S = triangulateSampled(frame.depth, expected_.depth, novel, frame.K, frame.T_W_C, params_.sampledParams(),
-                                      frame.index, &tri_pixel_, &st);
+                                      frame.index, &tri_pixel_, &st, &vertex_pixel_);
   r.counter("silhouette_pixels", static_cast<double>(st.silhouette_px));
   r.counter("ring_pixels", static_cast<double>(st.ring_px));
   r.counter("vertices_forced", static_cast<double>(st.forced_vertices));
@@ -160,7 +210,9 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   // Ids are rendered only while the removal memory needs them for every candidate; otherwise the
   // D_r rays are cast again for theirs (a static scene has few D_r pixels, often none).
   const std::vector<std::uint8_t> remembered = map_->rememberedPatches(frame_counter_, params_.removal_memory_frames);
-  const bool want_ids = !remembered.empty();
+  const bool qem = params_.vertex_update == "qem";
+  const bool want_ids = !remembered.empty() || qem;  // qem: every supporting ray's face
+  expected_.fill_barycentrics = qem;
   expectedDepthAdaptive(map_->rays(), frame, expected_, params_.classify_zbuf, params_.miss_is_free_space, want_ids);
   r.stage("expected", msSince(t0));
   measureCracks(frame, r);
@@ -173,6 +225,8 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   const std::size_t n_removed_px = ac.removed, n_new_px = ac.new_object, n_unseen_px = ac.unseen,
                     n_support_px = ac.supporting;
   r.stage("classify", msSince(t0));
+  // D_s before D_r: the removal rebuilds patches, which renumbers the primitives E's rays hit.
+  adaptVertices(frame, r);
 
   t0 = Clock::now();
   std::size_t removed = 0;
@@ -198,7 +252,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   r.stage("triangulate", msSince(t0));
 
   t0 = Clock::now();
-  const std::size_t added = map_->add(S, tri_pixel_, frame.K.width_px);
+  const std::size_t added = addSurface(frame, S);
   map_->mergeIfDue(map_->rememberedPatches(frame_counter_ + 1, params_.removal_memory_frames).empty());
   r.stage("append", msSince(t0));
 
@@ -222,7 +276,9 @@ FrameResult MabdiMapper::integrate(const Frame& frame) {
   FrameResult r;
   auto t0 = Clock::now();
   const ClassifyParams cp = params_.classifyParams();
-  expectedDepth(map_->rays(), frame, expected_, false, &cp);
+  const bool qem = params_.vertex_update == "qem";
+  expected_.fill_barycentrics = qem;  // qem: every supporting ray's face and where it hit it
+  expectedDepth(map_->rays(), frame, expected_, qem, &cp);
   r.stage("expected", msSince(t0));
   measureCracks(frame, r);
 
@@ -230,13 +286,14 @@ FrameResult MabdiMapper::integrate(const Frame& frame) {
   ClassifyResult& c = classified_;  // buffers reused from frame to frame
   classify(frame.depth, expected_.depth, frame.K, cp, c);
   r.stage("classify", msSince(t0));
+  adaptVertices(frame, r);
 
   t0 = Clock::now();
   const TriangleMesh S = triangulate(frame, c.novel, c.usable, r);
   r.stage("triangulate", msSince(t0));
 
   t0 = Clock::now();
-  const std::size_t added = map_->add(S, tri_pixel_, frame.K.width_px);
+  const std::size_t added = addSurface(frame, S);
   map_->mergeIfDue(true);
   r.stage("append", msSince(t0));
 

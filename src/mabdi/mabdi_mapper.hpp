@@ -7,6 +7,7 @@
 
 #include "core/mapper.hpp"
 #include "mabdi/steps.hpp"
+#include "mabdi/vertex_update.hpp"
 
 namespace mabdi {
 
@@ -53,6 +54,14 @@ struct MabdiParams {
   /// share of its triangles (MeshMapParams::merge_ratio); 0: never; -1: 0.25 for sampled, never
   /// for grid (whose millions of pixel triangles cost more to merge than the merge saves).
   double merge_ratio = -1;
+  /// none | qem. qem: every supporting measurement refines the vertices of the face its ray hits
+  /// (probabilistic quadrics, mabdi/vertex_update.hpp), in OpenMesh and in the rays alike.
+  std::string vertex_update = "none";
+  int qem_normal_px = 3;            // the normal of D from its inverse-depth gradient over +-this
+  int qem_stride_px = 2;            // a measurement every this many pixels in rows and columns
+  double qem_max_move_sigmas = 3.0; // a vertex stays within this many axial sigmas of its creation
+  double qem_min_move_sigmas = 0.05;  // shorter moves are not made
+  double qem_min_sigma_n = 1.0;     // the least normal sigma (rad) of a measurement's quadric
 
   template <class V>
   void forEachField(V&& v) {
@@ -85,6 +94,12 @@ struct MabdiParams {
     v("join_borders", join_borders);
     v("seed", seed);
     v("merge_ratio", merge_ratio);
+    v("vertex_update", vertex_update);
+    v("qem_normal_px", qem_normal_px);
+    v("qem_stride_px", qem_stride_px);
+    v("qem_max_move_sigmas", qem_max_move_sigmas);
+    v("qem_min_move_sigmas", qem_min_move_sigmas);
+    v("qem_min_sigma_n", qem_min_sigma_n);
   }
   /// Throws ConfigError naming the field and the expected range.
   void validate() const;
@@ -92,6 +107,7 @@ struct MabdiParams {
   AdaptiveParams adaptiveParams() const;
   SampledParams sampledParams() const;
   CrackParams crackParams() const;
+  VertexUpdateParams vertexUpdateParams() const;
 };
 
 class MabdiMapper : public Mapper {
@@ -116,6 +132,10 @@ class MabdiMapper : public Mapper {
   TriangleMesh triangulate(const Frame& frame, const PixelMask& novel, const PixelMask& usable, FrameResult& r);
   /// The crack pixels of the map seen from this frame, timed apart from the method (untimed_ms).
   void measureCracks(const Frame& frame, FrameResult& r) const;
+  /// Step 4 for D_s (vertex_update qem): the supporting measurements refine the map's vertices.
+  void adaptVertices(const Frame& frame, FrameResult& r);
+  /// Step 4 for D_u and D_n: adds S (with its vertices' first observations for qem).
+  std::size_t addSurface(const Frame& frame, const TriangleMesh& S);
 
   MabdiParams params_;
   std::unique_ptr<MeshMap> map_;
@@ -125,6 +145,7 @@ class MabdiMapper : public Mapper {
   PixelMask usable_;                       // adaptive: reused from frame to frame
   PixelMask novel_;                        // adaptive, sampled: reused from frame to frame
   std::vector<std::uint32_t> tri_pixel_;
+  std::vector<std::uint32_t> vertex_pixel_;
   int frame_counter_ = 0;  // frames integrated since reset
 };
 

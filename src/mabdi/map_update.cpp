@@ -19,8 +19,13 @@ std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::ve
   if (S.empty()) return out;
   const int tiles_x = (width_px + tile_px - 1) / tile_px;
   std::vector<int> patch_of_tile;
-  std::vector<std::uint32_t> local(S.vertices_W.size(), 0);
-  std::vector<int> local_owner(S.vertices_W.size(), -1);
+  // Per vertex of S, its copies so far: (patch, local index), at most one per patch. Triangles come
+  // in raster order, so a vertex on a tile border is used by a patch again after another one.
+  struct Copies {
+    int patch[4] = {-1, -1, -1, -1};
+    std::uint32_t local[4] = {0, 0, 0, 0};
+  };
+  std::vector<Copies> copies(S.vertices_W.size());
   for (std::size_t f = 0; f < S.triangles.size(); ++f) {
     const std::uint32_t p = tri_pixel[f];
     const int tile = static_cast<int>((p / width_px) / tile_px) * tiles_x + static_cast<int>((p % width_px) / tile_px);
@@ -34,12 +39,22 @@ std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::ve
     std::array<std::uint32_t, 3> t{};
     for (int k = 0; k < 3; ++k) {
       const std::uint32_t v = S.triangles[f][k];
-      if (local_owner[v] != pi) {  // vertices on a tile border are copied into each patch
-        local_owner[v] = pi;
-        local[v] = static_cast<std::uint32_t>(patch.mesh.vertices_W.size());
-        patch.mesh.vertices_W.push_back(S.vertices_W[v]);
+      Copies& c = copies[v];
+      int slot = 0;
+      while (slot < 4 && c.patch[slot] != pi && c.patch[slot] >= 0) ++slot;
+      if (slot < 4 && c.patch[slot] == pi) {
+        t[k] = c.local[slot];
+        continue;
       }
-      t[k] = local[v];
+      // A new copy in this patch (a fifth patch, which pixel tiles never give, just copies again).
+      const auto l = static_cast<std::uint32_t>(patch.mesh.vertices_W.size());
+      patch.mesh.vertices_W.push_back(S.vertices_W[v]);
+      patch.source_vertex.push_back(v);
+      if (slot < 4) {
+        c.patch[slot] = pi;
+        c.local[slot] = l;
+      }
+      t[k] = l;
     }
     patch.mesh.triangles.push_back(t);
     patch.source_face.push_back(static_cast<std::uint32_t>(f));
@@ -47,8 +62,17 @@ std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::ve
   return out;
 }
 
-std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces) {
+namespace {
+// Appends S's vertices and faces to M; a face OpenMesh cannot link non-manifoldly is added on its
+// own copies of its vertices, listed in `fallbacks` (face index, the copies).
+struct Fallback {
+  std::uint32_t face;
+  OmMesh::VertexHandle copies[3];
+};
+std::size_t appendFaces(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces,
+                        std::vector<OmMesh::VertexHandle>& vh, std::vector<Fallback>* fallbacks) {
   if (faces) faces->clear();
+  vh.resize(S.vertices_W.size());
   if (S.empty()) return 0;
   // OpenMesh prints every refused add_face; the fallback below handles them, so keep it quiet.
   static const bool quiet = [] {
@@ -56,58 +80,226 @@ std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::
     return true;
   }();
   (void)quiet;
-  std::vector<OmMesh::VertexHandle> vh(S.vertices_W.size());
   for (std::size_t i = 0; i < S.vertices_W.size(); ++i) {
     const Vec3f& v = S.vertices_W[i];
     vh[i] = M.add_vertex(OmMesh::Point(v.x(), v.y(), v.z()));
   }
   std::size_t added = 0;
-  for (const auto& t : S.triangles) {
+  for (std::size_t fi = 0; fi < S.triangles.size(); ++fi) {
+    const auto& t = S.triangles[fi];
     auto f = M.add_face(vh[t[0]], vh[t[1]], vh[t[2]]);
     if (!f.is_valid()) {
       // Non-manifold configuration for OpenMesh: give this face its own vertices.
-      OmMesh::VertexHandle c[3];
-      for (int k = 0; k < 3; ++k) c[k] = M.add_vertex(M.point(vh[t[k]]));
-      f = M.add_face(c[0], c[1], c[2]);
+      Fallback fb;
+      fb.face = static_cast<std::uint32_t>(fi);
+      for (int k = 0; k < 3; ++k) fb.copies[k] = M.add_vertex(M.point(vh[t[k]]));
+      f = M.add_face(fb.copies[0], fb.copies[1], fb.copies[2]);
+      if (fallbacks) fallbacks->push_back(fb);
     }
     added += f.is_valid() ? 1 : 0;
     if (faces) faces->push_back(f);
   }
   return added;
 }
+}  // namespace
+
+std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces) {
+  std::vector<OmMesh::VertexHandle> vh;
+  return appendFaces(M, S, faces, vh, nullptr);
+}
+
+std::size_t appendSurfaceMirrored(OmMesh& M, TriangleMesh& S, std::vector<OmMesh::FaceHandle>& faces,
+                                  std::vector<OmMesh::VertexHandle>& verts, std::vector<std::uint32_t>& copy_of) {
+  std::vector<Fallback> fallbacks;
+  const std::size_t added = appendFaces(M, S, &faces, verts, &fallbacks);
+  copy_of.clear();
+  for (const Fallback& fb : fallbacks)
+    for (int k = 0; k < 3; ++k) {
+      const std::uint32_t original = S.triangles[fb.face][k];
+      copy_of.push_back(original);
+      S.triangles[fb.face][k] = static_cast<std::uint32_t>(S.vertices_W.size());
+      S.vertices_W.push_back(S.vertices_W[original]);
+      verts.push_back(fb.copies[k]);
+    }
+  return added;
+}
+
 MeshMap::MeshMap(const MeshMapParams& params) : params_(params) { clear(); }
 
 MeshMap::~MeshMap() = default;
 
 void MeshMap::clear() {
   mesh_ = OmMesh();
+  if (params_.vertex_state) mesh_.add_property(vstate_);
   // A removable map hides removed triangles from the rays instead of rebuilding their patches.
   rays_ = std::make_unique<RayScene>(RayScene::Layout::kInstanced, params_.quality, params_.removable);
   rays_->commit();
   patch_faces_.clear();
+  obj_verts_.clear();
+  siblings_.clear();
+  obj_stamp_.clear();
+  obj_direct_.clear();
   deleted_faces_ = deleted_vertices_ = 0;
   removed_at_.clear();
   merged_tris_ = recent_tris_ = merges_ = 0;
 }
 
-std::size_t MeshMap::add(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel, int width_px) {
-  if (S.empty()) return 0;
+namespace {
+template <class T>
+void setAt(std::vector<T>& v, std::size_t i, T value) {
+  if (v.size() <= i) v.resize(i + 1);
+  v[i] = std::move(value);
+}
+}  // namespace
+
+std::size_t MeshMap::add(const TriangleMesh& S_in, const std::vector<std::uint32_t>& tri_pixel, int width_px,
+                         const std::vector<FirstObservation>* first) {
+  if (S_in.empty()) return 0;
   std::vector<OmMesh::FaceHandle> handles;
-  const bool track = params_.removable;  // only a removable map keeps each patch's face handles
-  const std::size_t added = appendSurface(mesh_, S, track ? &handles : nullptr);
+  std::vector<OmMesh::VertexHandle> verts;
+  std::vector<std::uint32_t> copy_of;
+  const bool track = params_.removable;  // a removable map keeps each patch's face handles
+  const bool vstate = params_.vertex_state;
+  // With vertex state, S mirrors OpenMesh's vertices one to one (copies for faces it could not link).
+  TriangleMesh S_mirrored;
+  if (vstate) S_mirrored = S_in;
+  const TriangleMesh& S = vstate ? S_mirrored : S_in;
+  const std::size_t added = vstate ? appendSurfaceMirrored(mesh_, S_mirrored, handles, verts, copy_of)
+                                   : appendSurface(mesh_, S_in, track ? &handles : nullptr);
   // Each patch is its own small Embree scene (a BVH over its triangles only) instanced in the
   // top-level scene: compact boxes keep rays from wading through overlapping surfaces.
+  std::vector<std::uint32_t> home, home_local;  // per vertex of S: its first patch, and its index there
+  if (vstate) {
+    home.assign(S.vertices_W.size(), RayHits::kNoHit);
+    home_local.assign(S.vertices_W.size(), 0);
+  }
   for (SurfacePatch& patch : splitByImageTiles(S, tri_pixel, width_px, params_.patch_px)) {
     const std::uint32_t id = rays_->addMesh(patch.mesh);
-    if (!track) continue;
-    if (patch_faces_.size() <= id) patch_faces_.resize(id + 1);
-    auto& pf = patch_faces_[id];
-    pf.reserve(patch.source_face.size());
-    for (std::uint32_t f : patch.source_face) pf.push_back(handles[f]);
+    if (track) {
+      std::vector<OmMesh::FaceHandle> pf;
+      pf.reserve(patch.source_face.size());
+      for (std::uint32_t f : patch.source_face) pf.push_back(handles[f]);
+      setAt(patch_faces_, id, std::move(pf));
+    }
+    if (!vstate) continue;
+    std::vector<OmMesh::VertexHandle> ov;
+    std::vector<std::uint32_t> sib;
+    ov.reserve(patch.source_vertex.size());
+    for (std::uint32_t v : patch.source_vertex) {
+      ov.push_back(verts[v]);
+      if (home[v] == RayHits::kNoHit) {
+        home[v] = id;
+        home_local[v] = static_cast<std::uint32_t>(ov.size() - 1);
+      } else if (home[v] != id && std::find(sib.begin(), sib.end(), home[v]) == sib.end()) {
+        sib.push_back(home[v]);  // a border vertex shared with an earlier patch
+        siblings_[home[v]].push_back(id);
+      }
+    }
+    setAt(obj_verts_, id, std::move(ov));
+    setAt(siblings_, id, std::move(sib));
+    setAt(obj_direct_, id, std::uint8_t{1});
+  }
+  if (vstate) {
+    const std::size_t n_orig = S_in.vertices_W.size();
+    for (std::size_t v = 0; v < S.vertices_W.size(); ++v) {
+      VertexState& st = state(verts[v]);
+      st = VertexState{};
+      for (int k = 0; k < 3; ++k) st.x0[k] = S.vertices_W[v][k];
+      st.home = home[v];
+      st.home_local = home_local[v];
+      const std::size_t src = v < n_orig ? v : copy_of[v - n_orig];
+      if (!first || src >= first->size()) continue;
+      const FirstObservation& fo = (*first)[src];
+      st.sigma0_m = fo.sigma_z_m;
+      // The first observation: the plane through the vertex with its normal. It adds to A only:
+      // its anchor is x0 itself, so g stays 0 and the minimiser of the first quadric is x0.
+      if (fo.weight > 0 && fo.n_W.squaredNorm() > 0) {
+        const Vec3f& n = fo.n_W;
+        const float w = fo.weight;
+        st.A[0] = w * (n.x() * n.x() + fo.sigma_n2), st.A[1] = w * n.x() * n.y(), st.A[2] = w * n.x() * n.z();
+        st.A[3] = w * (n.y() * n.y() + fo.sigma_n2), st.A[4] = w * n.y() * n.z(), st.A[5] = w * (n.z() * n.z() + fo.sigma_n2);
+      }
+    }
   }
   rays_->commit();
   recent_tris_ += S.numFaces();
   return added;
+}
+
+std::size_t MeshMap::bytes() const {
+  std::size_t b = omMeshBytes(mesh_);
+  if (!params_.vertex_state) return b;
+  b += mesh_.n_vertices() * sizeof(VertexState);  // OpenMesh cannot size a custom property
+  for (const auto& ov : obj_verts_) b += ov.capacity() * sizeof(OmMesh::VertexHandle);
+  for (const auto& s : siblings_) b += s.capacity() * sizeof(std::uint32_t);
+  return b;
+}
+
+std::array<OmMesh::VertexHandle, 3> MeshMap::corners(std::uint32_t object_id, std::uint32_t prim,
+                                                     const std::vector<RayScene::MeshView>& views) const {
+  const std::array<OmMesh::VertexHandle, 3> none{OmMesh::VertexHandle(), OmMesh::VertexHandle(), OmMesh::VertexHandle()};
+  if (object_id >= obj_verts_.size() || object_id >= views.size()) return none;
+  const RayScene::MeshView& mv = views[object_id];
+  const auto& ov = obj_verts_[object_id];
+  if (prim >= mv.num_triangles) return none;
+  const std::uint32_t* t = mv.triangles + 3 * static_cast<std::size_t>(prim);
+  if (t[0] >= ov.size() || t[1] >= ov.size() || t[2] >= ov.size()) return none;
+  return {ov[t[0]], ov[t[1]], ov[t[2]]};
+}
+
+std::array<OmMesh::VertexHandle, 3> MeshMap::corners(std::uint32_t object_id, std::uint32_t prim) const {
+  std::vector<RayScene::MeshView> views(object_id < rays_->numObjects() ? object_id + 1 : 0);
+  if (!views.empty()) views[object_id] = rays_->meshView(object_id);
+  return corners(object_id, prim, views);
+}
+
+std::size_t MeshMap::moveVertices(const std::vector<Move>& moves, int frame_index) {
+  if (moves.empty()) return 0;
+  // OpenMesh first; then every Embree copy. A vertex's home copy is written straight at its index
+  // when the home object holds each vertex once; its siblings (recent patches sharing border
+  // vertices) and rebuilt objects are scanned for moved vertices. A frame pays for its moves and
+  // for refitting the objects they touch.
+  if (obj_stamp_.size() < rays_->numObjects()) obj_stamp_.resize(rays_->numObjects(), -1);
+  std::vector<std::uint32_t> objs, scan;
+  std::vector<std::vector<std::uint32_t>> local(rays_->numObjects());
+  std::vector<std::vector<Vec3f>> pos(rays_->numObjects());
+  auto visit = [&](std::uint32_t obj, bool scanned) {
+    if (obj >= obj_stamp_.size() || obj_stamp_[obj] == frame_index) return;
+    obj_stamp_[obj] = frame_index;
+    (scanned ? scan : objs).push_back(obj);
+  };
+  for (const Move& m : moves) {
+    mesh_.set_point(m.vh, OmMesh::Point(m.to_W.x(), m.to_W.y(), m.to_W.z()));
+    VertexState& st = state(m.vh);
+    st.moved = frame_index;
+    for (int k = 0; k < 3; ++k) st.offset[k] = m.to_W[k] - st.x0[k];
+    const bool direct = st.home < obj_direct_.size() && obj_direct_[st.home];
+    if (direct) {
+      local[st.home].push_back(st.home_local);
+      pos[st.home].push_back(m.to_W);
+    }
+    visit(st.home, !direct);
+    if (st.home < siblings_.size())
+      for (std::uint32_t s : siblings_[st.home]) visit(s, true);
+  }
+  for (std::uint32_t obj : scan) {
+    const auto& ov = obj_verts_[obj];
+    for (std::size_t l = 0; l < ov.size(); ++l) {
+      const OmMesh::VertexHandle vh = ov[l];
+      if (!vh.is_valid() || isDeleted(vh) || state(vh).moved != frame_index) continue;
+      local[obj].push_back(static_cast<std::uint32_t>(l));
+      pos[obj].push_back(point(vh));
+    }
+  }
+  std::size_t updated = 0;
+  for (const auto* list : {&objs, &scan})
+    for (std::uint32_t obj : *list) {
+      if (local[obj].empty()) continue;
+      rays_->updateVertices(obj, local[obj], pos[obj]);
+      ++updated;
+    }
+  rays_->commit();
+  return updated;
 }
 
 bool MeshMap::mergeIfDue(bool allowed) {
@@ -115,17 +307,33 @@ bool MeshMap::mergeIfDue(bool allowed) {
       static_cast<double>(recent_tris_) <= params_.merge_ratio * static_cast<double>(merged_tris_))
     return false;
   // Every live object's vertices and remaining triangles (removed ones are left out) into one
-  // mesh, with its faces' handles in the same order.
+  // mesh, with its faces' handles and its vertices' in the same order.
   TriangleMesh all;
   std::vector<OmMesh::FaceHandle> handles;
+  std::vector<OmMesh::VertexHandle> verts;
   std::vector<std::uint32_t> merged;
+  // With vertex state, every map vertex enters once (border vertices had a copy in each patch):
+  // merged_index[vertex] + 1, 0 while not yet entered.
+  std::vector<std::uint32_t> merged_index(params_.vertex_state ? mesh_.n_vertices() : 0, 0);
+  std::vector<std::uint32_t> remap;
   for (std::uint32_t obj = 0; obj < rays_->numObjects(); ++obj) {
     const RayScene::MeshView mv = rays_->meshView(obj);
     if (mv.num_triangles == 0) continue;
     merged.push_back(obj);
-    const auto base = static_cast<std::uint32_t>(all.vertices_W.size());
-    for (std::size_t v = 0; v < mv.num_vertices; ++v)
+    remap.resize(mv.num_vertices);
+    for (std::size_t v = 0; v < mv.num_vertices; ++v) {
+      if (params_.vertex_state) {
+        const OmMesh::VertexHandle vh = obj_verts_[obj][v];
+        if (vh.is_valid() && merged_index[vh.idx()]) {
+          remap[v] = merged_index[vh.idx()] - 1;
+          continue;
+        }
+        if (vh.is_valid()) merged_index[vh.idx()] = static_cast<std::uint32_t>(all.vertices_W.size()) + 1;
+        verts.push_back(vh);
+      }
+      remap[v] = static_cast<std::uint32_t>(all.vertices_W.size());
       all.vertices_W.emplace_back(mv.vertices_xyz[3 * v], mv.vertices_xyz[3 * v + 1], mv.vertices_xyz[3 * v + 2]);
+    }
     for (std::size_t prim = 0; prim < mv.num_triangles; ++prim) {
       if (params_.removable) {
         const OmMesh::FaceHandle fh = prim < patch_faces_[obj].size() ? patch_faces_[obj][prim] : OmMesh::FaceHandle();
@@ -133,17 +341,30 @@ bool MeshMap::mergeIfDue(bool allowed) {
         handles.push_back(fh);
       }
       const std::uint32_t* t = mv.triangles + 3 * prim;
-      all.triangles.push_back({base + t[0], base + t[1], base + t[2]});
+      all.triangles.push_back({remap[t[0]], remap[t[1]], remap[t[2]]});
     }
   }
   for (std::uint32_t obj : merged) {
     rays_->clearObject(obj);
     if (params_.removable) patch_faces_[obj].clear();
+    if (params_.vertex_state) {
+      obj_verts_[obj].clear();
+      siblings_[obj].clear();
+    }
   }
   const std::uint32_t id = rays_->addMesh(all);
-  if (params_.removable) {
-    if (patch_faces_.size() <= id) patch_faces_.resize(id + 1);
-    patch_faces_[id] = std::move(handles);
+  if (params_.removable) setAt(patch_faces_, id, std::move(handles));
+  if (params_.vertex_state) {
+    // Each vertex once now.
+    for (std::size_t l = 0; l < verts.size(); ++l) {
+      if (!verts[l].is_valid()) continue;
+      VertexState& st = state(verts[l]);
+      st.home = id;
+      st.home_local = static_cast<std::uint32_t>(l);
+    }
+    setAt(obj_verts_, id, std::move(verts));
+    setAt(siblings_, id, std::vector<std::uint32_t>());
+    setAt(obj_direct_, id, std::uint8_t{1});
   }
   rays_->commit();
   merged_tris_ = all.numFaces();
@@ -232,18 +453,25 @@ std::pair<std::size_t, std::size_t> MeshMap::deleteFaces(std::uint32_t obj, cons
   if (2 * rays_->numHidden(obj) > mv.num_triangles) {
     TriangleMesh rebuilt;
     std::vector<OmMesh::FaceHandle> kept;
+    std::vector<OmMesh::VertexHandle> kept_verts;  // vertex state: the rebuilt patch's vertices
     for (std::size_t prim = 0; prim < faces.size() && prim < mv.num_triangles; ++prim) {
       if (!faces[prim].is_valid()) continue;
       kept.push_back(faces[prim]);
       const auto base = static_cast<std::uint32_t>(rebuilt.vertices_W.size());
       for (int m = 0; m < 3; ++m) {
-        const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(mv.triangles[3 * prim + m]);
+        const std::uint32_t l = mv.triangles[3 * prim + m];
+        const float* v = mv.vertices_xyz + 3 * static_cast<std::size_t>(l);
         rebuilt.vertices_W.emplace_back(v[0], v[1], v[2]);
+        if (params_.vertex_state) kept_verts.push_back(obj_verts_[obj][l]);
       }
       rebuilt.triangles.push_back({base, base + 1, base + 2});
     }
     rays_->replaceMesh(obj, rebuilt);
     faces = std::move(kept);
+    if (params_.vertex_state) {
+      obj_verts_[obj] = std::move(kept_verts);
+      obj_direct_[obj] = 0;  // a vertex per triangle corner now: scanned
+    }
   }
   return {removed, confirmed};
 }
@@ -384,6 +612,9 @@ void MeshMap::collectGarbageIfDue() {
   for (auto& pf : patch_faces_)
     for (auto& f : pf)
       if (f.is_valid()) fh.push_back(&f);  // removed faces keep their invalid handle
+  for (auto& ov : obj_verts_)
+    for (auto& v : ov)
+      if (v.is_valid()) vh.push_back(&v);  // deleted vertices become invalid
   mesh_.garbage_collection(vh, hh, fh, true, true, true);
   deleted_faces_ = deleted_vertices_ = 0;
 }

@@ -4,6 +4,7 @@
 // own small BVH instanced under a top-level scene, so adding a surface costs a BVH build over its
 // new triangles plus a top-level recommit, never a rebuild over the whole map. Removals (adaptive
 // MABDI) delete faces from OpenMesh and hide their triangles from the rays.
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <vector>
@@ -20,6 +21,7 @@ namespace mabdi {
 struct SurfacePatch {
   TriangleMesh mesh;
   std::vector<std::uint32_t> source_face;
+  std::vector<std::uint32_t> source_vertex;  // per local vertex, its index in the surface
 };
 /// Split a surface into spatially compact patches by square image tiles of `tile_px` pixels (each
 /// triangle goes to the tile of its pixel `tri_pixel`), so every patch gets a tight bounding box in
@@ -31,6 +33,36 @@ std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::ve
 /// cannot link non-manifoldly is added on its own copies of its vertices). `faces`, if given,
 /// receives the handle of each triangle of S.
 std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces = nullptr);
+/// The same, mirrored: a face that OpenMesh cannot link gets copies of its vertices in S as well
+/// (appended to S.vertices_W, the face re-indexed; `copy_of` receives the original of each copy),
+/// so that S's vertices and M's new vertices correspond one to one (`verts`: M's handle of each).
+std::size_t appendSurfaceMirrored(OmMesh& M, TriangleMesh& S, std::vector<OmMesh::FaceHandle>& faces,
+                                  std::vector<OmMesh::VertexHandle>& verts, std::vector<std::uint32_t>& copy_of);
+
+/// What a map vertex keeps for vertex adaptation (mabdi/vertex_update.hpp): its probabilistic
+/// quadric, accumulated relative to its position at creation x0 (Q(x) = (x-x0)^T A (x-x0) -
+/// 2 g^T (x-x0) + const, A symmetric: xx xy xz yy yz zz), the axial noise sigma at its creation
+/// depth, the map object that holds it, and the last frame it was touched or moved.
+struct VertexState {
+  float A[6] = {0, 0, 0, 0, 0, 0};
+  float g[3] = {0, 0, 0};
+  float x0[3] = {0, 0, 0};
+  float offset[3] = {0, 0, 0};   // its position now, less x0 (kept by moveVertices)
+  float sigma0_m = 0;
+  std::uint32_t home = 0;        // its patch (its copies lie in that patch and the patch's siblings)
+  std::uint32_t home_local = 0;  // its index in the home patch's vertices
+  std::int32_t touched = -1;     // frame stamps
+  std::int32_t moved = -1;
+};
+
+/// A new vertex's first observation: the plane of the measurement that created it (through its
+/// position, with the normal of D there), as a probabilistic plane quadric (vertex_update.hpp).
+struct FirstObservation {
+  Vec3f n_W = Vec3f::Zero();  // zero: no normal (the vertex starts with an empty quadric)
+  float weight = 0;           // 1 / sigma_z^2
+  float sigma_n2 = 0;         // normal variance (rad^2)
+  float sigma_z_m = 0;        // axial noise sigma at its depth
+};
 
 struct MeshMapParams {
   int patch_px = 64;  // surfaces enter the BVH as patches of patch_px^2 image pixels
@@ -45,6 +77,9 @@ struct MeshMapParams {
   /// large triangles cost a third of rays through its overlapping per-frame patches; over the
   /// grid's millions of pixel triangles a merge costs more to build than it saves. 0: never.
   double merge_ratio = 0;
+  /// Vertex adaptation: each vertex keeps a VertexState, and each patch the vertices of its
+  /// Embree copy, so that a vertex can be moved in both copies at once.
+  bool vertex_state = false;
 };
 
 /// What a removal needs to know of the classification.
@@ -65,7 +100,9 @@ class MeshMap {
   void clear();
   /// Adds S (its triangles' pixels in `tri_pixel`, for the patches) to the mesh and to the rays,
   /// and commits the rays. Returns the faces added.
-  std::size_t add(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel, int width_px);
+  /// With vertex_state, `first` (one per vertex of S) seeds each new vertex's quadric.
+  std::size_t add(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel, int width_px,
+                  const std::vector<FirstObservation>* first = nullptr);
 
   /// Deletes the faces that the rays of the D_r pixels hit (and the faces of those patches that
   /// project inside the D_r region in front of the measurement) and hides their triangles from the
@@ -86,11 +123,33 @@ class MeshMap {
   bool mergeIfDue(bool allowed);
   std::size_t numMerges() const { return merges_; }
 
+  // ---- vertex adaptation (vertex_state) ----
+  /// The three map vertices of a primitive of a map object (as its Embree triangle holds them).
+  std::array<OmMesh::VertexHandle, 3> corners(std::uint32_t object_id, std::uint32_t prim) const;
+  /// The same with the objects' triangles looked up beforehand (views[object_id] = meshView).
+  std::array<OmMesh::VertexHandle, 3> corners(std::uint32_t object_id, std::uint32_t prim,
+                                              const std::vector<RayScene::MeshView>& views) const;
+  VertexState& state(OmMesh::VertexHandle vh) { return mesh_.property(vstate_, vh); }
+  Vec3f point(OmMesh::VertexHandle vh) const {
+    const auto& p = mesh_.point(vh);
+    return {p[0], p[1], p[2]};
+  }
+  bool isDeleted(OmMesh::VertexHandle vh) const { return mesh_.has_vertex_status() && mesh_.status(vh).deleted(); }
+  struct Move {
+    OmMesh::VertexHandle vh;
+    Vec3f to_W;
+  };
+  /// Moves vertices in OpenMesh and in every Embree copy (the patches that hold them), refitting
+  /// only those patches; `frame_index` stamps them. Returns the patches updated.
+  std::size_t moveVertices(const std::vector<Move>& moves, int frame_index);
+
   const OmMesh& mesh() const { return mesh_; }
   const RayScene& rays() const { return *rays_; }
   std::size_t numFaces() const { return mesh_.n_faces() - deleted_faces_; }
   std::size_t numVertices() const { return mesh_.n_vertices() - deleted_vertices_; }
-  std::size_t bytes() const { return omMeshBytes(mesh_); }
+  /// The mesh's items and properties, and with vertex_state the vertex states and each patch's
+  /// vertex list (the Embree copies themselves are not counted).
+  std::size_t bytes() const;
 
  private:
   struct Hit {
@@ -114,6 +173,14 @@ class MeshMap {
   std::vector<std::vector<OmMesh::FaceHandle>> patch_faces_;  // removable: per map object, by primitive id
   std::size_t deleted_faces_ = 0, deleted_vertices_ = 0;      // awaiting garbage collection
   std::vector<int> removed_at_;  // per map object: the last frame it lost faces to a removal (-1: never)
+  // vertex_state:
+  OpenMesh::VPropHandleT<VertexState> vstate_;
+  std::vector<std::vector<OmMesh::VertexHandle>> obj_verts_;  // per map object, per local vertex
+  std::vector<std::vector<std::uint32_t>> siblings_;           // per map object: patches sharing its vertices
+  std::vector<std::int32_t> obj_stamp_;                         // per map object: scratch for moveVertices
+  /// Per map object: 1 if each of its vertices is the home copy at home_local (a new patch, the
+  /// merged part), so moves write straight into it; 0 after a rebuild (scanned instead).
+  std::vector<std::uint8_t> obj_direct_;
   std::size_t merged_tris_ = 0;  // triangles in the merged object at its merge
   std::size_t recent_tris_ = 0;  // triangles added since
   std::size_t merges_ = 0;

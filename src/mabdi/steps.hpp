@@ -5,7 +5,8 @@
 //   2. classify.hpp        which pixels of D are novel (the thesis) or the four sets (the proposal)
 //   3. triangulate.hpp     the novel surface S: the image grid, or sampled vertices with Delaunay
 //                          connectivity (triangulate_sampled.hpp)
-//   4. map_update.hpp      add S to the map (OpenMesh plus its Embree patches), remove, hide
+//   4. map_update.hpp      add S to the map (OpenMesh plus its Embree patches), remove, hide;
+//      vertex_update.hpp   the supporting measurements refine the map's vertices (qem)
 //   cracks.hpp             a measurement: pixels seen through the map's cracks
 // The append-everything baseline uses the grid triangulation with nothing classified.
 #include "mabdi/classify.hpp"
@@ -14,4 +15,5 @@
 #include "mabdi/map_update.hpp"
 #include "mabdi/triangulate.hpp"
 #include "mabdi/triangulate_sampled.hpp"
+#include "mabdi/vertex_update.hpp"
 

@@ -6,7 +6,8 @@
 namespace mabdi {
 
 TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const Intrinsics& K,
-                             const Isometry3d& T_W_C, std::vector<std::uint32_t>* tri_pixel) {
+                             const Isometry3d& T_W_C, std::vector<std::uint32_t>* tri_pixel,
+                             std::vector<std::uint32_t>* vertex_pixel) {
   const int W = D.width_px, H = D.height_px;
   TriangleMesh S;
   if (W < 2 || H < 2) return S;
@@ -77,6 +78,7 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
       if (vid[p]) vid[p] = ++next;  // 1-based while counting
   }
   S.vertices_W.resize(next);
+  if (vertex_pixel) vertex_pixel->resize(next);
   S.triangles.reserve(n_tris);
   if (tri_pixel) {
     tri_pixel->clear();
@@ -89,6 +91,7 @@ TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const
       if (!vid[p]) continue;
       const double z = D.depth_m[p];
       S.vertices_W[vid[p] - 1] = (R * (K.ray_C(col, row) * z) + t_W).cast<float>();
+      if (vertex_pixel) (*vertex_pixel)[vid[p] - 1] = static_cast<std::uint32_t>(p);
     }
   }
   for (int row = 0; row + 1 < H; ++row) {

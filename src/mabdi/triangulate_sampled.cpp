@@ -648,7 +648,7 @@ void refine(Ctx& c, Delaunay& dt, SampledStats& st) {
 
 // The faces inside the domain that touch a novel pixel, back-projected with the frame's camera.
 TriangleMesh keepFaces(Ctx& c, const Delaunay& dt, const Isometry3d& T_W_C, std::vector<std::uint32_t>* tri_pixel,
-                       SampledStats& st) {
+                       std::vector<std::uint32_t>* vertex_pixel, SampledStats& st) {
   TriangleMesh S;
   const Domain& dom = c.s.dom;
   std::vector<std::uint8_t>& covered = c.s.covered;
@@ -683,6 +683,7 @@ TriangleMesh keepFaces(Ctx& c, const Delaunay& dt, const Isometry3d& T_W_C, std:
     }
   }
   for (std::uint32_t px : used) vid[px] = 0;
+  if (vertex_pixel) *vertex_pixel = std::move(used);
   st.kept_faces = S.triangles.size();
   for (int row = 0; row < c.H; ++row) {
     if (!c.s.row_used[row]) continue;
@@ -695,12 +696,14 @@ TriangleMesh keepFaces(Ctx& c, const Delaunay& dt, const Isometry3d& T_W_C, std:
 
 TriangleMesh triangulateSampled(const DepthImage& D, const DepthImage& E, const PixelMask& novel, const Intrinsics& K,
                                 const Isometry3d& T_W_C, const SampledParams& p, int frame_index,
-                                std::vector<std::uint32_t>* tri_pixel, SampledStats* stats) {
+                                std::vector<std::uint32_t>* tri_pixel, SampledStats* stats,
+                                std::vector<std::uint32_t>* vertex_pixel) {
   thread_local Scratch scratch;
   Ctx c{D, E, K, p, Units(p.zbuffer_units, p.scale_by_z2, K), D.width_px, D.height_px, D.size(), E.size() == D.size(), scratch};
   SampledStats st;
   TriangleMesh S;
   if (tri_pixel) tri_pixel->clear();
+  if (vertex_pixel) vertex_pixel->clear();
   auto t0 = Clock::now();
   auto lap = [&](double& ms) {
     ms = msSince(t0);
@@ -720,7 +723,7 @@ TriangleMesh triangulateSampled(const DepthImage& D, const DepthImage& E, const 
     lap(st.delaunay_ms);
     refine(c, dt, st);
     lap(st.refine_ms);
-    S = keepFaces(c, dt, T_W_C, tri_pixel, st);
+    S = keepFaces(c, dt, T_W_C, tri_pixel, vertex_pixel, st);
     lap(st.filter_ms);
   }
   if (stats) *stats = st;

@@ -85,10 +85,11 @@ double featureNoiseFloor(const SampledParams& p, double sigma);
 
 /// Step 3 (sampled): the triangulation of the `novel` pixels of D (valid, to be added), joined to the
 /// map where E (may be empty: no map) explains the known pixels around them. World frame.
-/// `tri_pixel`, if given, receives per triangle the pixel of its centroid. Deterministic for a
-/// given seed and frame index.
+/// `tri_pixel`, if given, receives per triangle the pixel of its centroid; `vertex_pixel`, per
+/// vertex, its pixel. Deterministic for a given seed and frame index.
 TriangleMesh triangulateSampled(const DepthImage& D, const DepthImage& E, const PixelMask& novel, const Intrinsics& K,
                                 const Isometry3d& T_W_C, const SampledParams& p, int frame_index,
-                                std::vector<std::uint32_t>* tri_pixel = nullptr, SampledStats* stats = nullptr);
+                                std::vector<std::uint32_t>* tri_pixel = nullptr, SampledStats* stats = nullptr,
+                                std::vector<std::uint32_t>* vertex_pixel = nullptr);
 
 }  // namespace mabdi

@@ -96,6 +96,7 @@ struct Object {
   std::unique_ptr<std::vector<std::uint8_t>> hidden;
   std::size_t num_hidden = 0;
   bool filtered = false;        // the hidden-triangle filter is set on geom
+  bool refit = false;           // its BVH is refitted when its vertices move (updateVertices)
   RTCScene child = nullptr;     // kInstanced: its own scene
   RTCGeometry inst = nullptr;   // kInstanced: the instance in the top-level scene
   std::size_t num_vertices = 0;
@@ -255,6 +256,7 @@ struct RayScene::Impl {
     }
     rtcCommitGeometry(obj.geom);
     check("rtcCommitGeometry");
+    obj.refit = false;
     obj.num_triangles = mesh.triangles.size();
     obj.num_vertices = mesh.triangles.empty() ? 0 : mesh.vertices_W.size();
     if (layout == Layout::kFlat) {
@@ -420,6 +422,42 @@ RayScene::MeshView RayScene::meshView(std::uint32_t object_id) const {
   return v;
 }
 
+void RayScene::updateVertices(std::uint32_t object_id, const std::vector<std::uint32_t>& local,
+                              const std::vector<Vec3f>& positions) {
+  if (object_id >= impl_->objects.size())
+    throw Error("RayScene::updateVertices: object id " + std::to_string(object_id) + " does not exist");
+  if (local.size() != positions.size())
+    throw Error("RayScene::updateVertices: " + std::to_string(local.size()) + " indices but " + std::to_string(positions.size()) +
+                " positions (expected one each)");
+  Object& obj = impl_->objects[object_id];
+  if (!obj.geom || local.empty()) return;
+  auto* v = static_cast<float*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_VERTEX, 0));
+  for (std::size_t k = 0; k < local.size(); ++k) {
+    if (local[k] >= obj.num_vertices)
+      throw Error("RayScene::updateVertices: vertex " + std::to_string(local[k]) + " of object " + std::to_string(object_id) +
+                  " with " + std::to_string(obj.num_vertices) + " vertices");
+    std::memcpy(v + 3 * static_cast<std::size_t>(local[k]), positions[k].data(), 3 * sizeof(float));
+  }
+  rtcUpdateGeometryBuffer(obj.geom, RTC_BUFFER_TYPE_VERTEX, 0);
+  if (!obj.refit) {
+    // Embree refits a geometry's own BVH (RTC_BUILD_QUALITY_REFIT) when its scene is built with low
+    // quality, which gives every geometry a BVH of its own under the scene's.
+    rtcSetGeometryBuildQuality(obj.geom, RTC_BUILD_QUALITY_REFIT);
+    if (obj.child) {
+      rtcSetSceneBuildQuality(obj.child, RTC_BUILD_QUALITY_LOW);
+      rtcSetSceneFlags(obj.child, RTC_SCENE_FLAG_ROBUST | RTC_SCENE_FLAG_DYNAMIC);
+    }
+    obj.refit = true;
+  }
+  rtcCommitGeometry(obj.geom);
+  impl_->check("rtcCommitGeometry(vertices)");
+  if (obj.child) {
+    rtcCommitScene(obj.child);
+    impl_->check("rtcCommitScene(child, vertices)");
+  }
+  impl_->dirty = true;
+}
+
 void RayScene::clearObject(std::uint32_t object_id) {
   if (object_id >= impl_->objects.size())
     throw Error("RayScene::clearObject: object id " + std::to_string(object_id) + " does not exist (expected an id below " +
@@ -489,9 +527,14 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
     throw Error("RayScene::render called before commit(); hint: call commit() after changing objects");
   const int W = K.width_px, H = K.height_px;
   if (out.depth.width_px != W || out.depth.height_px != H) out.depth = DepthImage(W, H);
+  const bool want_bary = want_ids && out.fill_barycentrics;
   if (want_ids) {  // every pixel is written below
     out.object_id.resize(K.numPixels());
     out.prim_id.resize(K.numPixels());
+  }
+  if (want_bary) {
+    out.bary_u.resize(K.numPixels());
+    out.bary_v.resize(K.numPixels());
   }
   const PixelRays pr(K, T_W_C);
   const Eigen::Vector3f &dir_col = pr.dir_col, &dir_row = pr.dir_row, &dir_c = pr.dir_c;
@@ -507,6 +550,8 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
   float* depth = out.depth.depth_m.data();
   std::uint32_t* obj_ids = want_ids ? out.object_id.data() : nullptr;
   std::uint32_t* prim_ids = want_ids ? out.prim_id.data() : nullptr;
+  float* bu = want_bary ? out.bary_u.data() : nullptr;
+  float* bv = want_bary ? out.bary_v.data() : nullptr;
 
   tbb::parallel_for(tbb::blocked_range2d<int>(0, tiles_y, 0, tiles_x),
                     [&](const tbb::blocked_range2d<int>& r) {
@@ -615,6 +660,10 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
                 obj_ids[p0 + cc] = hit ? (instanced ? rh.hit.instID[0][k] : rh.hit.geomID[k]) : RayHits::kNoHit;
                 prim_ids[p0 + cc] = hit ? rh.hit.primID[k] : RayHits::kNoHit;
               }
+              if (bu) {
+                bu[p0 + cc] = rh.hit.u[k];
+                bv[p0 + cc] = rh.hit.v[k];
+              }
             }
           }
           continue;
@@ -630,6 +679,10 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
           if (obj_ids) {
             obj_ids[p] = hit ? (instanced ? rh.hit.instID[0][k] : rh.hit.geomID[k]) : RayHits::kNoHit;
             prim_ids[p] = hit ? rh.hit.primID[k] : RayHits::kNoHit;
+          }
+          if (bu) {
+            bu[p] = rh.hit.u[k];
+            bv[p] = rh.hit.v[k];
           }
         }
       }

@@ -24,6 +24,10 @@ struct RayHits {
   DepthImage depth;                     // z along the optical axis, kInvalidDepth on a miss
   std::vector<std::uint32_t> object_id;  // filled only when requested
   std::vector<std::uint32_t> prim_id;
+  /// With `fill_barycentrics` set and ids requested: the hit's barycentric coordinates, so that the
+  /// hit point is (1 - u - v) v0 + u v1 + v v2 of its triangle's vertices (undefined on a miss).
+  bool fill_barycentrics = false;
+  std::vector<float> bary_u, bary_v;
 };
 
 /// Closest point on the scene's surface (enabled objects only).
@@ -79,6 +83,10 @@ class RayScene {
   void setEnabled(std::uint32_t object_id, bool enabled);
   bool isEnabled(std::uint32_t object_id) const;
   void commit();
+  /// Moves vertices of one object in place (`local` indices into its vertex buffer, `positions`
+  /// one each) and refits that object's BVH instead of rebuilding it (the first update switches
+  /// the object to refitting, which rebuilds it once). Call commit() before the next render.
+  void updateVertices(std::uint32_t object_id, const std::vector<std::uint32_t>& local, const std::vector<Vec3f>& positions);
   /// Removes every object.
   void clear();
 

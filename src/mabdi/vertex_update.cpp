@@ -1,0 +1,239 @@
+// Step 4 of a MABDI frame, the supporting set: vertices refined by probabilistic quadrics (see
+// vertex_update.hpp for the formulas, the first observation and the move bound).
+#include "mabdi/vertex_update.hpp"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "core/timing.hpp"
+#include "mabdi/depth_units.hpp"
+
+namespace mabdi {
+namespace detail {
+
+double axialSigma(const VertexUpdateParams& p, const Intrinsics& K, double z_m) {
+  if (p.zbuffer_units) {
+    const double b = K.max_depth_m / (K.max_depth_m - K.min_depth_m) * K.min_depth_m;  // d = a - b / z
+    return p.sensor_sigma * z_m * z_m / b;
+  }
+  return p.scale_by_z2 ? p.sensor_sigma * z_m * z_m : p.sensor_sigma;
+}
+
+bool depthNormal(const DepthImage& D, const Intrinsics& K, int col, int row, int r, const VertexUpdateParams& p,
+                 double sigma_z, Vec3d& n_C, double& sigma_n2) {
+  const int W = D.width_px, H = D.height_px;
+  if (col - r < 0 || col + r >= W || row - r < 0 || row + r >= H || col < 1 || row < 1 || col + 1 >= W || row + 1 >= H)
+    return false;
+  const DepthUnits u(p.zbuffer_units, p.scale_by_z2, K);
+  const float z0 = D.at(col, row);
+  if (!isValidDepth(z0)) return false;
+  // Continuity in the mode's units: z-buffer values differ by b |1/z - 1/z0| (d = a - b / z).
+  const double t = u.thr(p.discontinuity, z0) * static_cast<double>(r + 1);
+  const double inv0 = 1.0 / z0, b = static_cast<double>(u.zb);
+  double du = 0, dv = 0;  // sums of 1/z differences over three rows / columns
+  auto tap = [&](float z, double& inv) {
+    if (!isValidDepth(z)) return false;
+    inv = 1.0 / z;
+    return u.zbuf ? b * std::abs(inv - inv0) <= t : std::abs(static_cast<double>(z) - z0) <= t;
+  };
+  for (int k = -1; k <= 1; ++k) {
+    double ia, ib, ic, id;
+    if (!tap(D.at(col + r, row + k), ia) || !tap(D.at(col - r, row + k), ib) || !tap(D.at(col + k, row + r), ic) ||
+        !tap(D.at(col + k, row - r), id))
+      return false;
+    du += ia - ib;
+    dv += ic - id;
+  }
+  const double wu = du / (6.0 * r), wv = dv / (6.0 * r), w0 = inv0;
+  const double up = (col - K.cx) / K.fx, vp = (row - K.cy) / K.fy;
+  n_C = Vec3d(K.fx * wu, K.fy * wv, w0 - up * K.fx * wu - vp * K.fy * wv);
+  const double len = n_C.norm();
+  if (!(len > 0)) return false;
+  n_C /= len;
+  if (n_C.dot(Vec3d(up, vp, 1.0)) > 0) n_C = -n_C;  // towards the camera
+  const double baseline_m = 2.0 * r * z0 / std::sqrt(K.fx * K.fy);
+  sigma_n2 = std::min(1.0, std::max(p.min_sigma_n * p.min_sigma_n, 2.0 * sigma_z * sigma_z / (3.0 * baseline_m * baseline_m)));
+  return true;
+}
+
+void addPlane(VertexState& s, const Vec3d& n, const Vec3d& a_W, double sigma_n2, double w) {
+  addPlaneAt(s, n, a_W - Vec3d(s.x0[0], s.x0[1], s.x0[2]), sigma_n2, w);
+}
+
+void addPlaneAt(VertexState& s, const Vec3d& n, const Vec3d& d, double sigma_n2, double w) {
+  // M = n n^T + sigma_n^2 I; A += w M; g += w M d, with d = a - x0.
+  const double nd = n.dot(d);
+  s.A[0] += static_cast<float>(w * (n.x() * n.x() + sigma_n2));
+  s.A[1] += static_cast<float>(w * n.x() * n.y());
+  s.A[2] += static_cast<float>(w * n.x() * n.z());
+  s.A[3] += static_cast<float>(w * (n.y() * n.y() + sigma_n2));
+  s.A[4] += static_cast<float>(w * n.y() * n.z());
+  s.A[5] += static_cast<float>(w * (n.z() * n.z() + sigma_n2));
+  for (int k = 0; k < 3; ++k) s.g[k] += static_cast<float>(w * (n[k] * nd + sigma_n2 * d[k]));
+}
+
+Vec3d minimiser(const VertexState& s) {
+  // A symmetric positive definite 3x3 solve in closed form (the adjugate), in double.
+  const Vec3d x0(s.x0[0], s.x0[1], s.x0[2]);
+  const double a = s.A[0], b = s.A[1], c = s.A[2], d = s.A[3], e = s.A[4], f = s.A[5];
+  const double c00 = d * f - e * e, c01 = c * e - b * f, c02 = b * e - c * d;
+  const double c11 = a * f - c * c, c12 = b * c - a * e, c22 = a * d - b * b;
+  const double det = a * c00 + b * c01 + c * c02;
+  // Sylvester: every leading minor positive (an empty or degenerate quadric keeps x0).
+  if (!(a > 0) || !(c22 > 0) || !(det > 1e-12 * a * c22 * std::max(a, std::max(d, f)))) return x0;
+  const double g0 = s.g[0], g1 = s.g[1], g2 = s.g[2];
+  const Vec3d delta(c00 * g0 + c01 * g1 + c02 * g2, c01 * g0 + c11 * g1 + c12 * g2, c02 * g0 + c12 * g1 + c22 * g2);
+  const Vec3d x = x0 + delta / det;
+  return x.allFinite() ? x : x0;
+}
+
+}  // namespace detail
+
+std::vector<FirstObservation> firstObservations(const Frame& frame, const TriangleMesh& S,
+                                                const std::vector<std::uint32_t>& vertex_pixel, const VertexUpdateParams& p) {
+  std::vector<FirstObservation> out(S.vertices_W.size());
+  const Isometry3d T_C_W = frame.T_W_C.inverse();
+  const Eigen::Matrix3d R = frame.T_W_C.linear();
+  const int W = frame.K.width_px;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, out.size(), 1024), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t v = rg.begin(); v < rg.end(); ++v) {
+      FirstObservation& fo = out[v];
+      const double z = (T_C_W * S.vertices_W[v].cast<double>()).z();
+      fo.sigma_z_m = static_cast<float>(detail::axialSigma(p, frame.K, z));
+      if (v >= vertex_pixel.size() || !(z > 0)) continue;
+      const std::uint32_t px = vertex_pixel[v];
+      Vec3d n_C;
+      double sn2 = 0;
+      if (!detail::depthNormal(frame.depth, frame.K, static_cast<int>(px % W), static_cast<int>(px / W), p.normal_px, p,
+                               fo.sigma_z_m, n_C, sn2))
+        continue;
+      fo.n_W = (R * n_C).cast<float>();
+      fo.sigma_n2 = static_cast<float>(sn2);
+      fo.weight = static_cast<float>(1.0 / (static_cast<double>(fo.sigma_z_m) * fo.sigma_z_m));
+    }
+  });
+  return out;
+}
+
+namespace {
+// One measurement's share for one vertex: the plane's normal and the map's offset from it at the
+// hit (the vertex's foot point is its position less n r), weight and normal variance.
+struct Contribution {
+  OmMesh::VertexHandle vh;
+  float w, sigma_n2, r;
+  Vec3f n;
+};
+}  // namespace
+
+VertexUpdateStats updateVertices(MeshMap& map, const Frame& frame, const RayHits& E, const VertexUpdateParams& p, int stamp) {
+  VertexUpdateStats st;
+  const int W = frame.K.width_px, H = frame.K.height_px;
+  const std::size_t n_px = frame.depth.size();
+  if (E.depth.size() != n_px || E.object_id.size() != n_px || E.bary_u.size() != n_px) return st;
+  const DepthUnits u(p.zbuffer_units, p.scale_by_z2, frame.K);
+  const Eigen::Matrix3d R = frame.T_W_C.linear();
+  const int stride = std::max(p.stride_px, 1);
+  const int n_rows = (H + stride - 1) / stride;
+  // Every measurement's contributions, computed in parallel per band of rows (reads only), summed
+  // into the vertices' quadrics in one serial pass.
+  auto t0 = Clock::now();
+  // Each object's triangles, looked up once for the frame.
+  std::vector<RayScene::MeshView> views(map.rays().numObjects());
+  for (std::uint32_t obj = 0; obj < views.size(); ++obj) views[obj] = map.rays().meshView(obj);
+  constexpr int kBand = 8;
+  const int n_bands = (n_rows + kBand - 1) / kBand;
+  thread_local std::vector<std::vector<Contribution>> bands_scratch;  // reused: capacity stays
+  std::vector<std::vector<Contribution>>& bands = bands_scratch;
+  if (bands.size() < static_cast<std::size_t>(n_bands)) bands.resize(n_bands);
+  for (auto& b : bands) b.clear();
+  std::vector<std::size_t> band_measurements(n_bands, 0);
+  tbb::parallel_for(tbb::blocked_range<int>(0, n_bands, 1), [&](const tbb::blocked_range<int>& rg) {
+    for (int band = rg.begin(); band < rg.end(); ++band) {
+      auto& out = bands[band];
+      for (int rr = band * kBand; rr < std::min(n_rows, (band + 1) * kBand); ++rr) {
+        const int row = rr * stride;
+        for (int col = 0; col < W; col += stride) {
+          const std::size_t i = static_cast<std::size_t>(row) * W + col;
+          const float z = frame.depth.depth_m[i], e = E.depth.depth_m[i];
+          if (!isValidDepth(z) || !isValidDepth(e) || E.object_id[i] == RayHits::kNoHit) continue;
+          if (std::abs(u.code(z) - u.code(e)) > u.thr(p.explained, z)) continue;  // not supporting
+          const double sigma_z = detail::axialSigma(p, frame.K, z);
+          Vec3d n_C;
+          double sn2 = 0;
+          if (!detail::depthNormal(frame.depth, frame.K, col, row, p.normal_px, p, sigma_z, n_C, sn2)) continue;
+          const Vec3d n = R * n_C;
+          // The hit h and the measured point p lie on the pixel's ray: the map's offset from the
+          // measured plane at the hit, r = n^T (h - p), needs no normal of the map.
+          const Vec3d ray_W = R * frame.K.ray_C(col, row);
+          const double r = n.dot(ray_W) * (static_cast<double>(e) - static_cast<double>(z));
+          const auto corners = map.corners(E.object_id[i], E.prim_id[i], views);
+          const double lambda[3] = {1.0 - E.bary_u[i] - E.bary_v[i], E.bary_u[i], E.bary_v[i]};
+          const double w = 1.0 / (sigma_z * sigma_z);
+          ++band_measurements[band];
+          for (int k = 0; k < 3; ++k) {
+            if (!(lambda[k] > 0) || !corners[k].is_valid()) continue;
+            out.push_back({corners[k], static_cast<float>(w * lambda[k]), static_cast<float>(sn2), static_cast<float>(r), n.cast<float>()});
+          }
+        }
+      }
+    }
+  });
+  st.gather_ms = msSince(t0);
+  t0 = Clock::now();
+  for (int band = 0; band < n_bands; ++band) st.measurements += band_measurements[band];
+  // Summed in parallel by vertex: part k takes the vertices with index k modulo kParts, in the
+  // order the bands list them (the same sums whatever the thread count).
+  constexpr int kParts = 4;
+  std::vector<OmMesh::VertexHandle> touched_of[kParts];
+  tbb::parallel_for(tbb::blocked_range<int>(0, kParts, 1), [&](const tbb::blocked_range<int>& rg) {
+    for (int part = rg.begin(); part < rg.end(); ++part)
+      for (int band = 0; band < n_bands; ++band)
+        for (const Contribution& c : bands[band]) {
+          if (c.vh.idx() % kParts != part || map.isDeleted(c.vh)) continue;
+          VertexState& s = map.state(c.vh);
+          // The foot point: the vertex as it stands, moved by -n r (relative to x0).
+          const Vec3d n = c.n.cast<double>();
+          const Vec3d d = Vec3d(s.offset[0], s.offset[1], s.offset[2]) - n * static_cast<double>(c.r);
+          detail::addPlaneAt(s, n, d, c.sigma_n2, c.w);
+          if (s.touched != stamp) {
+            s.touched = stamp;
+            touched_of[part].push_back(c.vh);
+          }
+        }
+  });
+  std::vector<OmMesh::VertexHandle> touched;
+  for (const auto& t : touched_of) touched.insert(touched.end(), t.begin(), t.end());
+  st.vertices_touched = touched.size();
+  st.accumulate_ms = msSince(t0);
+  t0 = Clock::now();
+  // Each touched vertex goes to its minimiser, within the bound about x0; short moves are skipped.
+  std::vector<MeshMap::Move> moves;
+  double moved_m = 0;
+  for (const OmMesh::VertexHandle vh : touched) {
+    const VertexState& s = map.state(vh);
+    const Vec3d x0(s.x0[0], s.x0[1], s.x0[2]);
+    Vec3d x = detail::minimiser(s);
+    const double bound = p.max_move_sigmas * s.sigma0_m;
+    if ((x - x0).norm() > bound) {
+      x = x0 + (x - x0).normalized() * bound;
+      ++st.vertices_clamped;
+    }
+    const Vec3d cur = map.point(vh).cast<double>();
+    const double d = (x - cur).norm();
+    if (!(d > p.min_move_sigmas * s.sigma0_m)) continue;
+    moves.push_back({vh, x.cast<float>()});
+    moved_m += d;
+  }
+  st.vertices_moved = moves.size();
+  st.mean_move_m = moves.empty() ? 0.0 : moved_m / static_cast<double>(moves.size());
+  st.solve_ms = msSince(t0);
+  t0 = Clock::now();
+  st.patches_updated = map.moveVertices(moves, stamp);
+  st.move_ms = msSince(t0);
+  return st;
+}
+
+}  // namespace mabdi
