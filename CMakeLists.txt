@@ -85,6 +85,7 @@ add_library(mabdi_method
   src/mabdi/classify.cpp
   src/mabdi/classify_adaptive.cpp
   src/mabdi/cracks.cpp
+  src/mabdi/feature_image.cpp
   src/mabdi/triangulate.cpp
   src/mabdi/map_update.cpp
   src/mabdi/vertex_update.cpp

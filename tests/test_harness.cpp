@@ -144,9 +144,31 @@ TEST(Suite, SweepsExpandToOneRunPerValue) {
   EXPECT_EQ(s.runs[2].noise, "kinect");
 }
 
+TEST(Suite, ARunCanRunOnlySomeMethods) {
+  const std::string dir = test::tempDir("only");
+  test::writeText(dir + "/s.json", R"({"name": "o", "methods": {"tsdf": {}, "mabdi": {}, "append": {}},
+    "runs": [{"name": "a", "scene": "table", "frames": 2, "only": ["mabdi", "tsdf"]}, {"name": "b", "scene": "table", "frames": 2}]})");
+  const SuiteSpec s = loadSuite(dir + "/s.json");
+  ASSERT_EQ(s.runs.size(), 2u);
+  ASSERT_EQ(s.runs[0].methods.size(), 2u);
+  EXPECT_EQ(s.runs[0].methods[0].label, "mabdi");
+  EXPECT_EQ(s.runs[0].methods[1].label, "tsdf");
+  EXPECT_EQ(s.runs[1].methods.size(), 3u);
+  test::writeText(dir + "/bad.json", R"({"name": "o", "methods": {"tsdf": {}}, "runs": [{"name": "a", "scene": "table", "only": ["tdsf"]}]})");
+  try {
+    loadSuite(dir + "/bad.json");
+    FAIL();
+  } catch (const ConfigError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("bad.json"), std::string::npos) << m;
+    EXPECT_NE(m.find("only"), std::string::npos) << m;
+    EXPECT_NE(m.find("tdsf"), std::string::npos) << m;
+  }
+}
+
 TEST(Suite, EveryBuiltinSuiteLoadsAndMakesItsMappers) {
   const auto names = builtinSuiteNames();
-  for (const char* expected : {"adaptive_static", "dynamic", "thesis", "tum_fr1_xyz"})
+  for (const char* expected : {"adapt", "adaptive_static", "dynamic", "sampled", "thesis", "tum_fr1_xyz"})
     EXPECT_NE(std::find(names.begin(), names.end(), expected), names.end()) << expected;
   for (const auto& name : names) {
     const SuiteSpec s = loadSuite(name);

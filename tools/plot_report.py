@@ -9,6 +9,7 @@ usage: plot_report.py DIR   -- DIR is a run folder (DIR/report.json) or a suite 
   stale_faces.png       stale faces against frame (when the report has them)
   crack_pixels.png      MABDI's crack pixels against frame
   quality.png           F-score against frame (when quality was sampled over time)
+  accuracy.png          accuracy median and p90 (mm) against frame (the same)
 Files are written under a temporary name and renamed into place.
 """
 import json
@@ -72,6 +73,32 @@ def plot_metric(report, out_dir, key, ylabel, title, fname, scale=1.0, logy=Fals
     return True
 
 
+def plot_accuracy(report, out_dir):
+    """Accuracy median (solid) and p90 (dashed) in mm against frame, one colour per method."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    drawn = False
+    for i, (label, m) in enumerate(report.get("methods", {}).items()):
+        colour = "C%d" % (i % 10)
+        xs, ys = series(m, "accuracy_median_m", 1000.0)
+        if not xs:
+            continue
+        ax.plot(xs, ys, "-o", color=colour, markersize=3, label=label + " median")
+        xs, ys = series(m, "accuracy_p90_m", 1000.0)
+        ax.plot(xs, ys, "--", color=colour, label=label + " p90")
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return False
+    ax.set_xlabel("frame")
+    ax.set_ylabel("accuracy to the true surface (mm)")
+    ax.set_title("%s: accuracy over time" % report["run"]["name"])
+    ax.grid(True, alpha=0.3)
+    mark_events(ax, report)
+    ax.legend(fontsize=7)
+    save(fig, os.path.join(out_dir, "accuracy.png"))
+    return True
+
+
 def plot_run(run_dir):
     with open(os.path.join(run_dir, "report.json")) as f:
         report = json.load(f)
@@ -88,6 +115,7 @@ def plot_run(run_dir):
     n += plot_metric(report, run_dir, "crack_pixels", "pixels seen through the map's cracks", "crack pixels",
                      "crack_pixels.png")
     n += plot_metric(report, run_dir, "fscore", "F-score at the first tau", "quality over time", "quality.png")
+    n += plot_accuracy(report, run_dir)
     return n
 
 

@@ -186,6 +186,8 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
           rec["fscore"] = q["per_tau"][0]["fscore"];
           rec["completion_ratio"] = q["per_tau"][0]["completion_ratio"];
           rec["accuracy_mean_m"] = q["accuracy"]["mean_m"];
+          rec["accuracy_median_m"] = q["accuracy"]["median_m"];
+          rec["accuracy_p90_m"] = q["accuracy"]["p90_m"];
         } catch (const std::exception& e) {
           mr.status = "failed";
           mr.error = "quality at frame " + std::to_string(k) + ": " + e.what();

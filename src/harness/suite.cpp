@@ -113,7 +113,8 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
   if (runs.empty()) top.fail("runs", "a non-empty array of runs");
   std::set<std::string> names;
   for (const auto& r : runs) {
-    r.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "quality", "stale_faces"});
+    r.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "only",
+                 "quality", "stale_faces"});
     RunSpec run;
     run.name = r.string("name");
     if (run.name.empty() || run.name.find('/') != std::string::npos)
@@ -177,6 +178,21 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
         ov.object(it.key());  // must be an object
         for (auto p = it.value().begin(); p != it.value().end(); ++p) m->params[p.key()] = p.value();
       }
+    }
+    // "only": this run runs these methods of the suite, not all of them.
+    if (r.has("only")) {
+      const json& only = r.raw("only");
+      std::vector<std::string> labels;
+      for (const auto& x : methods) labels.push_back(x.label);
+      if (!only.is_array() || only.empty()) r.fail("only", "a non-empty list of method labels of the suite: " + joinNames(labels));
+      std::vector<MethodSpec> kept;
+      for (const auto& l : only) {
+        auto m = l.is_string() ? std::find_if(methods.begin(), methods.end(), [&](const MethodSpec& x) { return x.label == l.get<std::string>(); })
+                               : methods.end();
+        if (m == methods.end()) r.fail("only", "method labels of the suite (" + joinNames(labels) + "), not " + l.dump());
+        kept.push_back(*m);
+      }
+      methods = kept;
     }
     for (const auto& noise : noises) {
       for (const Variant& v : expandSweeps(methods)) {

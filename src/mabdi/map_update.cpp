@@ -476,6 +476,45 @@ std::pair<std::size_t, std::size_t> MeshMap::deleteFaces(std::uint32_t obj, cons
   return {removed, confirmed};
 }
 
+std::vector<std::uint32_t> MeshMap::reclassifyRecast(const Frame& frame, AdaptiveClassification& ac, RayHits& E,
+                                                      const std::vector<std::uint32_t>& dr, const RayScene::PixelHits& again,
+                                                      const RemovalParams& p) const {
+  const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m, t = p.classify_zbuf;
+  std::vector<std::uint32_t> still;  // behind another stale layer: the next pass removes it
+  for (std::size_t j = 0; j < dr.size(); ++j) {
+    const std::uint32_t i = dr[j];
+    const float e = again.depth_m[j], z = effectiveDepth(frame, i, p.miss_is_free_space);
+    E.depth.depth_m[i] = e;
+    E.object_id[i] = again.object_id[j];
+    E.prim_id[i] = again.prim_id[j];
+    const bool measured = isValidDepth(frame.depth.depth_m[i]);
+    auto becomeNovel = [&](PixelSet v) {  // the corners' input and the counts follow
+      ac.set[i] = v;
+      ac.novel_zbuf[i] = detail::zbufferFloat(z, zn, zf);
+      (v == PixelSet::kUnseen ? ac.unseen : ac.new_object) += 1;
+    };
+    if (!isValidDepth(e)) {
+      // Nothing known up to the end of the band: novel (D_u or D_n alike), or free space.
+      if (measured)
+        becomeNovel(PixelSet::kUnseen);
+      else
+        ac.set[i] = PixelSet::kInvalid;
+      continue;
+    }
+    const double ch = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);
+    if (ch < -t) {
+      still.push_back(i);
+    } else if (!measured) {
+      ac.set[i] = PixelSet::kInvalid;
+    } else if (ch > t) {
+      becomeNovel(PixelSet::kNew);
+    } else {
+      ac.set[i] = PixelSet::kSupporting;
+    }
+  }
+  return still;
+}
+
 std::size_t MeshMap::removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E, const PixelMask& remembered,
                                     bool have_ids, const RemovalParams& p, int frame_index) {
   const std::size_t n_px = ac.set.size();
@@ -552,39 +591,7 @@ std::size_t MeshMap::removeHitFaces(const Frame& frame, AdaptiveClassification& 
     // it, or none, leaves the pixel novel all the same), and classify them anew.
     RayScene::PixelHits again;
     rays_->castPixels(frame.K, frame.T_W_C, dr, {}, rayEnds(dr), again);
-    std::vector<std::uint32_t> still;  // behind another stale layer: the next pass removes it
-    for (std::size_t j = 0; j < dr.size(); ++j) {
-      const std::uint32_t i = dr[j];
-      const float e = again.depth_m[j], z = effectiveDepth(frame, i, p.miss_is_free_space);
-      E.depth.depth_m[i] = e;
-      E.object_id[i] = again.object_id[j];
-      E.prim_id[i] = again.prim_id[j];
-      const bool measured = isValidDepth(frame.depth.depth_m[i]);
-      auto becomeNovel = [&](PixelSet v) {  // the corners' input and the counts follow
-        ac.set[i] = v;
-        ac.novel_zbuf[i] = detail::zbufferFloat(z, zn, zf);
-        (v == PixelSet::kUnseen ? ac.unseen : ac.new_object) += 1;
-      };
-      if (!isValidDepth(e)) {
-        // Nothing known up to the end of the band: novel (D_u or D_n alike), or free space.
-        if (measured)
-          becomeNovel(PixelSet::kUnseen);
-        else
-          ac.set[i] = PixelSet::kInvalid;
-        continue;
-      }
-      const double ch = zbufferFromMetric(e, zn, zf) - zbufferFromMetric(z, zn, zf);
-      if (ch < -t) {
-        still.push_back(i);
-      } else if (!measured) {
-        ac.set[i] = PixelSet::kInvalid;
-      } else if (ch > t) {
-        becomeNovel(PixelSet::kNew);
-      } else {
-        ac.set[i] = PixelSet::kSupporting;
-      }
-    }
-    dr = std::move(still);
+    dr = reclassifyRecast(frame, ac, E, dr, again, p);
   }
   // Pixels still behind a stale layer after the last pass wait for the next frame.
   for (std::uint32_t i : dr)

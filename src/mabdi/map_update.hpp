@@ -164,6 +164,11 @@ class MeshMap {
   /// Deletes the marked faces of one patch and hides them (rebuilding it once half is hidden).
   /// Returns {faces removed, of them confirmed}.
   std::pair<std::size_t, std::size_t> deleteFaces(std::uint32_t obj, const std::vector<std::uint8_t>& gone);
+  /// Reclassifies the D_r pixels after their rays were cast again (`again`, one per pixel of `dr`):
+  /// novel, supporting or invalid; returns those still behind a stale layer.
+  std::vector<std::uint32_t> reclassifyRecast(const Frame& frame, AdaptiveClassification& ac, RayHits& E,
+                                              const std::vector<std::uint32_t>& dr, const RayScene::PixelHits& again,
+                                              const RemovalParams& p) const;
   /// The depth a removal compares with: measured, or the far limit where misses are free space.
   static float effectiveDepth(const Frame& frame, std::size_t px, bool miss_is_free_space);
 

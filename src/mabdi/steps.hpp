@@ -4,7 +4,8 @@
 //   1. expected_depth.hpp  E = render(M, P) with exactly the frame's camera
 //   2. classify.hpp        which pixels of D are novel (the thesis) or the four sets (the proposal)
 //   3. triangulate.hpp     the novel surface S: the image grid, or sampled vertices with Delaunay
-//                          connectivity (triangulate_sampled.hpp)
+//                          connectivity (triangulate_sampled.hpp, its feature image in
+//                          feature_image.hpp)
 //   4. map_update.hpp      add S to the map (OpenMesh plus its Embree patches), remove, hide;
 //      vertex_update.hpp   the supporting measurements refine the map's vertices (qem)
 //   cracks.hpp             a measurement: pixels seen through the map's cracks

@@ -128,25 +128,24 @@ struct Contribution {
 };
 }  // namespace
 
-VertexUpdateStats updateVertices(MeshMap& map, const Frame& frame, const RayHits& E, const VertexUpdateParams& p, int stamp) {
-  VertexUpdateStats st;
+namespace {
+
+using Bands = std::vector<std::vector<Contribution>>;
+
+// Every measurement's contributions, computed in parallel per band of rows (reads only). Returns
+// the number of measurements.
+std::size_t gatherMeasurements(const MeshMap& map, const Frame& frame, const RayHits& E, const VertexUpdateParams& p,
+                               Bands& bands) {
   const int W = frame.K.width_px, H = frame.K.height_px;
-  const std::size_t n_px = frame.depth.size();
-  if (E.depth.size() != n_px || E.object_id.size() != n_px || E.bary_u.size() != n_px) return st;
   const DepthUnits u(p.zbuffer_units, p.scale_by_z2, frame.K);
   const Eigen::Matrix3d R = frame.T_W_C.linear();
   const int stride = std::max(p.stride_px, 1);
   const int n_rows = (H + stride - 1) / stride;
-  // Every measurement's contributions, computed in parallel per band of rows (reads only), summed
-  // into the vertices' quadrics in one serial pass.
-  auto t0 = Clock::now();
   // Each object's triangles, looked up once for the frame.
   std::vector<RayScene::MeshView> views(map.rays().numObjects());
   for (std::uint32_t obj = 0; obj < views.size(); ++obj) views[obj] = map.rays().meshView(obj);
   constexpr int kBand = 8;
   const int n_bands = (n_rows + kBand - 1) / kBand;
-  thread_local std::vector<std::vector<Contribution>> bands_scratch;  // reused: capacity stays
-  std::vector<std::vector<Contribution>>& bands = bands_scratch;
   if (bands.size() < static_cast<std::size_t>(n_bands)) bands.resize(n_bands);
   for (auto& b : bands) b.clear();
   std::vector<std::size_t> band_measurements(n_bands, 0);
@@ -181,17 +180,21 @@ VertexUpdateStats updateVertices(MeshMap& map, const Frame& frame, const RayHits
       }
     }
   });
-  st.gather_ms = msSince(t0);
-  t0 = Clock::now();
-  for (int band = 0; band < n_bands; ++band) st.measurements += band_measurements[band];
-  // Summed in parallel by vertex: part k takes the vertices with index k modulo kParts, in the
-  // order the bands list them (the same sums whatever the thread count).
+  std::size_t n = 0;
+  for (std::size_t m : band_measurements) n += m;
+  return n;
+}
+
+// The contributions summed into the vertices' quadrics, in parallel by vertex: part k takes the
+// vertices with index k modulo kParts, in the order the bands list them (the same sums whatever
+// the thread count). Returns the vertices touched.
+std::vector<OmMesh::VertexHandle> accumulate(MeshMap& map, const Bands& bands, int stamp) {
   constexpr int kParts = 4;
   std::vector<OmMesh::VertexHandle> touched_of[kParts];
   tbb::parallel_for(tbb::blocked_range<int>(0, kParts, 1), [&](const tbb::blocked_range<int>& rg) {
     for (int part = rg.begin(); part < rg.end(); ++part)
-      for (int band = 0; band < n_bands; ++band)
-        for (const Contribution& c : bands[band]) {
+      for (const auto& band : bands)
+        for (const Contribution& c : band) {
           if (c.vh.idx() % kParts != part || map.isDeleted(c.vh)) continue;
           VertexState& s = map.state(c.vh);
           // The foot point: the vertex as it stands, moved by -n r (relative to x0).
@@ -206,10 +209,12 @@ VertexUpdateStats updateVertices(MeshMap& map, const Frame& frame, const RayHits
   });
   std::vector<OmMesh::VertexHandle> touched;
   for (const auto& t : touched_of) touched.insert(touched.end(), t.begin(), t.end());
-  st.vertices_touched = touched.size();
-  st.accumulate_ms = msSince(t0);
-  t0 = Clock::now();
-  // Each touched vertex goes to its minimiser, within the bound about x0; short moves are skipped.
+  return touched;
+}
+
+// Each touched vertex to its minimiser, within the bound about x0; short moves are skipped.
+std::vector<MeshMap::Move> solve(MeshMap& map, const std::vector<OmMesh::VertexHandle>& touched, const VertexUpdateParams& p,
+                                 VertexUpdateStats& st) {
   std::vector<MeshMap::Move> moves;
   double moved_m = 0;
   for (const OmMesh::VertexHandle vh : touched) {
@@ -221,18 +226,37 @@ VertexUpdateStats updateVertices(MeshMap& map, const Frame& frame, const RayHits
       x = x0 + (x - x0).normalized() * bound;
       ++st.vertices_clamped;
     }
-    const Vec3d cur = map.point(vh).cast<double>();
-    const double d = (x - cur).norm();
+    const double d = (x - map.point(vh).cast<double>()).norm();
     if (!(d > p.min_move_sigmas * s.sigma0_m)) continue;
     moves.push_back({vh, x.cast<float>()});
     moved_m += d;
   }
   st.vertices_moved = moves.size();
   st.mean_move_m = moves.empty() ? 0.0 : moved_m / static_cast<double>(moves.size());
-  st.solve_ms = msSince(t0);
-  t0 = Clock::now();
+  return moves;
+}
+
+}  // namespace
+
+VertexUpdateStats updateVertices(MeshMap& map, const Frame& frame, const RayHits& E, const VertexUpdateParams& p, int stamp) {
+  VertexUpdateStats st;
+  const std::size_t n_px = frame.depth.size();
+  if (E.depth.size() != n_px || E.object_id.size() != n_px || E.bary_u.size() != n_px) return st;
+  auto t0 = Clock::now();
+  auto lap = [&](double& ms) {
+    ms = msSince(t0);
+    t0 = Clock::now();
+  };
+  thread_local Bands bands_scratch;  // reused: capacity stays
+  st.measurements = gatherMeasurements(map, frame, E, p, bands_scratch);
+  lap(st.gather_ms);
+  const std::vector<OmMesh::VertexHandle> touched = accumulate(map, bands_scratch, stamp);
+  st.vertices_touched = touched.size();
+  lap(st.accumulate_ms);
+  const std::vector<MeshMap::Move> moves = solve(map, touched, p, st);
+  lap(st.solve_ms);
   st.patches_updated = map.moveVertices(moves, stamp);
-  st.move_ms = msSince(t0);
+  lap(st.move_ms);
   return st;
 }
 
