@@ -6,6 +6,7 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "core/timing.hpp"
@@ -22,27 +23,27 @@ double axialSigma(const VertexUpdateParams& p, const Intrinsics& K, double z_m) 
   return p.scale_by_z2 ? p.sensor_sigma * z_m * z_m : p.sensor_sigma;
 }
 
-bool depthNormal(const DepthImage& D, const Intrinsics& K, int col, int row, int r, const VertexUpdateParams& p,
-                 double sigma_z, Vec3d& n_C, double& sigma_n2) {
+bool depthNormalIn(const DepthImage& D, const Intrinsics& K, const DepthUnits& u, int col, int row, int r,
+                   const VertexUpdateParams& p, double sigma_z, Vec3d& n_C, double& sigma_n2, const float* inv_z) {
   const int W = D.width_px, H = D.height_px;
   if (col - r < 0 || col + r >= W || row - r < 0 || row + r >= H || col < 1 || row < 1 || col + 1 >= W || row + 1 >= H)
     return false;
-  const DepthUnits u(p.zbuffer_units, p.scale_by_z2, K);
   const float z0 = D.at(col, row);
   if (!isValidDepth(z0)) return false;
   // Continuity in the mode's units: z-buffer values differ by b |1/z - 1/z0| (d = a - b / z).
   const double t = u.thr(p.discontinuity, z0) * static_cast<double>(r + 1);
-  const double inv0 = 1.0 / z0, b = static_cast<double>(u.zb);
+  const double inv0 = inv_z ? inv_z[static_cast<std::size_t>(row) * W + col] : 1.0 / z0, b = static_cast<double>(u.zb);
   double du = 0, dv = 0;  // sums of 1/z differences over three rows / columns
-  auto tap = [&](float z, double& inv) {
+  auto tap = [&](int c, int rr, double& inv) {
+    const std::size_t i = static_cast<std::size_t>(rr) * W + c;
+    const float z = D.depth_m[i];
     if (!isValidDepth(z)) return false;
-    inv = 1.0 / z;
+    inv = inv_z ? inv_z[i] : 1.0 / z;
     return u.zbuf ? b * std::abs(inv - inv0) <= t : std::abs(static_cast<double>(z) - z0) <= t;
   };
   for (int k = -1; k <= 1; ++k) {
     double ia, ib, ic, id;
-    if (!tap(D.at(col + r, row + k), ia) || !tap(D.at(col - r, row + k), ib) || !tap(D.at(col + k, row + r), ic) ||
-        !tap(D.at(col + k, row - r), id))
+    if (!tap(col + r, row + k, ia) || !tap(col - r, row + k, ib) || !tap(col + k, row + r, ic) || !tap(col + k, row - r, id))
       return false;
     du += ia - ib;
     dv += ic - id;
@@ -57,6 +58,11 @@ bool depthNormal(const DepthImage& D, const Intrinsics& K, int col, int row, int
   const double baseline_m = 2.0 * r * z0 / std::sqrt(K.fx * K.fy);
   sigma_n2 = std::min(1.0, std::max(p.min_sigma_n * p.min_sigma_n, 2.0 * sigma_z * sigma_z / (3.0 * baseline_m * baseline_m)));
   return true;
+}
+
+bool depthNormal(const DepthImage& D, const Intrinsics& K, int col, int row, int r, const VertexUpdateParams& p,
+                 double sigma_z, Vec3d& n_C, double& sigma_n2, const float* inv_z) {
+  return depthNormalIn(D, K, DepthUnits(p.zbuffer_units, p.scale_by_z2, K), col, row, r, p, sigma_z, n_C, sigma_n2, inv_z);
 }
 
 void addPlane(VertexState& s, const Vec3d& n, const Vec3d& a_W, double sigma_n2, double w) {
@@ -119,12 +125,14 @@ std::vector<FirstObservation> firstObservations(const Frame& frame, const Triang
 }
 
 namespace {
-// One measurement's share for one vertex: the plane's normal and the map's offset from it at the
-// hit (the vertex's foot point is its position less n r), weight and normal variance.
+// The measurements of a run of pixels whose rays hit the same face, summed for one of its
+// vertices: sum w (n n^T + sigma_n^2 I) (symmetric: xx xy xz yy yz zz) and sum w (1 + sigma_n^2) r n,
+// so that the vertex's quadric gains A += A_sum and g += A_sum offset - rn_sum (the foot point of
+// each plane is the vertex as it stands, moved by -n r).
 struct Contribution {
   OmMesh::VertexHandle vh;
-  float w, sigma_n2, r;
-  Vec3f n;
+  float A[6];
+  float rn[3];
 };
 }  // namespace
 
@@ -149,9 +157,29 @@ std::size_t gatherMeasurements(const MeshMap& map, const Frame& frame, const Ray
   if (bands.size() < static_cast<std::size_t>(n_bands)) bands.resize(n_bands);
   for (auto& b : bands) b.clear();
   std::vector<std::size_t> band_measurements(n_bands, 0);
+  // sigma_z = sigma_per_z2 z^2 + sigma_const (axialSigma, without its divisions per pixel).
+  const double s1 = detail::axialSigma(p, frame.K, 1.0), s2 = detail::axialSigma(p, frame.K, 2.0);
+  const double sigma_per_z2 = (s2 - s1) / 3.0, sigma_const = s1 - sigma_per_z2;
+  // 1/z of every pixel once: each normal reads twelve of them.
+  thread_local std::vector<float> inv_scratch;
+  std::vector<float>& inv_z = inv_scratch;
+  inv_z.resize(frame.depth.size());
+  const float* z_px = frame.depth.depth_m.data();
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, inv_z.size(), 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t i = rg.begin(); i < rg.end(); ++i) inv_z[i] = z_px[i] > 0.0f ? 1.0f / z_px[i] : 0.0f;
+  });
   tbb::parallel_for(tbb::blocked_range<int>(0, n_bands, 1), [&](const tbb::blocked_range<int>& rg) {
     for (int band = rg.begin(); band < rg.end(); ++band) {
       auto& out = bands[band];
+      // The face being summed, and its three vertices' sums.
+      std::uint32_t cur_obj = RayHits::kNoHit, cur_prim = RayHits::kNoHit;
+      std::array<OmMesh::VertexHandle, 3> corners;
+      Contribution sums[3];
+      auto flush = [&] {
+        for (int k = 0; k < 3; ++k)
+          if (corners[k].is_valid() && sums[k].A[0] + sums[k].A[3] + sums[k].A[5] > 0) out.push_back(sums[k]);
+        cur_obj = cur_prim = RayHits::kNoHit;
+      };
       for (int rr = band * kBand; rr < std::min(n_rows, (band + 1) * kBand); ++rr) {
         const int row = rr * stride;
         for (int col = 0; col < W; col += stride) {
@@ -159,24 +187,39 @@ std::size_t gatherMeasurements(const MeshMap& map, const Frame& frame, const Ray
           const float z = frame.depth.depth_m[i], e = E.depth.depth_m[i];
           if (!isValidDepth(z) || !isValidDepth(e) || E.object_id[i] == RayHits::kNoHit) continue;
           if (std::abs(u.code(z) - u.code(e)) > u.thr(p.explained, z)) continue;  // not supporting
-          const double sigma_z = detail::axialSigma(p, frame.K, z);
+          if (E.object_id[i] != cur_obj || E.prim_id[i] != cur_prim) {
+            flush();
+            cur_obj = E.object_id[i];
+            cur_prim = E.prim_id[i];
+            corners = map.corners(cur_obj, cur_prim, views);
+            for (int k = 0; k < 3; ++k) sums[k] = Contribution{corners[k], {0, 0, 0, 0, 0, 0}, {0, 0, 0}};
+          }
+          const double sigma_z = sigma_per_z2 * static_cast<double>(z) * z + sigma_const;
           Vec3d n_C;
           double sn2 = 0;
-          if (!detail::depthNormal(frame.depth, frame.K, col, row, p.normal_px, p, sigma_z, n_C, sn2)) continue;
+          if (!detail::depthNormalIn(frame.depth, frame.K, u, col, row, p.normal_px, p, sigma_z, n_C, sn2, inv_z.data())) continue;
           const Vec3d n = R * n_C;
           // The hit h and the measured point p lie on the pixel's ray: the map's offset from the
           // measured plane at the hit, r = n^T (h - p), needs no normal of the map.
           const Vec3d ray_W = R * frame.K.ray_C(col, row);
           const double r = n.dot(ray_W) * (static_cast<double>(e) - static_cast<double>(z));
-          const auto corners = map.corners(E.object_id[i], E.prim_id[i], views);
           const double lambda[3] = {1.0 - E.bary_u[i] - E.bary_v[i], E.bary_u[i], E.bary_v[i]};
           const double w = 1.0 / (sigma_z * sigma_z);
           ++band_measurements[band];
           for (int k = 0; k < 3; ++k) {
-            if (!(lambda[k] > 0) || !corners[k].is_valid()) continue;
-            out.push_back({corners[k], static_cast<float>(w * lambda[k]), static_cast<float>(sn2), static_cast<float>(r), n.cast<float>()});
+            if (!(lambda[k] > 0)) continue;
+            const double wk = w * lambda[k];
+            float* A = sums[k].A;
+            A[0] += static_cast<float>(wk * (n.x() * n.x() + sn2));
+            A[1] += static_cast<float>(wk * n.x() * n.y());
+            A[2] += static_cast<float>(wk * n.x() * n.z());
+            A[3] += static_cast<float>(wk * (n.y() * n.y() + sn2));
+            A[4] += static_cast<float>(wk * n.y() * n.z());
+            A[5] += static_cast<float>(wk * (n.z() * n.z() + sn2));
+            for (int m = 0; m < 3; ++m) sums[k].rn[m] += static_cast<float>(wk * (1.0 + sn2) * r * n[m]);
           }
         }
+        flush();  // faces are summed along a row only (bands are the parallel unit)
       }
     }
   });
@@ -197,10 +240,11 @@ std::vector<OmMesh::VertexHandle> accumulate(MeshMap& map, const Bands& bands, i
         for (const Contribution& c : band) {
           if (c.vh.idx() % kParts != part || map.isDeleted(c.vh)) continue;
           VertexState& s = map.state(c.vh);
-          // The foot point: the vertex as it stands, moved by -n r (relative to x0).
-          const Vec3d n = c.n.cast<double>();
-          const Vec3d d = Vec3d(s.offset[0], s.offset[1], s.offset[2]) - n * static_cast<double>(c.r);
-          detail::addPlaneAt(s, n, d, c.sigma_n2, c.w);
+          const float* o = s.offset;
+          for (int k = 0; k < 6; ++k) s.A[k] += c.A[k];
+          s.g[0] += c.A[0] * o[0] + c.A[1] * o[1] + c.A[2] * o[2] - c.rn[0];
+          s.g[1] += c.A[1] * o[0] + c.A[3] * o[1] + c.A[4] * o[2] - c.rn[1];
+          s.g[2] += c.A[2] * o[0] + c.A[4] * o[1] + c.A[5] * o[2] - c.rn[2];
           if (s.touched != stamp) {
             s.touched = stamp;
             touched_of[part].push_back(c.vh);

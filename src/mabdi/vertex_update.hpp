@@ -37,6 +37,7 @@
 #include <vector>
 
 #include "core/types.hpp"
+#include "mabdi/depth_units.hpp"
 #include "mabdi/map_update.hpp"
 #include "sensor/ray_scene.hpp"
 
@@ -78,8 +79,12 @@ double axialSigma(const VertexUpdateParams& p, const Intrinsics& K, double z_m);
 /// with u' = (u - cx)/fx, so n is (fx dw/du, fy dw/dv, w - u' fx dw/du - v' fy dw/dv). False if a
 /// tap is unmeasured or off the pixel's surface. `sigma_n2` receives the normal's variance for an
 /// axial noise sigma_z: 2 sigma_z^2 / (3 (2 r z / f)^2), at most 1.
+/// `inv_z`, if given, holds 1/z of every pixel (0 where unmeasured), computed once for a frame.
 bool depthNormal(const DepthImage& D, const Intrinsics& K, int col, int row, int r, const VertexUpdateParams& p,
-                 double sigma_z, Vec3d& n_C, double& sigma_n2);
+                 double sigma_z, Vec3d& n_C, double& sigma_n2, const float* inv_z = nullptr);
+/// The same with the mode's units built once by the caller.
+bool depthNormalIn(const DepthImage& D, const Intrinsics& K, const DepthUnits& u, int col, int row, int r,
+                   const VertexUpdateParams& p, double sigma_z, Vec3d& n_C, double& sigma_n2, const float* inv_z);
 /// Adds the probabilistic plane quadric (normal n, anchor a, normal variance sigma_n2) with weight
 /// w to a vertex's state (relative to its x0).
 void addPlane(VertexState& s, const Vec3d& n, const Vec3d& a_W, double sigma_n2, double w);
