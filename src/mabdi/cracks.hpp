@@ -7,15 +7,12 @@
 
 #include "core/types.hpp"
 #include "mabdi/classify.hpp"
+#include "mabdi/depth_units.hpp"
 
 namespace mabdi {
 
-struct CrackParams {
-  bool zbuffer_units = true;    // thresholds in z-buffer values (reference, adaptive) or metres (metric)
-  bool scale_by_z2 = true;      // metric: thresholds times z^2
-  double explained = 0.01;      // the map explains a pixel where |D - E| <= this
-  double discontinuity = 0.01;  // neighbours of D farther apart than this (per pixel step) are two surfaces
-  int reach_px = 2;             // a crack is at most 2 reach_px - 1 pixels wide
+struct CrackParams : ModeThresholds {
+  int reach_px = 2;  // a crack is at most 2 reach_px - 1 pixels wide
 };
 
 /// The number of crack pixels of D given E (empty E: no map, no crack); `cracks`, if given,

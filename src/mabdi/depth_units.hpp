@@ -6,6 +6,16 @@
 
 namespace mabdi {
 
+/// A mode's units and thresholds, as the stages after classification need them (the sampled
+/// triangulation, the crack measure, the vertex update).
+struct ModeThresholds {
+  bool zbuffer_units = true;    // z-buffer values (reference, adaptive) or metres (metric)
+  bool scale_by_z2 = true;      // metric: thresholds times z^2
+  double explained = 0.01;      // the map explains a pixel where |D - E| <= this
+  double discontinuity = 0.01;  // neighbours farther apart (per pixel step) are two surfaces
+  double sensor_sigma = 0.002;  // the sensor's noise (z-buffer: constant)
+};
+
 struct DepthUnits {
   bool zbuf = true;
   bool scaled = true;

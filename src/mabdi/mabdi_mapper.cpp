@@ -84,15 +84,21 @@ AdaptiveParams MabdiParams::adaptiveParams() const {
   return a;
 }
 
+ModeThresholds MabdiParams::modeThresholds() const {
+  ModeThresholds t;
+  const bool zbuf = mode != "metric";
+  t.zbuffer_units = zbuf;
+  t.scale_by_z2 = scale_by_z2;
+  t.explained = zbuf ? classify_zbuf : classify_m;
+  t.discontinuity = zbuf ? discontinuity_zbuf : discontinuity_m;
+  t.sensor_sigma = zbuf ? sensor_sigma_zbuf : sensor_sigma_m;
+  return t;
+}
+
 SampledParams MabdiParams::sampledParams() const {
   SampledParams s;
-  const bool zbuf = mode != "metric";
-  s.zbuffer_units = zbuf;
-  s.scale_by_z2 = scale_by_z2;
-  s.discontinuity = zbuf ? discontinuity_zbuf : discontinuity_m;
-  s.explained = zbuf ? classify_zbuf : classify_m;
+  static_cast<ModeThresholds&>(s) = modeThresholds();
   s.far_plane = far_plane_zbuf;
-  s.sensor_sigma = zbuf ? sensor_sigma_zbuf : sensor_sigma_m;
   s.max_error_sigmas = max_error_sigmas;
   s.sample_floor = sample_floor;
   s.sample_gain = sample_gain;
@@ -108,22 +114,13 @@ SampledParams MabdiParams::sampledParams() const {
 
 CrackParams MabdiParams::crackParams() const {
   CrackParams c;
-  const bool zbuf = mode != "metric";
-  c.zbuffer_units = zbuf;
-  c.scale_by_z2 = scale_by_z2;
-  c.explained = zbuf ? classify_zbuf : classify_m;
-  c.discontinuity = zbuf ? discontinuity_zbuf : discontinuity_m;
+  static_cast<ModeThresholds&>(c) = modeThresholds();
   return c;
 }
 
 VertexUpdateParams MabdiParams::vertexUpdateParams() const {
   VertexUpdateParams v;
-  const bool zbuf = mode != "metric";
-  v.zbuffer_units = zbuf;
-  v.scale_by_z2 = scale_by_z2;
-  v.explained = zbuf ? classify_zbuf : classify_m;
-  v.discontinuity = zbuf ? discontinuity_zbuf : discontinuity_m;
-  v.sensor_sigma = zbuf ? sensor_sigma_zbuf : sensor_sigma_m;
+  static_cast<ModeThresholds&>(v) = modeThresholds();
   v.normal_px = qem_normal_px;
   v.stride_px = qem_stride_px;
   v.max_move_sigmas = qem_max_move_sigmas;

@@ -105,6 +105,8 @@ struct MabdiParams {
   void validate() const;
   ClassifyParams classifyParams() const;
   AdaptiveParams adaptiveParams() const;
+  /// The units and thresholds of the mode, for the stages after classification.
+  ModeThresholds modeThresholds() const;
   SampledParams sampledParams() const;
   CrackParams crackParams() const;
   VertexUpdateParams vertexUpdateParams() const;

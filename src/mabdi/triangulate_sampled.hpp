@@ -24,20 +24,15 @@
 #include "core/mesh.hpp"
 #include "core/types.hpp"
 #include "mabdi/classify.hpp"
+#include "mabdi/depth_units.hpp"
 
 namespace mabdi {
 
-struct SampledParams {
-  /// Units of every depth value and threshold below: true, z-buffer values d = f/(f-n)(1 - n/z)
-  /// (reference and adaptive modes); false, metres (metric mode; thresholds times z^2 when
-  /// `scale_by_z2`).
-  bool zbuffer_units = true;
-  bool scale_by_z2 = true;
-  double discontinuity = 0.01;  // neighbours farther apart are on two surfaces
-  double explained = 0.01;      // a known pixel is on the map's surface where |D - E| <= this
+struct SampledParams : ModeThresholds {
+  // ModeThresholds: the units of every depth value and threshold below (z-buffer values in
+  // reference and adaptive modes, metres in metric mode); `explained` makes a known pixel part of
+  // the ring, `sensor_sigma` sets F's noise floor and the refinement tolerance.
   double far_plane = 0.99;      // z-buffer units: novel pixels at or beyond it are not meshed
-  /// The sensor's depth noise (sigma): sets F's noise floor and the refinement tolerance.
-  double sensor_sigma = 0.002;
   // The feature image F.
   int feature_small_px = 1;        // spacing of K_S (a 5-point Laplacian)
   int feature_large_px = 4;        // spacing of K_L

@@ -43,12 +43,9 @@
 
 namespace mabdi {
 
-struct VertexUpdateParams {
-  bool zbuffer_units = true;  // thresholds in z-buffer values (reference, adaptive) or metres (metric)
-  bool scale_by_z2 = true;    // metric: thresholds times z^2
-  double explained = 0.01;    // a measurement supports the map where |D - E| <= this
-  double discontinuity = 0.01;
-  double sensor_sigma = 0.002;  // the sensor's noise in the mode's units (z-buffer: constant)
+struct VertexUpdateParams : ModeThresholds {
+  // ModeThresholds: a measurement supports the map where |D - E| <= explained; sensor_sigma is
+  // the noise in the mode's units.
   int normal_px = 3;            // the normal of D from the inverse-depth gradient over +-normal_px
   int stride_px = 2;            // every stride_px-th pixel of each row and column is a measurement
   double max_move_sigmas = 3.0;
