@@ -244,3 +244,26 @@ TEST(VertexUpdate, RemovedFacesTakeTheirVerticesQuadricsAlong) {
   truth.render(K, T2, b, false, false);
   for (std::size_t i = 0; i < a.depth.size(); ++i) EXPECT_NEAR(a.depth.depth_m[i], b.depth.depth_m[i], 1e-5) << i;
 }
+
+TEST(Quadric, FaceSumsEqualThePlanesOneByOne) {
+  // updateVertices sums a face's planes before they reach a vertex; the result must be the paper's
+  // quadric of each plane anchored at the vertex's foot point (offset - n r), added one by one.
+  VertexState one, summed;
+  for (VertexState* s : {&one, &summed}) {
+    s->x0[0] = 0.3f, s->x0[1] = -0.1f, s->x0[2] = 2.0f;
+    s->offset[0] = 0.002f, s->offset[1] = -0.001f, s->offset[2] = 0.003f;
+  }
+  float A[6] = {0, 0, 0, 0, 0, 0}, rn[3] = {0, 0, 0};
+  const Vec3d offset(0.002f, -0.001f, 0.003f);
+  for (int i = 0; i < 7; ++i) {
+    const Vec3d n = Vec3d(0.1 * i - 0.3, 0.05 * i, -1.0).normalized();
+    const double r = 0.004 * (i - 3), w = 100.0 + 30 * i, s2 = 0.2 + 0.1 * i;
+    detail::addPlaneAt(one, n, offset - n * r, s2, w);
+    addPlaneMatrix(A, n, s2, w);
+    for (int m = 0; m < 3; ++m) rn[m] += static_cast<float>(w * (1.0 + s2) * r * n[m]);
+  }
+  detail::addFootPointSums(summed, A, rn);
+  for (int k = 0; k < 6; ++k) EXPECT_NEAR(summed.A[k], one.A[k], 1e-3 * std::abs(one.A[k]) + 1e-4) << k;
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(summed.g[k], one.g[k], 1e-3 * std::abs(one.g[k]) + 1e-4) << k;
+  EXPECT_LT((detail::minimiser(summed) - detail::minimiser(one)).norm(), 1e-6);
+}

@@ -213,12 +213,7 @@ std::size_t MeshMap::add(const TriangleMesh& S_in, const std::vector<std::uint32
       st.sigma0_m = fo.sigma_z_m;
       // The first observation: the plane through the vertex with its normal. It adds to A only:
       // its anchor is x0 itself, so g stays 0 and the minimiser of the first quadric is x0.
-      if (fo.weight > 0 && fo.n_W.squaredNorm() > 0) {
-        const Vec3f& n = fo.n_W;
-        const float w = fo.weight;
-        st.A[0] = w * (n.x() * n.x() + fo.sigma_n2), st.A[1] = w * n.x() * n.y(), st.A[2] = w * n.x() * n.z();
-        st.A[3] = w * (n.y() * n.y() + fo.sigma_n2), st.A[4] = w * n.y() * n.z(), st.A[5] = w * (n.z() * n.z() + fo.sigma_n2);
-      }
+      if (fo.weight > 0 && fo.n_W.squaredNorm() > 0) addPlaneMatrix(st.A, fo.n_W.cast<double>(), fo.sigma_n2, fo.weight);
     }
   }
   rays_->commit();
@@ -247,12 +242,6 @@ std::array<OmMesh::VertexHandle, 3> MeshMap::corners(std::uint32_t object_id, st
   return {ov[t[0]], ov[t[1]], ov[t[2]]};
 }
 
-std::array<OmMesh::VertexHandle, 3> MeshMap::corners(std::uint32_t object_id, std::uint32_t prim) const {
-  std::vector<RayScene::MeshView> views(object_id < rays_->numObjects() ? object_id + 1 : 0);
-  if (!views.empty()) views[object_id] = rays_->meshView(object_id);
-  return corners(object_id, prim, views);
-}
-
 std::size_t MeshMap::moveVertices(const std::vector<Move>& moves, int frame_index) {
   if (moves.empty()) return 0;
   // OpenMesh first; then every Embree copy. A vertex's home copy is written straight at its index
@@ -260,44 +249,53 @@ std::size_t MeshMap::moveVertices(const std::vector<Move>& moves, int frame_inde
   // vertices) and rebuilt objects are scanned for moved vertices. A frame pays for its moves and
   // for refitting the objects they touch.
   if (obj_stamp_.size() < rays_->numObjects()) obj_stamp_.resize(rays_->numObjects(), -1);
-  std::vector<std::uint32_t> objs, scan;
-  std::vector<std::vector<std::uint32_t>> local(rays_->numObjects());
-  std::vector<std::vector<Vec3f>> pos(rays_->numObjects());
-  auto visit = [&](std::uint32_t obj, bool scanned) {
+  struct Write {
+    std::uint32_t obj, local;
+    Vec3f pos;
+  };
+  std::vector<Write> writes;
+  std::vector<std::uint32_t> scan;  // objects whose copies are found by scanning
+  auto visit = [&](std::uint32_t obj) {
     if (obj >= obj_stamp_.size() || obj_stamp_[obj] == frame_index) return;
     obj_stamp_[obj] = frame_index;
-    (scanned ? scan : objs).push_back(obj);
+    scan.push_back(obj);
   };
   for (const Move& m : moves) {
     mesh_.set_point(m.vh, OmMesh::Point(m.to_W.x(), m.to_W.y(), m.to_W.z()));
     VertexState& st = state(m.vh);
     st.moved = frame_index;
     for (int k = 0; k < 3; ++k) st.offset[k] = m.to_W[k] - st.x0[k];
-    const bool direct = st.home < obj_direct_.size() && obj_direct_[st.home];
-    if (direct) {
-      local[st.home].push_back(st.home_local);
-      pos[st.home].push_back(m.to_W);
-    }
-    visit(st.home, !direct);
+    if (st.home < obj_direct_.size() && obj_direct_[st.home])
+      writes.push_back({st.home, st.home_local, m.to_W});
+    else
+      visit(st.home);
     if (st.home < siblings_.size())
-      for (std::uint32_t s : siblings_[st.home]) visit(s, true);
+      for (std::uint32_t s : siblings_[st.home]) visit(s);
   }
   for (std::uint32_t obj : scan) {
     const auto& ov = obj_verts_[obj];
     for (std::size_t l = 0; l < ov.size(); ++l) {
       const OmMesh::VertexHandle vh = ov[l];
-      if (!vh.is_valid() || isDeleted(vh) || state(vh).moved != frame_index) continue;
-      local[obj].push_back(static_cast<std::uint32_t>(l));
-      pos[obj].push_back(point(vh));
+      if (vh.is_valid() && !isDeleted(vh) && state(vh).moved == frame_index)
+        writes.push_back({obj, static_cast<std::uint32_t>(l), point(vh)});
     }
   }
+  // One update per object (a stable sort keeps each object's writes in their order).
+  std::stable_sort(writes.begin(), writes.end(), [](const Write& a, const Write& b) { return a.obj < b.obj; });
   std::size_t updated = 0;
-  for (const auto* list : {&objs, &scan})
-    for (std::uint32_t obj : *list) {
-      if (local[obj].empty()) continue;
-      rays_->updateVertices(obj, local[obj], pos[obj]);
-      ++updated;
+  std::vector<std::uint32_t> local;
+  std::vector<Vec3f> pos;
+  for (std::size_t i = 0; i < writes.size();) {
+    const std::uint32_t obj = writes[i].obj;
+    local.clear();
+    pos.clear();
+    for (; i < writes.size() && writes[i].obj == obj; ++i) {
+      local.push_back(writes[i].local);
+      pos.push_back(writes[i].pos);
     }
+    rays_->updateVertices(obj, local, pos);
+    ++updated;
+  }
   rays_->commit();
   return updated;
 }

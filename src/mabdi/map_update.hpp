@@ -55,6 +55,17 @@ struct VertexState {
   std::int32_t moved = -1;
 };
 
+/// Adds w (n n^T + sigma_n^2 I), the matrix of a probabilistic plane quadric, to a symmetric 3x3
+/// (xx xy xz yy yz zz). Every quadric of the vertex update is summed through this.
+inline void addPlaneMatrix(float A[6], const Vec3d& n, double sigma_n2, double w) {
+  A[0] += static_cast<float>(w * (n.x() * n.x() + sigma_n2));
+  A[1] += static_cast<float>(w * n.x() * n.y());
+  A[2] += static_cast<float>(w * n.x() * n.z());
+  A[3] += static_cast<float>(w * (n.y() * n.y() + sigma_n2));
+  A[4] += static_cast<float>(w * n.y() * n.z());
+  A[5] += static_cast<float>(w * (n.z() * n.z() + sigma_n2));
+}
+
 /// A new vertex's first observation: the plane of the measurement that created it (through its
 /// position, with the normal of D there), as a probabilistic plane quadric (vertex_update.hpp).
 struct FirstObservation {
@@ -125,8 +136,7 @@ class MeshMap {
 
   // ---- vertex adaptation (vertex_state) ----
   /// The three map vertices of a primitive of a map object (as its Embree triangle holds them).
-  std::array<OmMesh::VertexHandle, 3> corners(std::uint32_t object_id, std::uint32_t prim) const;
-  /// The same with the objects' triangles looked up beforehand (views[object_id] = meshView).
+  /// `views[object_id]` is that object's meshView, looked up once by the caller.
   std::array<OmMesh::VertexHandle, 3> corners(std::uint32_t object_id, std::uint32_t prim,
                                               const std::vector<RayScene::MeshView>& views) const;
   VertexState& state(OmMesh::VertexHandle vh) { return mesh_.property(vstate_, vh); }

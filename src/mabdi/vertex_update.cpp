@@ -72,13 +72,18 @@ void addPlane(VertexState& s, const Vec3d& n, const Vec3d& a_W, double sigma_n2,
 void addPlaneAt(VertexState& s, const Vec3d& n, const Vec3d& d, double sigma_n2, double w) {
   // M = n n^T + sigma_n^2 I; A += w M; g += w M d, with d = a - x0.
   const double nd = n.dot(d);
-  s.A[0] += static_cast<float>(w * (n.x() * n.x() + sigma_n2));
-  s.A[1] += static_cast<float>(w * n.x() * n.y());
-  s.A[2] += static_cast<float>(w * n.x() * n.z());
-  s.A[3] += static_cast<float>(w * (n.y() * n.y() + sigma_n2));
-  s.A[4] += static_cast<float>(w * n.y() * n.z());
-  s.A[5] += static_cast<float>(w * (n.z() * n.z() + sigma_n2));
+  addPlaneMatrix(s.A, n, sigma_n2, w);
   for (int k = 0; k < 3; ++k) s.g[k] += static_cast<float>(w * (n[k] * nd + sigma_n2 * d[k]));
+}
+
+void addFootPointSums(VertexState& s, const float A[6], const float rn[3]) {
+  // Each plane's anchor is the vertex now, moved by -n r: g += w M (offset - n r) = A offset - rn,
+  // since M n = (1 + sigma_n^2) n.
+  const float* o = s.offset;
+  for (int k = 0; k < 6; ++k) s.A[k] += A[k];
+  s.g[0] += A[0] * o[0] + A[1] * o[1] + A[2] * o[2] - rn[0];
+  s.g[1] += A[1] * o[0] + A[3] * o[1] + A[4] * o[2] - rn[1];
+  s.g[2] += A[2] * o[0] + A[4] * o[1] + A[5] * o[2] - rn[2];
 }
 
 Vec3d minimiser(const VertexState& s) {
@@ -209,13 +214,7 @@ std::size_t gatherMeasurements(const MeshMap& map, const Frame& frame, const Ray
           for (int k = 0; k < 3; ++k) {
             if (!(lambda[k] > 0)) continue;
             const double wk = w * lambda[k];
-            float* A = sums[k].A;
-            A[0] += static_cast<float>(wk * (n.x() * n.x() + sn2));
-            A[1] += static_cast<float>(wk * n.x() * n.y());
-            A[2] += static_cast<float>(wk * n.x() * n.z());
-            A[3] += static_cast<float>(wk * (n.y() * n.y() + sn2));
-            A[4] += static_cast<float>(wk * n.y() * n.z());
-            A[5] += static_cast<float>(wk * (n.z() * n.z() + sn2));
+            addPlaneMatrix(sums[k].A, n, sn2, wk);
             for (int m = 0; m < 3; ++m) sums[k].rn[m] += static_cast<float>(wk * (1.0 + sn2) * r * n[m]);
           }
         }
@@ -240,11 +239,7 @@ std::vector<OmMesh::VertexHandle> accumulate(MeshMap& map, const Bands& bands, i
         for (const Contribution& c : band) {
           if (c.vh.idx() % kParts != part || map.isDeleted(c.vh)) continue;
           VertexState& s = map.state(c.vh);
-          const float* o = s.offset;
-          for (int k = 0; k < 6; ++k) s.A[k] += c.A[k];
-          s.g[0] += c.A[0] * o[0] + c.A[1] * o[1] + c.A[2] * o[2] - c.rn[0];
-          s.g[1] += c.A[1] * o[0] + c.A[3] * o[1] + c.A[4] * o[2] - c.rn[1];
-          s.g[2] += c.A[2] * o[0] + c.A[4] * o[1] + c.A[5] * o[2] - c.rn[2];
+          detail::addFootPointSums(s, c.A, c.rn);
           if (s.touched != stamp) {
             s.touched = stamp;
             touched_of[part].push_back(c.vh);

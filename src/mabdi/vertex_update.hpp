@@ -87,6 +87,10 @@ bool depthNormalIn(const DepthImage& D, const Intrinsics& K, const DepthUnits& u
 void addPlane(VertexState& s, const Vec3d& n, const Vec3d& a_W, double sigma_n2, double w);
 /// The same with the anchor given relative to the vertex's x0 (d = a - x0).
 void addPlaneAt(VertexState& s, const Vec3d& n, const Vec3d& d, double sigma_n2, double w);
+/// What updateVertices adds per face and vertex: the sums A = sum w (n n^T + sigma_n^2 I) and rn =
+/// sum w (1 + sigma_n^2) r n of planes anchored at the vertex's foot points (offset - n r): equal
+/// to addPlaneAt for each of them with d = offset - n r.
+void addFootPointSums(VertexState& s, const float A[6], const float rn[3]);
 /// The minimiser of a vertex's quadric, x0 if the quadric is empty or singular.
 Vec3d minimiser(const VertexState& s);
 }  // namespace detail
