@@ -109,7 +109,8 @@ add_library(mabdi_harness
   src/harness/sysinfo.cpp
   src/harness/export.cpp
   src/harness/frame_source.cpp
-  src/harness/quality.cpp)
+  src/harness/quality.cpp
+  src/harness/scene_truth.cpp)
 target_link_libraries(mabdi_harness PUBLIC mabdi_scene mabdi_baselines PRIVATE mabdi_warnings)
 target_compile_definitions(mabdi_harness PUBLIC
   MABDI_GIT_SHA="${MABDI_GIT_SHA}"

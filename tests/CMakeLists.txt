@@ -9,7 +9,8 @@ set(MABDI_TEST_SOURCES
   test_tum.cpp
   test_quality.cpp
   test_sampled.cpp
-  test_vertex_update.cpp)
+  test_vertex_update.cpp
+  test_motion.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})

@@ -229,7 +229,7 @@ TEST(Report, PercentileAndTable) {
   EXPECT_NE(t.find("1.0"), std::string::npos);
 }
 
-TEST(Harness, StaleFacesAreCountedAgainstTheFinalScene) {
+TEST(Harness, StaleFacesAreCountedAgainstTheSceneOfEachFrame) {
   const std::string dir = test::tempDir("stale");
   test::writeText(dir + "/s.json", R"({"name": "st", "quality": {"enabled": false}, "methods": {"mabdi": {}, "adaptive": {"method": "mabdi", "mode": "adaptive",
       "min_blob_px": 5, "miss_is_free_space": true}},
@@ -241,10 +241,11 @@ TEST(Harness, StaleFacesAreCountedAgainstTheFinalScene) {
   EXPECT_EQ(rep["run"]["stale_faces"]["enabled"], true);
   const auto& ref = rep["methods"]["mabdi"]["frames"];
   const auto& ada = rep["methods"]["adaptive"]["frames"];
-  // Before the box vanishes (frames 0-1) its faces are stale with respect to the final scene.
-  EXPECT_GT(ref[1]["stale_faces"].get<double>(), 50);
-  EXPECT_GE(ref[4]["stale_faces"].get<double>(), ref[1]["stale_faces"].get<double>());  // reference keeps them
-  EXPECT_LT(ada[4]["stale_faces"].get<double>(), 0.2 * ada[1]["stale_faces"].get<double>());  // adaptive removes them
+  // Before the box vanishes (frames 0-1) its faces are on the scene of their frame: not stale;
+  // once it has vanished, reference keeps them (stale), adaptive removes them.
+  EXPECT_LT(ref[1]["stale_faces"].get<double>(), 5);
+  EXPECT_GT(ref[4]["stale_faces"].get<double>(), 50);
+  EXPECT_LT(ada[4]["stale_faces"].get<double>(), 0.2 * ref[4]["stale_faces"].get<double>());
   EXPECT_GT(ada[2]["faces_removed"].get<double>() + ada[3]["faces_removed"].get<double>(), 0);
   EXPECT_TRUE(ada[2].contains("pixels_removed"));
 }

@@ -562,6 +562,7 @@ TEST(Adaptive, RememberedPatchesLoseTheirSliversToo) {
     MabdiParams p = adaptiveParams();
     p.min_blob_px = 30;
     p.removal_memory_frames = memory;
+    p.removal_free_space_faces = false;  // the memory alone (the free-space rule takes the strip too)
     MabdiMapper m(p);
     m.integrate(renderFrame(s.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
     ASSERT_GT(facesOnBox(m.extractMesh(), s), 200);
@@ -580,10 +581,69 @@ TEST(Adaptive, RememberedPatchesLoseTheirSliversToo) {
   EXPECT_GT(remembered_px, 0.0);
 }
 
+TEST(Adaptive, FreeSpaceFacesGoWithoutAnyMemory) {
+  // The scene of RememberedPatchesLoseTheirSliversToo, without the memory: the strip that the
+  // second pose did not see is seen through from the third, face by face.
+  const Intrinsics K = test::smallCamera(64, 48);
+  BoxWall s;
+  MabdiParams p = adaptiveParams();
+  p.min_blob_px = 30;
+  p.removal_memory_frames = 0;
+  p.removal_free_space_faces = true;
+  MabdiMapper m(p);
+  m.integrate(renderFrame(s.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
+  s.world.setEnabled(s.box, false);
+  s.world.commit();
+  m.integrate(renderFrame(s.world, K, test::lookingDownMinusZ(Vec3d(1.2, 0, 0)), 1));
+  const FrameResult r = m.integrate(renderFrame(s.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 2));
+  int on_box = 0;
+  const TriangleMesh mesh = m.extractMesh();
+  for (const auto& t : mesh.triangles) {
+    const Vec3d c = ((mesh.vertices_W[t[0]] + mesh.vertices_W[t[1]] + mesh.vertices_W[t[2]]) / 3.0f).cast<double>();
+    on_box += distToBoxSurface(c, s.lo, s.hi) < 0.01;
+  }
+  EXPECT_EQ(on_box, 0);
+  double free_faces = 0;
+  for (const auto& c : r.counters)
+    if (c.first == "faces_removed_free_space") free_faces = c.second;
+  EXPECT_GT(free_faces, 20.0);
+}
+
+TEST(Adaptive, FreeSpaceFacesNeedAllThreeVerticesSeenThrough) {
+  // Isolated pixels far behind a mapped wall remove nothing; a 3x3 cluster removes exactly the
+  // grid faces with all three corners inside it: 2 (3 - 1)(3 - 1) = 8.
+  const Intrinsics K = test::smallCamera(64, 48);
+  BoxWall s;
+  MabdiParams p = adaptiveParams();
+  p.removal_free_space_faces = true;
+  MabdiMapper m(p);
+  const Isometry3d T = lookAt(Vec3d(0.1, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
+  Frame f = renderFrame(s.world, K, T, 0);
+  m.integrate(f);
+  const std::size_t faces = *m.stats().faces;
+  Frame g = f;
+  for (int k = 0; k < 40; ++k) g.depth.depth_m[(k * 97) % g.depth.size()] += 0.5f;
+  FrameResult r = m.integrate(g);
+  auto counter = [](const FrameResult& fr, const char* name) {
+    for (const auto& c : fr.counters)
+      if (c.first == name) return c.second;
+    return -1.0;
+  };
+  EXPECT_EQ(counter(r, "faces_removed_free_space"), 0.0);
+  EXPECT_EQ(*m.stats().faces, faces);
+  g = f;
+  for (int row = 20; row < 23; ++row)
+    for (int c = 30; c < 33; ++c) g.depth.at(c, row) += 0.5f;
+  r = m.integrate(g);
+  EXPECT_EQ(counter(r, "faces_removed_free_space"), 8.0);
+}
+
 TEST(Adaptive, NoiseBelowTheBlobSizeRemovesNothing) {
   const Intrinsics K = test::smallCamera(64, 48);
   BoxWall s;
-  MabdiMapper m(adaptiveParams());
+  MabdiParams np = adaptiveParams();
+  np.removal_free_space_faces = false;  // the blob test alone (see FreeSpaceFacesNeedAllThreeVerticesSeenThrough)
+  MabdiMapper m(np);
   const Isometry3d T = lookAt(Vec3d(0.1, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
   Frame f = renderFrame(s.world, K, T, 0);
   m.integrate(f);

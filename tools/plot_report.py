@@ -7,6 +7,8 @@ usage: plot_report.py DIR   -- DIR is a run folder (DIR/report.json) or a suite 
   map_memory.png        map memory (MB) against frame
   frame_time.png        method time per frame (ms, log scale) against frame
   stale_faces.png       stale faces against frame (when the report has them)
+  dynamics.png          faces, stale faces and missing surface against frame, events and motion marked
+                        (when the report has missing surface)
   crack_pixels.png      MABDI's crack pixels against frame
   quality.png           F-score against frame (when quality was sampled over time)
   accuracy.png          accuracy median and p90 (mm) against frame (the same)
@@ -45,6 +47,40 @@ def mark_events(ax, report):
         ax.axvline(k, color="grey", linestyle="--", linewidth=1)
         ax.annotate("event", (k, ax.get_ylim()[1]), textcoords="offset points", xytext=(3, -12),
                     fontsize=8, color="grey")
+
+
+def mark_motion(ax, report):
+    for m in report.get("run", {}).get("motions", []) or []:
+        ax.axvspan(m["first_frame"] - 0.5, m["last_frame"] + 0.5, color="tab:orange", alpha=0.12)
+
+
+def plot_dynamics(report, out_dir):
+    """Three panels over the frames: faces, stale faces, missing surface (m^2); events as dashed
+    lines, the frames over which an object moves shaded."""
+    methods = report.get("methods", {})
+    if not any(series(m, "missing_area_m2")[0] for m in methods.values()):
+        return False
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 9), sharex=True)
+    panels = [("faces", "faces in the map", 1.0), ("stale_faces", "stale faces (> 2 cm from the scene now)", 1.0),
+              ("missing_area_m2", "missing surface (m$^2$)", 1.0)]
+    for ax, (key, ylabel, scale) in zip(axes, panels):
+        for i, (label, m) in enumerate(methods.items()):
+            xs, ys = series(m, key, scale)
+            if xs:
+                ax.plot(xs, ys, "-o", color="C%d" % (i % 10), markersize=2.5, label=label)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        if key == "stale_faces":
+            ax.set_yscale("symlog", linthresh=10)
+        mark_motion(ax, report)
+        mark_events(ax, report)
+    axes[-1].set_xlabel("frame")
+    motions = report.get("run", {}).get("motions", []) or []
+    note = "; shaded: %s moving" % ", ".join(m["object"] for m in motions) if motions else ""
+    axes[0].set_title("%s: faces, stale faces and missing surface%s" % (report["run"]["name"], note), fontsize=9)
+    axes[0].legend(fontsize=7)
+    save(fig, os.path.join(out_dir, "dynamics.png"))
+    return True
 
 
 def plot_metric(report, out_dir, key, ylabel, title, fname, scale=1.0, logy=False):
@@ -110,8 +146,9 @@ def plot_run(run_dir):
                      scale=1.0 / (1024 * 1024))
     n += plot_metric(report, run_dir, "frame_ms", "method time per frame (ms)", "frame time", "frame_time.png",
                      logy=True)
-    n += plot_metric(report, run_dir, "stale_faces", "stale faces (> 2 cm from the final scene)", "stale faces",
+    n += plot_metric(report, run_dir, "stale_faces", "stale faces (> 2 cm from the scene at that frame)", "stale faces",
                      "stale_faces.png")
+    n += plot_dynamics(report, run_dir)
     n += plot_metric(report, run_dir, "crack_pixels", "pixels seen through the map's cracks", "crack pixels",
                      "crack_pixels.png")
     n += plot_metric(report, run_dir, "fscore", "F-score at the first tau", "quality over time", "quality.png")

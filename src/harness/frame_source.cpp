@@ -29,9 +29,13 @@ class SimFrameSource : public FrameSource {
   }
   const Intrinsics& intrinsics() const override { return spec_.K; }
   json describe() const override {
+    json motions = json::array();
+    for (const auto& m : scene_->motionSpans())
+      motions.push_back({{"object", m.object}, {"first_frame", m.first_frame}, {"last_frame", m.last_frame}});
     return {{"scene", spec_.name}, {"scene_file", spec_.file}, {"dataset", nullptr}, {"noise", noise_name_},
-            {"camera", cameraJson(spec_.K, kTumDepthScale)}};
+            {"camera", cameraJson(spec_.K, kTumDepthScale)}, {"trajectory", spec_.trajectory.type}, {"motions", motions}};
   }
+  const SceneSpec* scene() const override { return &spec_; }
   std::vector<int> eventFrames() const override { return scene_->eventFrames(); }
   bool simulated() const override { return true; }
   TriangleMesh surfaceAt(int k) const override { return scene_->surfaceAt(k); }

@@ -12,6 +12,7 @@
 namespace mabdi {
 
 struct RunSpec;
+struct SceneSpec;
 
 class FrameSource {
  public:
@@ -27,6 +28,8 @@ class FrameSource {
   virtual bool simulated() const { return false; }
   /// The true surface present at frame k (simulated sources; empty otherwise).
   virtual TriangleMesh surfaceAt(int k) const { return {}; }
+  /// The scene of a simulated source (its objects, events and motions); null otherwise.
+  virtual const SceneSpec* scene() const { return nullptr; }
 };
 
 /// Builds the source of a run: throws (IoError / ConfigError) on a bad scene or dataset.

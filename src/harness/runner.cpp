@@ -10,6 +10,8 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
+#include <optional>
 #include <iostream>
 #include <memory>
 #include <numeric>
@@ -23,6 +25,7 @@
 #include "sensor/ray_scene.hpp"
 #include "harness/registry.hpp"
 #include "harness/report.hpp"
+#include "harness/scene_truth.hpp"
 #include "harness/sysinfo.hpp"
 
 namespace mabdi {
@@ -45,6 +48,54 @@ struct MethodRun {
   std::string mesh_file;
   json quality = nullptr;
 };
+
+// Over the frames of motion, from the third frame of each object's motion on (the first two are
+// the method's to catch up): medians of stale faces, moving-object faces, missing surface, and the
+// two ratios of the moving-object targets; and the same figures at the last frame.
+json dynamicsSummary(const json& frames, const json& motions) {
+  if (frames.empty() || !(frames.back().contains("stale_faces") || frames.back().contains("missing_area_m2"))) return nullptr;
+  std::vector<char> in_motion;
+  for (const auto& m : motions)
+    for (int k = m["first_frame"].get<int>() + 2; k <= m["last_frame"].get<int>(); ++k) {
+      if (k >= static_cast<int>(in_motion.size())) in_motion.resize(k + 1, 0);
+      in_motion[k] = 1;
+    }
+  auto median = [&](const std::function<std::optional<double>(const json&)>& get) -> json {
+    std::vector<double> v;
+    for (const auto& f : frames) {
+      const int k = f["frame"].get<int>();
+      if (k >= static_cast<int>(in_motion.size()) || !in_motion[k]) continue;
+      if (auto x = get(f)) v.push_back(*x);
+    }
+    return v.empty() ? json(nullptr) : json(percentile(v, 0.5));
+  };
+  auto field = [](const char* key) {
+    return [key](const json& f) -> std::optional<double> {
+      if (!f.contains(key)) return std::nullopt;
+      return f[key].get<double>();
+    };
+  };
+  auto ratio = [](const char* num, const char* den) {
+    return [num, den](const json& f) -> std::optional<double> {
+      if (!f.contains(num) || !f.contains(den) || !(f[den].get<double>() > 0)) return std::nullopt;
+      return f[num].get<double>() / f[den].get<double>();
+    };
+  };
+  json out = json::object();
+  int n_motion = 0;
+  for (char c : in_motion) n_motion += c;
+  out["motion_frames"] = n_motion;
+  for (const char* k : {"stale_faces", "stale_faces_in_view", "moving_faces", "missing_area_m2", "visible_area_m2", "moving_missing_area_m2",
+                        "moving_visible_area_m2"}) {
+    if (!frames.back().contains(k)) continue;
+    out[std::string(k) + "_motion_median"] = median(field(k));
+    out[std::string(k) + "_end"] = frames.back()[k];
+  }
+  if (frames.back().contains("moving_faces")) out["stale_per_moving_face_motion_median"] = median(ratio("stale_faces", "moving_faces"));
+  if (frames.back().contains("moving_visible_area_m2"))
+    out["moving_missing_share_motion_median"] = median(ratio("moving_missing_area_m2", "moving_visible_area_m2"));
+  return out;
+}
 
 std::string fmtSeconds(double s) {
   char buf[32];
@@ -87,19 +138,32 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   const bool sim_quality = qp.enabled && source->simulated();
   ReferenceCloud cloud(qp.spacing_m());
   std::vector<Vec3f> truth_points;
-  // Stale faces are measured against the scene as it is at the end of the run.
+  // Stale faces and missing surface: against the scene as it is at each frame.
   const bool stale = run.stale_faces && source->simulated();
-  std::unique_ptr<RayScene> final_scene;
-  if (stale) {
-    final_scene = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
-    final_scene->addMesh(source->surfaceAt(n - 1));
-    final_scene->commit();
+  const bool missing = run.missing_surface && source->simulated();
+  std::unique_ptr<SceneTruth> scene_truth;
+  if (stale || missing) {
+    SceneTruthParams tp;
+    tp.distance_m = run.stale_distance_m;
+    tp.max_faces = run.stale_max_samples;
+    tp.spacing_m = run.missing_spacing_m;
+    tp.max_samples = run.missing_max_samples;
+    tp.faces = stale;
+    tp.surface = missing;
+    scene_truth = std::make_unique<SceneTruth>(*source->scene(), n, tp);
   }
   for (int k = 0; k < n; ++k) {
     auto t0 = Clock::now();
     const Frame frame = source->frame(k, sim_quality ? &truth_points : nullptr);
     sensor_ms.push_back(msSince(t0));
     if (sim_quality) cloud.add(truth_points);
+    double truth_frame_ms = 0;
+    if (scene_truth) {
+      const auto t0t = Clock::now();
+      scene_truth->setFrame(k);
+      scene_truth->observe(frame.K, frame.T_W_C);
+      truth_frame_ms = msSince(t0t);
+    }
     for (auto& mr : methods) {
       if (mr.status != "ok") continue;
       if (tty) {
@@ -144,33 +208,36 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
         mr.mapper.reset();
       }
     }
-    if (stale) {
+    if (scene_truth) {
       for (auto& mr : methods) {
         if (mr.status != "ok" || mr.frames.empty()) continue;
         try {
           const auto t0s = Clock::now();
-          const TriangleMesh mesh = mr.mapper->extractMesh();
-          const std::size_t F = mesh.numFaces();
-          const std::size_t step = std::max<std::size_t>(1, (F + run.stale_max_samples - 1) / run.stale_max_samples);
-          std::vector<std::size_t> ids;
-          for (std::size_t f = 0; f < F; f += step) ids.push_back(f);
-          std::vector<int> far(ids.size(), 0);
-          const float dist = static_cast<float>(run.stale_distance_m);
-          tbb::parallel_for(tbb::blocked_range<std::size_t>(0, ids.size(), 512), [&](const tbb::blocked_range<std::size_t>& br) {
-            for (std::size_t i = br.begin(); i < br.end(); ++i) {
-              const auto& t = mesh.triangles[ids[i]];
-              const Vec3f c = (mesh.vertices_W[t[0]] + mesh.vertices_W[t[1]] + mesh.vertices_W[t[2]]) / 3.0f;
-              far[i] = final_scene->closestPoint(c, dist).found ? 0 : 1;
-            }
-          });
-          const double n_far = std::accumulate(far.begin(), far.end(), 0.0);
+          const SceneTruthFigures tf = scene_truth->measure(mr.mapper->extractMesh());
           json& rec = mr.frames.back();
-          rec["stale_faces"] = ids.empty() ? 0.0 : std::round(n_far * static_cast<double>(F) / ids.size());
-          rec["stale_faces_tested"] = ids.size();
-          rec["stale_ms"] = msSince(t0s);
+          if (stale) {
+            rec["stale_faces"] = tf.stale_faces;
+            rec["stale_faces_tested"] = tf.faces_tested;
+            rec["stale_faces_in_view"] = tf.stale_faces_in_view;
+            if (scene_truth->hasMovingObjects()) rec["moving_faces"] = tf.moving_faces;
+          }
+          if (missing) {
+            rec["visible_area_m2"] = tf.visible_area_m2;
+            rec["missing_area_m2"] = tf.missing_area_m2;
+            rec["missing_samples_tested"] = tf.samples_tested;
+            json by_obj = json::object();
+            for (std::size_t o = 0; o < tf.missing_by_object_m2.size(); ++o)
+              if (tf.missing_by_object_m2[o] > 0) by_obj[source->scene()->objects[o].name] = tf.missing_by_object_m2[o];
+            rec["missing_by_object_m2"] = by_obj;
+            if (scene_truth->hasMovingObjects()) {
+              rec["moving_visible_area_m2"] = tf.moving_visible_area_m2;
+              rec["moving_missing_area_m2"] = tf.moving_missing_area_m2;
+            }
+          }
+          rec["truth_ms"] = msSince(t0s) + truth_frame_ms;
         } catch (const std::exception& e) {
           mr.status = "failed";
-          mr.error = "stale faces at frame " + std::to_string(k) + ": " + e.what();
+          mr.error = "stale faces / missing surface at frame " + std::to_string(k) + ": " + e.what();
         }
       }
     }
@@ -253,6 +320,9 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   run_block["seed"] = run.seed;
   run_block["events"] = source->eventFrames();
   run_block["stale_faces"] = {{"enabled", stale}, {"distance_m", run.stale_distance_m}, {"max_samples", run.stale_max_samples}};
+  run_block["missing_surface"] = {{"enabled", missing}, {"distance_m", run.stale_distance_m},
+                                  {"spacing_m", run.missing_spacing_m}, {"max_samples", run.missing_max_samples},
+                                  {"surface_samples", scene_truth && missing ? json(scene_truth->numSamples()) : json(nullptr)}};
   run_block["quality"] = {{"enabled", qp.enabled}, {"taus_m", qp.taus_m}, {"every", qp.every},
                           {"reference_points", ref_end.size()}};
   report["run"] = run_block;
@@ -278,6 +348,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                     {"frames_done", mr.frame_ms.size()},
                     {"crack_pixels_median", cracks.empty() ? json(nullptr) : json(percentile(cracks, 0.5))},
                     {"mesh_file", mr.mesh_file.empty() ? json(nullptr) : json(mr.mesh_file)},
+                    {"dynamics", dynamicsSummary(mr.frames, run_block.value("motions", json::array()))},
                     {"quality", mr.quality}};
     json params = mr.mapper ? mr.mapper->params() : mr.spec.params;
     mj[mr.spec.label] = {{"method", mr.spec.method},

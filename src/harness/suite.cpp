@@ -114,7 +114,7 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
   std::set<std::string> names;
   for (const auto& r : runs) {
     r.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "only",
-                 "quality", "stale_faces"});
+                 "quality", "stale_faces", "missing_surface"});
     RunSpec run;
     run.name = r.string("name");
     if (run.name.empty() || run.name.find('/') != std::string::npos)
@@ -143,6 +143,21 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
         if (!(run.stale_distance_m > 0)) so.fail("distance_m", "a positive distance in metres");
         run.stale_max_samples = so.integer("max_samples", run.stale_max_samples);
         if (run.stale_max_samples < 1000) so.fail("max_samples", "an integer >= 1000");
+      }
+    }
+    if (r.has("missing_surface")) {
+      const json& ms = r.raw("missing_surface");
+      if (ms.is_boolean()) {
+        run.missing_surface = ms.get<bool>();
+      } else {
+        const JsonObject mo = r.object("missing_surface");
+        mo.allowOnly({"enabled", "spacing_m", "max_samples"});
+        run.missing_surface = mo.boolean("enabled", true);
+        run.missing_spacing_m = mo.number("spacing_m", run.missing_spacing_m);
+        if (!(run.missing_spacing_m >= 0.002 && run.missing_spacing_m <= 1.0))
+          mo.fail("spacing_m", "a sample spacing in [0.002, 1] metres");
+        run.missing_max_samples = mo.integer("max_samples", run.missing_max_samples);
+        if (run.missing_max_samples < 1000) mo.fail("max_samples", "an integer >= 1000");
       }
     }
     run.format = r.string("format", "tum");

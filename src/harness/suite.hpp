@@ -30,11 +30,16 @@ struct RunSpec {
   std::uint64_t seed = 1;
   std::vector<MethodSpec> methods;
   QualityParams quality;
-  // Stale faces: map faces farther than stale_distance_m from the scene as it is at the end of the
-  // run, counted every frame (simulated runs). Off unless the suite asks for it.
+  // Stale faces: map faces farther than stale_distance_m from the scene as it is at that frame,
+  // counted every frame (simulated runs). Off unless the suite asks for it.
   bool stale_faces = false;
   double stale_distance_m = 0.02;
   int stale_max_samples = 200000;  // faces tested per frame (uniform stride; exact below this)
+  // Missing surface: the area of the surface seen so far, where it is now, that the map does not
+  // cover within stale_distance_m (results/README.md), every frame (simulated runs).
+  bool missing_surface = false;
+  double missing_spacing_m = 0.02;   // surface samples: one per piece no longer than this
+  int missing_max_samples = 200000;  // seen samples tested per frame (uniform stride; exact below this)
 };
 
 struct SuiteSpec {

@@ -226,14 +226,15 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   adaptVertices(frame, r);
 
   t0 = Clock::now();
-  std::size_t removed = 0;
-  if (ac.removed > 0) {
-    RemovalParams rp;
-    rp.classify_zbuf = params_.classify_zbuf;
-    rp.min_blob_px = params_.min_blob_px;
-    rp.miss_is_free_space = params_.miss_is_free_space;
-    removed = map_->removeHitFaces(frame, ac, expected_, promoted, want_ids, rp, frame_counter_);
-  }
+  std::size_t removed = 0, removed_free = 0;
+  RemovalParams rp;
+  rp.classify_zbuf = params_.classify_zbuf;
+  rp.min_blob_px = params_.min_blob_px;
+  rp.miss_is_free_space = params_.miss_is_free_space;
+  if (ac.removed > 0) removed = map_->removeHitFaces(frame, ac, expected_, promoted, want_ids, rp, frame_counter_);
+  if (params_.removal_free_space_faces) removed_free = map_->removeFreeSpaceFaces(frame, rp, frame_counter_);
+  removed += removed_free;
+  r.counter("faces_removed_free_space", static_cast<double>(removed_free));
   map_->collectGarbageIfDue();
   r.stage("remove", msSince(t0));
 

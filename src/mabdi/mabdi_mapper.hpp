@@ -32,6 +32,11 @@ struct MabdiParams {
   /// it are removals whatever their blob size (the rest of a vanished object, seen in slivers
   /// from new poses). 0 disables.
   int removal_memory_frames = 10;
+  /// adaptive: after the D_r rays, also delete every face whose three vertices project onto
+  /// measurements behind them (free space), hit by a ray or not (MeshMap::removeFreeSpaceFaces).
+  /// Off by default: one pass over the map's vertices per frame (bunnies_noise: 8 ms, +38% frame
+  /// time); the proposal suite's moving objects need it.
+  bool removal_free_space_faces = false;
   double gc_fraction = 0.1;   // adaptive: garbage-collect OpenMesh when this share of faces is deleted
   bool miss_is_free_space = false;  // adaptive: a pixel with no measurement is free space to the far limit
   /// grid | sampled. grid: the thesis' pixel-grid triangles (with reference's corner rule);
@@ -78,6 +83,7 @@ struct MabdiParams {
     v("removal_erode_px", removal_erode_px);
     v("removal_edge_guard_px", removal_edge_guard_px);
     v("removal_memory_frames", removal_memory_frames);
+    v("removal_free_space_faces", removal_free_space_faces);
     v("gc_fraction", gc_fraction);
     v("miss_is_free_space", miss_is_free_space);
     v("triangulation", triangulation);

@@ -518,14 +518,7 @@ std::size_t MeshMap::removeHitFaces(const Frame& frame, AdaptiveClassification& 
   const std::size_t n_px = ac.set.size();
   const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m;
   const double t = p.classify_zbuf;
-  if (!mesh_.has_face_status()) {
-    // Deleting faces needs status flags on faces, edges and vertices (OpenMesh's delete_face and
-    // garbage_collection; halfedges need none). They are added at the first removal: until then
-    // every append would carry them for nothing.
-    mesh_.request_face_status();
-    mesh_.request_edge_status();
-    mesh_.request_vertex_status();
-  }
+  requestStatus();
   // The D_r pixels in raster order; the later passes re-cast only these.
   std::vector<std::uint32_t> dr;
   for (std::size_t i = 0; i < n_px; ++i)
@@ -594,6 +587,69 @@ std::size_t MeshMap::removeHitFaces(const Frame& frame, AdaptiveClassification& 
   // Pixels still behind a stale layer after the last pass wait for the next frame.
   for (std::uint32_t i : dr)
     ac.set[i] = isValidDepth(frame.depth.depth_m[i]) ? PixelSet::kSupporting : PixelSet::kInvalid;
+  return removed;
+}
+
+void MeshMap::requestStatus() {
+  if (mesh_.has_face_status()) return;
+  // Deleting faces needs status flags on faces, edges and vertices (OpenMesh's delete_face and
+  // garbage_collection; halfedges need none). They are added at the first removal: until then
+  // every append would carry them for nothing.
+  mesh_.request_face_status();
+  mesh_.request_edge_status();
+  mesh_.request_vertex_status();
+}
+
+std::size_t MeshMap::removeFreeSpaceFaces(const Frame& frame, const RemovalParams& p, int frame_index) {
+  const int W = frame.K.width_px, H = frame.K.height_px;
+  const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m, t = p.classify_zbuf;
+  const Eigen::Matrix4f T_C_W = frame.T_W_C.inverse().matrix().cast<float>();
+  const float fx = static_cast<float>(frame.K.fx), fy = static_cast<float>(frame.K.fy);
+  const float cx = static_cast<float>(frame.K.cx), cy = static_cast<float>(frame.K.cy);
+  // In free space: in front of the camera, inside the image, and in front of the measurement there.
+  auto freeVertex = [&](const float* v) {
+    const Eigen::Vector4f c = T_C_W * Eigen::Vector4f(v[0], v[1], v[2], 1.0f);
+    if (!(c.z() > zn * 0.5f)) return false;
+    const int col = static_cast<int>(std::floor(fx * c.x() / c.z() + cx + 0.5f));
+    const int row = static_cast<int>(std::floor(fy * c.y() / c.z() + cy + 0.5f));
+    if (col < 0 || row < 0 || col >= W || row >= H) return false;
+    const float z = effectiveDepth(frame, static_cast<std::size_t>(row) * W + col, p.miss_is_free_space);
+    return isValidDepth(z) && zbufferFromMetric(c.z(), zn, zf) < zbufferFromMetric(z, zn, zf) - t;
+  };
+  const std::size_t n_obj = patch_faces_.size();
+  std::vector<std::vector<std::uint8_t>> gone_of(n_obj);
+  std::vector<std::uint8_t> any(n_obj, 0);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_obj, 1), [&](const tbb::blocked_range<std::size_t>& rg) {
+    std::vector<std::uint8_t> free_v;  // per vertex of the patch: once, not once per face
+    for (std::size_t obj = rg.begin(); obj < rg.end(); ++obj) {
+      const auto& faces = patch_faces_[obj];
+      if (faces.empty()) continue;
+      const RayScene::MeshView mv = rays_->meshView(static_cast<std::uint32_t>(obj));
+      free_v.resize(mv.num_vertices);
+      bool some = false;
+      for (std::size_t v = 0; v < mv.num_vertices; ++v) some |= (free_v[v] = freeVertex(mv.vertices_xyz + 3 * v)) != 0;
+      if (!some) continue;
+      for (std::size_t prim = 0; prim < faces.size() && prim < mv.num_triangles; ++prim) {
+        const std::uint32_t* tri = mv.triangles + 3 * prim;
+        if (!free_v[tri[0]] || !free_v[tri[1]] || !free_v[tri[2]] || !faces[prim].is_valid()) continue;
+        if (gone_of[obj].empty()) gone_of[obj].assign(faces.size(), 0);
+        gone_of[obj][prim] = 2;
+        any[obj] = 1;
+      }
+    }
+  });
+  std::size_t removed = 0;
+  if (std::find(any.begin(), any.end(), std::uint8_t{1}) != any.end()) requestStatus();
+  for (std::size_t obj = 0; obj < n_obj; ++obj) {
+    if (!any[obj]) continue;
+    const auto [n_removed, n_confirmed] = deleteFaces(static_cast<std::uint32_t>(obj), gone_of[obj]);
+    removed += n_removed;
+    if (n_confirmed >= static_cast<std::size_t>(p.min_blob_px)) {
+      if (removed_at_.size() <= obj) removed_at_.resize(obj + 1, -1);
+      removed_at_[obj] = frame_index;
+    }
+  }
+  if (removed > 0) rays_->commit();
   return removed;
 }
 

@@ -124,6 +124,12 @@ class MeshMap {
   /// are cast once more for them.
   std::size_t removeHitFaces(const Frame& frame, AdaptiveClassification& ac, RayHits& E, const PixelMask& remembered,
                              bool have_ids, const RemovalParams& p, int frame_index);
+  /// Deletes the faces in free space: faces whose three vertices project into the image onto
+  /// measured depths (or misses, with miss_is_free_space) farther than the vertex by more than the
+  /// classification threshold, whether or not a ray hits them (slivers between the rays, layers
+  /// behind other faces). A face on a silhouette keeps a vertex on the measured surface, so it
+  /// stays. Returns the faces removed; a patch that loses at least min_blob_px is remembered.
+  std::size_t removeFreeSpaceFaces(const Frame& frame, const RemovalParams& p, int frame_index);
   /// Per map object: whether it lost faces to a removal within `memory_frames` of `frame_index`;
   /// empty if none did.
   std::vector<std::uint8_t> rememberedPatches(int frame_index, int memory_frames) const;
@@ -162,6 +168,7 @@ class MeshMap {
   std::size_t bytes() const;
 
  private:
+  void requestStatus();  // the status flags that deleting faces needs, at the first removal
   struct Hit {
     std::uint32_t prim;
     bool confirmed;  // by a blob-confirmed pixel (not only a remembered one)

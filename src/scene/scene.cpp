@@ -30,6 +30,66 @@ int SceneEvent::frameFor(int n) const {
   return static_cast<int>(std::lround(fraction * n)) - 1;
 }
 
+int Keyframe::frameFor(int n) const {
+  if (frame >= 0) return frame;
+  return std::max(0, static_cast<int>(std::lround(fraction * n)) - 1);
+}
+
+Isometry3d ObjectMotion::poseAt(int k, int n) const {
+  Isometry3d T = Isometry3d::Identity();
+  if (kind == "circle") {
+    const int f0 = keys.front().frameFor(n), f1 = keys.back().frameFor(n);
+    const double t = f1 > f0 ? std::clamp((k - f0) / static_cast<double>(f1 - f0), 0.0, 1.0) : (k >= f1 ? 1.0 : 0.0);
+    const double a = start_deg * M_PI / 180.0 + 2.0 * M_PI * turns * t;
+    const Vec3d ax = axis.normalized();
+    Vec3d e1 = ax.cross(std::abs(ax.z()) < 0.9 ? Vec3d::UnitZ() : Vec3d::UnitX()).normalized();
+    const Vec3d e2 = ax.cross(e1);
+    T.translation() = center_m + radius_m * (std::cos(a) * e1 + std::sin(a) * e2);
+    Eigen::Quaterniond q = keys.front().rotation;
+    if (spin) q = Eigen::Quaterniond(Eigen::AngleAxisd(a - start_deg * M_PI / 180.0, ax)) * q;
+    T.linear() = q.normalized().toRotationMatrix();
+    return T;
+  }
+  // Keyframes: held before the first and after the last, linear position and slerp between.
+  std::size_t j = 0;
+  while (j + 1 < keys.size() && keys[j + 1].frameFor(n) <= k) ++j;
+  const Keyframe& a = keys[j];
+  if (j + 1 >= keys.size() || k <= a.frameFor(n)) {
+    T.translation() = a.position_m;
+    T.linear() = a.rotation.toRotationMatrix();
+    return T;
+  }
+  const Keyframe& b = keys[j + 1];
+  const double t = (k - a.frameFor(n)) / static_cast<double>(b.frameFor(n) - a.frameFor(n));
+  T.translation() = a.position_m + (b.position_m - a.position_m) * t;
+  T.linear() = a.rotation.slerp(t, b.rotation).normalized().toRotationMatrix();
+  return T;
+}
+
+std::pair<int, int> ObjectMotion::span(int n) const {
+  int first = n, last = -1;
+  for (int k = 1; k < n; ++k) {
+    if (!poseAt(k, n).isApprox(poseAt(k - 1, n), 1e-12)) {
+      first = std::min(first, k);
+      last = k;
+    }
+  }
+  return {first, last};
+}
+
+Isometry3d SceneSpec::objectPose(std::size_t i, int k, int n) const {
+  const int m = objects.at(i).motion;
+  return m < 0 ? Isometry3d::Identity() : motions[m].poseAt(k, n);
+}
+
+TriangleMesh SceneSpec::objectMeshAt(std::size_t i, int k, int n) const {
+  const SceneObject& o = objects.at(i);
+  if (o.motion < 0) return o.mesh_W;
+  TriangleMesh m = o.mesh_O;
+  m.transform(Eigen::Affine3d(objectPose(i, k, n).matrix()));
+  return m;
+}
+
 Aabb SceneSpec::boundsWithoutFloor() const {
   Aabb b;
   for (const auto& o : objects)
@@ -60,6 +120,7 @@ std::vector<StampedPose> SceneSpec::poses(int n) const {
   if (n < 1) throw ConfigError(file, "frames", std::to_string(n), "a positive number of frames");
   if (trajectory.type == "helix") return helixTrajectory(trajectory.helix, boundsWithoutFloor(), n);
   if (trajectory.type == "line") return lineTrajectory(trajectory.start_m, trajectory.end_m, trajectory.look_at_m, n);
+  if (trajectory.type == "static") return lineTrajectory(trajectory.start_m, trajectory.start_m, trajectory.look_at_m, n);
   auto p = readTumTrajectory(trajectory.file);
   if (static_cast<int>(p.size()) > n) p.resize(n);
   return p;
@@ -78,7 +139,7 @@ double positive(const JsonObject& o, const std::string& key) {
   return v;
 }
 
-SceneObject parseObject(const JsonObject& o, const std::string& scene_file) {
+SceneObject parseObject(const JsonObject& o, const std::string& scene_file, bool moving) {
   o.allowOnly({"name", "box", "cylinder", "plane", "mesh", "translate_m", "rotate_deg", "scale", "in_bounds"});
   SceneObject obj;
   obj.name = o.string("name");
@@ -121,6 +182,15 @@ SceneObject parseObject(const JsonObject& o, const std::string& scene_file) {
   // p_W = translate + R (scale p), R = Rz Ry Rx from rotate_deg.
   const double scale = o.number("scale", 1.0);
   if (!(scale > 0)) o.fail("scale", "a positive uniform scale factor");
+  if (moving) {
+    // A moving object's pose comes from its motion: only the scale is applied here.
+    for (const char* k : {"translate_m", "rotate_deg"})
+      if (o.has(k)) o.fail(k, "no translate_m or rotate_deg on a moving object (its pose comes from its entry in 'motions')");
+    obj.mesh_O = std::move(obj.mesh_W);
+    obj.mesh_O.transform(Eigen::Affine3d(Eigen::Scaling(scale)));
+    obj.mesh_W = TriangleMesh();
+    return obj;
+  }
   const Vec3d rot = o.vec3("rotate_deg", Vec3d::Zero()) * (M_PI / 180.0);
   Eigen::Affine3d T = Eigen::Affine3d::Identity();
   T.translate(o.vec3("translate_m", Vec3d::Zero()));
@@ -131,11 +201,113 @@ SceneObject parseObject(const JsonObject& o, const std::string& scene_file) {
   return obj;
 }
 
+// rotate_deg [rx, ry, rz] (R = Rz Ry Rx) or quat_xyzw [qx, qy, qz, qw] (unit), identity if neither.
+Eigen::Quaterniond parseRotation(const JsonObject& o) {
+  if (o.has("rotate_deg") && o.has("quat_xyzw")) o.fail("quat_xyzw", "one of quat_xyzw or rotate_deg, not both");
+  if (o.has("rotate_deg")) {
+    const Vec3d r = o.vec3("rotate_deg") * (M_PI / 180.0);
+    return Eigen::Quaterniond(Eigen::AngleAxisd(r.z(), Vec3d::UnitZ()) * Eigen::AngleAxisd(r.y(), Vec3d::UnitY()) *
+                              Eigen::AngleAxisd(r.x(), Vec3d::UnitX()));
+  }
+  if (!o.has("quat_xyzw")) return Eigen::Quaterniond::Identity();
+  const json& q = o.raw("quat_xyzw");
+  const char* expect = "a unit quaternion [qx, qy, qz, qw] (norm 1 within 1e-3)";
+  if (!q.is_array() || q.size() != 4) o.fail("quat_xyzw", expect);
+  for (const auto& v : q)
+    if (!v.is_number()) o.fail("quat_xyzw", expect);
+  Eigen::Quaterniond r(q[3].get<double>(), q[0].get<double>(), q[1].get<double>(), q[2].get<double>());
+  const double norm = r.norm();
+  if (!(std::abs(norm - 1.0) <= 1e-3)) o.fail("quat_xyzw", std::string(expect) + "; its norm is " + std::to_string(norm));
+  return r.normalized();
+}
+
+// "frames": [a, b] or "fractions": [a, b] with a < b: two keyframes at the given pose.
+std::vector<Keyframe> parseSpanKeys(const JsonObject& o) {
+  if (o.has("frames") == o.has("fractions"))
+    o.fail("frames", "exactly one of 'frames' [first, last] (integers) or 'fractions' [first, last] (0..1)");
+  const bool fr = o.has("frames");
+  const char* key = fr ? "frames" : "fractions";
+  const json& v = o.raw(key);
+  const std::string expect = fr ? "two frame indices [first, last] with 0 <= first < last" : "two numbers [first, last] with 0 <= first < last <= 1";
+  if (!v.is_array() || v.size() != 2) o.fail(key, expect);
+  std::vector<Keyframe> keys(2);
+  for (int i = 0; i < 2; ++i) {
+    if (fr ? !v[i].is_number_integer() : !v[i].is_number()) o.fail(key, expect);
+    if (fr)
+      keys[i].frame = v[i].get<int>();
+    else
+      keys[i].fraction = v[i].get<double>();
+  }
+  if (fr ? !(keys[0].frame >= 0 && keys[0].frame < keys[1].frame)
+         : !(keys[0].fraction >= 0 && keys[0].fraction < keys[1].fraction && keys[1].fraction <= 1))
+    o.fail(key, expect + "; got " + describe(v));
+  keys[0].rotation = keys[1].rotation = parseRotation(o);
+  return keys;
+}
+
+ObjectMotion parseMotion(const JsonObject& m) {
+  m.allowOnly({"object", "keyframes", "line", "circle"});
+  ObjectMotion mo;
+  mo.object = m.string("object");
+  int kinds = 0;
+  for (const char* k : {"keyframes", "line", "circle"}) kinds += m.has(k) ? 1 : 0;
+  if (kinds != 1) m.fail("keyframes", "exactly one of the keys keyframes, line, circle");
+  if (m.has("keyframes")) {
+    const auto ks = m.objects("keyframes");
+    if (ks.empty()) m.fail("keyframes", "a non-empty array of keyframes {frame|fraction, position_m, quat_xyzw|rotate_deg}");
+    for (const auto& k : ks) {
+      k.allowOnly({"frame", "fraction", "position_m", "quat_xyzw", "rotate_deg"});
+      Keyframe kf;
+      if (k.has("frame") == k.has("fraction")) k.fail("frame", "exactly one of 'frame' (integer) or 'fraction' (0..1)");
+      if (k.has("frame")) {
+        kf.frame = k.integer("frame");
+        if (kf.frame < 0) k.fail("frame", "a frame index >= 0");
+      } else {
+        kf.fraction = k.number("fraction");
+        if (!(kf.fraction >= 0 && kf.fraction <= 1)) k.fail("fraction", "a number in [0, 1]");
+      }
+      if (!mo.keys.empty()) {
+        const Keyframe& prev = mo.keys.back();
+        if ((prev.frame >= 0) != (kf.frame >= 0))
+          k.fail(kf.frame >= 0 ? "frame" : "fraction", "the same kind of time ('frame' or 'fraction') as the keyframes before it");
+        if (kf.frame >= 0 ? kf.frame <= prev.frame : kf.fraction <= prev.fraction)
+          k.fail(kf.frame >= 0 ? "frame" : "fraction",
+                 "a time after the previous keyframe's (" +
+                     (kf.frame >= 0 ? std::to_string(prev.frame) : std::to_string(prev.fraction)) + "): keyframes in increasing order");
+      }
+      kf.position_m = k.vec3("position_m");
+      kf.rotation = parseRotation(k);
+      mo.keys.push_back(kf);
+    }
+  } else if (m.has("line")) {
+    const JsonObject l = m.object("line");
+    l.allowOnly({"from_m", "to_m", "frames", "fractions", "quat_xyzw", "rotate_deg"});
+    mo.kind = "line";
+    mo.keys = parseSpanKeys(l);
+    mo.keys[0].position_m = l.vec3("from_m");
+    mo.keys[1].position_m = l.vec3("to_m");
+  } else {
+    const JsonObject c = m.object("circle");
+    c.allowOnly({"center_m", "radius_m", "axis", "turns", "start_deg", "spin", "frames", "fractions", "quat_xyzw", "rotate_deg"});
+    mo.kind = "circle";
+    mo.keys = parseSpanKeys(c);
+    mo.center_m = c.vec3("center_m");
+    mo.radius_m = positive(c, "radius_m");
+    mo.axis = c.vec3("axis", Vec3d::UnitY());
+    if (!(mo.axis.norm() > 1e-9)) c.fail("axis", "a non-zero axis vector [x, y, z]");
+    mo.turns = c.number("turns", 1.0);
+    if (!(std::abs(mo.turns) > 0)) c.fail("turns", "a non-zero number of turns (negative turns the other way)");
+    mo.start_deg = c.number("start_deg", 0.0);
+    mo.spin = c.boolean("spin", false);
+  }
+  return mo;
+}
+
 }  // namespace
 
 SceneSpec parseScene(const json& j, const std::string& file) {
   const JsonObject top(j, file, "");
-  top.allowOnly({"name", "description", "objects", "events", "sensor", "trajectory", "frames"});
+  top.allowOnly({"name", "description", "objects", "events", "motions", "sensor", "trajectory", "frames"});
   SceneSpec s;
   s.file = file;
   s.name = top.string("name", fs::path(file).stem().string());
@@ -143,9 +315,30 @@ SceneSpec parseScene(const json& j, const std::string& file) {
   if (s.frames < 1) top.fail("frames", "a positive number of frames");
   const auto objs = top.objects("objects");
   if (objs.empty()) top.fail("objects", "a non-empty array of objects");
+  // Motions first: a moving object's mesh is kept in its own frame.
+  if (top.has("motions")) {
+    for (const auto& m : top.objects("motions")) {
+      ObjectMotion mo = parseMotion(m);
+      for (const auto& other : s.motions)
+        if (other.object == mo.object) m.fail("object", "an object without another motion (two motions for '" + mo.object + "')");
+      bool known = false;
+      for (const auto& o : objs) known = known || (o.has("name") && o.raw("name").is_string() && o.raw("name").get<std::string>() == mo.object);
+      if (!known) m.fail("object", "the name of an object of this scene ('" + mo.object + "' is not one)");
+      s.motions.push_back(std::move(mo));
+    }
+  }
   for (const auto& o : objs) {
-    SceneObject obj = parseObject(o, file);
+    const std::string nm = o.has("name") && o.raw("name").is_string() ? o.raw("name").get<std::string>() : "";
+    int motion = -1;
+    for (std::size_t m = 0; m < s.motions.size(); ++m)
+      if (s.motions[m].object == nm) motion = static_cast<int>(m);
+    SceneObject obj = parseObject(o, file, motion >= 0);
     if (s.objectIndex(obj.name) >= 0) o.fail("name", "a name not used by another object");
+    obj.motion = motion;
+    if (motion >= 0) {  // placed at its first pose for the bounds of the helix
+      obj.mesh_W = obj.mesh_O;
+      obj.mesh_W.transform(Eigen::Affine3d(s.motions[motion].poseAt(0, s.frames).matrix()));
+    }
     s.objects.push_back(std::move(obj));
   }
   if (top.has("events")) {
@@ -208,6 +401,11 @@ SceneSpec parseScene(const json& j, const std::string& file) {
       s.trajectory.start_m = t.vec3("start_m");
       s.trajectory.end_m = t.vec3("end_m");
       s.trajectory.look_at_m = t.vec3("look_at_m");
+    } else if (s.trajectory.type == "static") {
+      t.allowOnly({"type", "eye_m", "look_at_m"});
+      s.trajectory.start_m = s.trajectory.end_m = t.vec3("eye_m");
+      s.trajectory.look_at_m = t.vec3("look_at_m");
+      if ((s.trajectory.look_at_m - s.trajectory.start_m).norm() < 1e-9) t.fail("look_at_m", "a point other than eye_m");
     } else if (s.trajectory.type == "tum") {
       t.allowOnly({"type", "file"});
       fs::path p = t.string("file");
@@ -215,7 +413,7 @@ SceneSpec parseScene(const json& j, const std::string& file) {
       s.trajectory.file = p.string();
       if (!fs::exists(p)) t.fail("file", "an existing TUM trajectory file (not found: " + p.string() + ")");
     } else {
-      t.fail("type", "one of: helix, line, tum");
+      t.fail("type", "one of: helix, line, static, tum");
     }
   }
   return s;
@@ -236,15 +434,29 @@ SceneSpec loadScene(const std::string& name_or_path) {
 }
 
 SimScene::SimScene(const SceneSpec& spec, int frames)
-    : spec_(spec), frames_(frames), rays_(RayScene::Layout::kFlat, RayScene::BuildQuality::kHigh) {
-  for (const auto& o : spec_.objects) rays_.addMesh(o.mesh_W);
+    : spec_(spec),
+      frames_(frames),
+      // Static scenes stay flat (one BVH over every object); moving objects need instances.
+      rays_(spec.motions.empty() ? RayScene::Layout::kFlat : RayScene::Layout::kInstanced, RayScene::BuildQuality::kHigh) {
+  for (const auto& o : spec_.objects) rays_.addMesh(o.motion < 0 ? o.mesh_W : o.mesh_O);
   setFrame(0);
 }
 
 void SimScene::setFrame(int k) {
-  for (std::size_t i = 0; i < spec_.objects.size(); ++i)
+  for (std::size_t i = 0; i < spec_.objects.size(); ++i) {
     rays_.setEnabled(static_cast<std::uint32_t>(i), spec_.present(i, k, frames_));
+    if (spec_.objects[i].motion >= 0) rays_.setTransform(static_cast<std::uint32_t>(i), spec_.objectPose(i, k, frames_));
+  }
   rays_.commit();
+}
+
+std::vector<MotionSpan> SimScene::motionSpans() const {
+  std::vector<MotionSpan> out;
+  for (const auto& m : spec_.motions) {
+    const auto sp = m.span(frames_);
+    if (sp.first <= sp.second) out.push_back({m.object, sp.first, sp.second});
+  }
+  return out;
 }
 
 std::vector<int> SimScene::eventFrames() const {
@@ -258,7 +470,7 @@ std::vector<int> SimScene::eventFrames() const {
 TriangleMesh SimScene::surfaceAt(int k) const {
   TriangleMesh m;
   for (std::size_t i = 0; i < spec_.objects.size(); ++i)
-    if (spec_.present(i, k, frames_)) m.append(spec_.objects[i].mesh_W);
+    if (spec_.present(i, k, frames_)) m.append(spec_.objectMeshAt(i, k, frames_));
   return m;
 }
 

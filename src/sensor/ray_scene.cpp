@@ -180,6 +180,7 @@ struct RayScene::Impl {
   RTCScene scene = nullptr;
   std::vector<Object> objects;
   bool dirty = true;
+  bool transformed = false;  // some instance has a non-identity transform (setTransform)
   // Errors from the callback are stored here and raised by check() after the call returns.
   mutable std::mutex error_mutex;
   mutable RTCError error_code = RTC_ERROR_NONE;
@@ -501,8 +502,64 @@ void RayScene::commit() {
   impl_->dirty = false;
 }
 
+void RayScene::setTransform(std::uint32_t object_id, const Isometry3d& T_W_O) {
+  if (impl_->layout != Layout::kInstanced)
+    throw Error("RayScene::setTransform on a flat scene; hint: construct it with Layout::kInstanced");
+  if (object_id >= impl_->objects.size())
+    throw Error("RayScene::setTransform: object id " + std::to_string(object_id) + " does not exist");
+  Object& obj = impl_->objects[object_id];
+  if (!obj.inst) throw Error("RayScene::setTransform: object " + std::to_string(object_id) + " was cleared");
+  float m[12];  // 3x4, column major
+  for (int c = 0; c < 3; ++c)
+    for (int r = 0; r < 3; ++r) m[3 * c + r] = static_cast<float>(T_W_O.linear()(r, c));
+  for (int r = 0; r < 3; ++r) m[9 + r] = static_cast<float>(T_W_O.translation()(r));
+  rtcSetGeometryTransform(obj.inst, 0, RTC_FORMAT_FLOAT3X4_COLUMN_MAJOR, m);
+  rtcCommitGeometry(obj.inst);
+  impl_->check("rtcSetGeometryTransform");
+  if (!T_W_O.isApprox(Isometry3d::Identity(), 0.0)) impl_->transformed = true;
+  impl_->dirty = true;
+}
+
+void RayScene::visibleFrom(const Vec3d& origin_W, const std::vector<Vec3f>& targets_W, float end_eps_m,
+                           std::vector<std::uint8_t>& out) const {
+  if (impl_->dirty) throw Error("RayScene::visibleFrom called before commit()");
+  out.assign(targets_W.size(), 0);
+  const Vec3f o = origin_W.cast<float>();
+  RTCScene scene = impl_->scene;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, targets_W.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+    const DenormalsOffGuard denormals_off;
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    for (std::size_t i = r.begin(); i < r.end(); ++i) {
+      const Vec3f d = targets_W[i] - o;
+      const float len = d.norm();
+      if (!(len > end_eps_m)) {
+        out[i] = 1;
+        continue;
+      }
+      alignas(16) RTCRay ray;
+      ray.org_x = o.x();
+      ray.org_y = o.y();
+      ray.org_z = o.z();
+      ray.dir_x = d.x() / len;
+      ray.dir_y = d.y() / len;
+      ray.dir_z = d.z() / len;
+      ray.tnear = 0.0f;
+      ray.tfar = len - end_eps_m;
+      ray.time = 0.0f;
+      ray.mask = 0xFFFFFFFFu;  // Debian's Embree is built with ray masks
+      ray.id = 0;
+      ray.flags = 0;
+      rtcOccluded1(scene, &ctx, &ray);
+      out[i] = ray.tfar >= 0.0f ? 1 : 0;  // Embree sets tfar to -inf when occluded
+    }
+  });
+  impl_->check("rtcOccluded1");
+}
+
 void RayScene::clear() {
   impl_->releaseAll();
+  impl_->transformed = false;
   impl_->dirty = true;
 }
 
@@ -762,6 +819,8 @@ void RayScene::castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const st
 
 ClosestPoint RayScene::closestPoint(const Vec3f& p_W, float max_distance_m) const {
   if (impl_->dirty) throw Error("RayScene::closestPoint called before commit()");
+  if (impl_->transformed)
+    throw Error("RayScene::closestPoint on a scene with transformed instances; hint: query a flat scene of the placed meshes");
   alignas(16) RTCPointQuery q;
   q.x = p_W.x();
   q.y = p_W.y();

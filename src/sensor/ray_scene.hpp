@@ -87,6 +87,10 @@ class RayScene {
   /// one each) and refits that object's BVH instead of rebuilding it (the first update switches
   /// the object to refitting, which rebuilds it once). Call commit() before the next render.
   void updateVertices(std::uint32_t object_id, const std::vector<std::uint32_t>& local, const std::vector<Vec3f>& positions);
+  /// Places one object of a kInstanced scene at `T_W_O` (object-to-world, rigid): its instance
+  /// transform changes, no BVH of the object is rebuilt. Call commit() before the next render.
+  /// closestPoint() refuses a scene with a non-identity transform.
+  void setTransform(std::uint32_t object_id, const Isometry3d& T_W_O);
   /// Removes every object.
   void clear();
 
@@ -117,6 +121,12 @@ class RayScene {
   };
   void castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const std::vector<std::uint32_t>& pixels,
                   const std::vector<float>& t_near, const std::vector<float>& t_far, PixelHits& out) const;
+
+  /// Line of sight: out[i] = 1 when nothing lies between `origin_W` and `targets_W[i]` (the segment
+  /// minus its last `end_eps_m`, so a target on the surface does not hide itself), else 0. One
+  /// incoherent ray per target, in parallel.
+  void visibleFrom(const Vec3d& origin_W, const std::vector<Vec3f>& targets_W, float end_eps_m,
+                   std::vector<std::uint8_t>& out) const;
 
   /// Nearest surface point within `max_distance_m` (Embree point query); found=false if none.
   ClosestPoint closestPoint(const Vec3f& p_W, float max_distance_m) const;
