@@ -48,6 +48,7 @@ add_library(mabdi_core
   src/core/json_util.cpp
   src/core/mesh.cpp
   src/core/png_io.cpp
+  src/core/process.cpp
   src/core/types.cpp)
 target_include_directories(mabdi_core PUBLIC ${CMAKE_SOURCE_DIR}/src)
 target_link_libraries(mabdi_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json OpenMeshCore PNG::PNG

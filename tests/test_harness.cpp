@@ -249,3 +249,19 @@ TEST(Harness, StaleFacesAreCountedAgainstTheSceneOfEachFrame) {
   EXPECT_GT(ada[2]["faces_removed"].get<double>() + ada[3]["faces_removed"].get<double>(), 0);
   EXPECT_TRUE(ada[2].contains("pixels_removed"));
 }
+
+TEST(Harness, AnOutputFolderWithShellCharactersIsNeverRunByAShell) {
+  // The plotter is started with an argument vector: quotes, ';', '$()' and spaces in --out are
+  // bytes of a path, and the results land in that very folder.
+  const std::string base = test::tempDir("inject");
+  const std::string out = base + "/a b'; touch " + base + "/pwned; echo '$(touch " + base + "/pwned2)\"x";
+  test::writeText(base + "/s.json", R"({"name": "i", "quality": {"enabled": false}, "methods": {"append": {}},
+      "runs": [{"name": "r", "scene": ")" + kData + R"(/tiny_removed.json", "frames": 2}]})");
+  RunOptions opt = options(out);
+  opt.plots = true;
+  ASSERT_EQ(runSuite(loadSuite(base + "/s.json"), opt), 0);
+  EXPECT_FALSE(fs::exists(base + "/pwned"));
+  EXPECT_FALSE(fs::exists(base + "/pwned2"));
+  EXPECT_TRUE(fs::exists(out + "/r/report.json"));
+  EXPECT_TRUE(fs::exists(out + "/r/mesh_progression.png"));  // the plotter got the folder intact
+}

@@ -172,10 +172,17 @@ def main():
         print("plot_report.py: no report.json under %s" % root, file=sys.stderr)
         return 1
     total = 0
+    failed = 0
     for r in runs:
-        total += plot_run(r)
+        try:
+            total += plot_run(r)
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            # A truncated or foreign report.json names itself; the other runs are still drawn.
+            print("plot_report.py: %s: cannot plot (%s: %s)" % (os.path.join(r, "report.json"), type(e).__name__, e),
+                  file=sys.stderr)
+            failed += 1
     print("drew %d plots in %d run folder(s)" % (total, len(runs)))
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@
 #include <thread>
 
 #include "core/errors.hpp"
+#include "core/process.hpp"
 #include "core/timing.hpp"
 #include "harness/frame_source.hpp"
 #include "harness/quality.hpp"
@@ -420,12 +421,15 @@ bool drawPlots(const std::string& dir, bool quiet) {
   std::string script = std::string(MABDI_TOOLS_DIR) + "/plot_report.py";
   if (const char* env = std::getenv("MABDI_TOOLS_DIR")) script = std::string(env) + "/plot_report.py";
   const std::string python = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
-  std::string cmd = python + " '" + script + "' '" + dir + "'";
-  if (quiet) cmd += " > /dev/null";
-  const int rc = std::system(cmd.c_str());
-  if (rc != 0 && !quiet) std::cerr << "plotting failed (" << cmd << ")\n";
-  if (rc != 0 && quiet) std::cerr << "warning: plots not drawn for " << dir << " (needs python3-matplotlib)\n";
-  return rc == 0;
+  // An argument vector, never a shell: the folder's name reaches the plotter byte for byte.
+  const ProcessResult pr = runProcess({python, script, dir}, quiet);
+  if (pr.exit_code == 0) return true;
+  std::string why = !pr.error.empty() ? pr.error : "exit status " + std::to_string(pr.exit_code);
+  if (pr.stderr_text.find("No module named") != std::string::npos && pr.stderr_text.find("matplotlib") != std::string::npos)
+    why += "; python3-matplotlib is missing (apt-get install python3-matplotlib)";
+  std::cerr << (quiet ? "warning: plots not drawn for " : "plotting failed for ") << dir << " (" << script << ": " << why << ")\n";
+  if (!pr.stderr_text.empty()) std::cerr << pr.stderr_text << (pr.stderr_text.back() == '\n' ? "" : "\n");
+  return false;
 }
 
 }  // namespace mabdi
