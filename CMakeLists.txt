@@ -91,6 +91,7 @@ add_library(mabdi_method
   src/mabdi/map_update.cpp
   src/mabdi/vertex_update.cpp
   src/mabdi/mabdi_mapper.cpp
+  src/mabdi/front_end.cpp
   $<TARGET_OBJECTS:mabdi_sampled>)
 target_link_libraries(mabdi_method PUBLIC mabdi_sensor PRIVATE CGAL::CGAL mabdi_warnings)
 

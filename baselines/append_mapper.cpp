@@ -18,6 +18,19 @@ AppendMapper::AppendMapper(const AppendParams& params) : params_(params) { param
 void AppendMapper::reset() {
   mesh_.clear();
   mesh_.garbage_collection();
+  rays_.reset();
+}
+
+bool AppendMapper::renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) {
+  if (!rays_) {
+    rays_ = std::make_unique<RayScene>(RayScene::Layout::kInstanced, RayScene::BuildQuality::kMedium);
+    if (mesh_.n_faces() > 0) rays_->addMesh(toTriangleMesh(mesh_));
+    rays_->commit();
+  }
+  RayHits hits;
+  rays_->render(K, T_W_C, hits, false, true);
+  out = std::move(hits.depth);
+  return true;
 }
 
 FrameResult AppendMapper::integrate(const Frame& frame) {
@@ -30,6 +43,12 @@ FrameResult AppendMapper::integrate(const Frame& frame) {
   t0 = Clock::now();
   const std::size_t added = appendSurface(mesh_, S);
   r.stage("append", msSince(t0));
+  if (rays_ && !S.empty()) {
+    t0 = Clock::now();
+    rays_->addMesh(S);
+    rays_->commit();
+    r.stage("rays", msSince(t0));
+  }
   r.counter("usable_pixels", static_cast<double>(usable));
   r.counter("faces_added", static_cast<double>(added));
   r.counter("vertices_added", static_cast<double>(S.numVertices()));

@@ -17,6 +17,7 @@
 
 #include "core/errors.hpp"
 #include "core/timing.hpp"
+#include "sensor/ray_scene.hpp"
 
 namespace mabdi {
 namespace {
@@ -45,6 +46,9 @@ struct TsdfMapper::Impl {
   std::optional<std::size_t> mesh_vertices, mesh_faces;
   TriangleMesh last_mesh;
   bool mesh_current = false;
+  std::uint64_t mesh_version = 0;       // bumped at every extraction
+  std::unique_ptr<RayScene> mesh_rays;  // renderExpected: a BVH of last_mesh, rebuilt when it changed
+  std::uint64_t rays_version = 0;
   int frames = 0;
   std::vector<float> ray_len;
   Intrinsics ray_len_K;  // the camera ray_len was computed for
@@ -63,6 +67,8 @@ struct TsdfMapper::Impl {
     mesh_faces.reset();
     last_mesh.clear();
     mesh_current = false;
+    ++mesh_version;
+    mesh_rays.reset();
     frames = 0;
   }
 };
@@ -221,8 +227,10 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   }
   const float* ray_len = impl_->ray_len.data();
   const float* depth = D.depth_m.data();
+  std::vector<std::uint32_t> voxels_updated(blocks.size(), 0);  // per block: summed after the loop
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks.size(), 16), [&](const tbb::blocked_range<std::size_t>& br) {
     for (std::size_t b = br.begin(); b < br.end(); ++b) {
+      std::uint32_t n_updated = 0;
       FloatLeaf& tl = *tsdf_leaves[b];
       FloatLeaf& wl = *weight_leaves[b];
       float* tv = tl.buffer().data();
@@ -284,9 +292,11 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
             wv[off] = std::min(w_sum, max_w);
             tl.setActiveState(off, true);
             wl.setActiveState(off, true);
+            ++n_updated;
           }
         }
       }
+      voxels_updated[b] = n_updated;
     }
   });
   // Blocks allocated this frame that no voxel of the band fell into are given back.
@@ -310,7 +320,26 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   }
   r.counter("band_blocks", static_cast<double>(n_band_blocks));
   r.counter("blocks_updated", static_cast<double>(blocks.size()));
+  double n_vox = 0;
+  for (std::uint32_t v : voxels_updated) n_vox += v;
+  r.counter("voxels_updated", n_vox);
   return r;
+}
+
+bool TsdfMapper::renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) {
+  // The mesh of the last extraction (every extract_every frames): a ray cast of the volume itself
+  // would march every pixel through the truncation band; the mesh's BVH is rebuilt only when an
+  // extraction changed it.
+  if (!impl_->mesh_rays || impl_->rays_version != impl_->mesh_version) {
+    impl_->mesh_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow);
+    impl_->mesh_rays->addMesh(impl_->last_mesh);
+    impl_->mesh_rays->commit();
+    impl_->rays_version = impl_->mesh_version;
+  }
+  RayHits hits;
+  impl_->mesh_rays->render(K, T_W_C, hits, false, true);
+  out = std::move(hits.depth);
+  return true;
 }
 
 TriangleMesh TsdfMapper::extractMesh() {
@@ -387,6 +416,7 @@ TriangleMesh TsdfMapper::extractMesh() {
     out.vertices_W = std::move(kept);
   }
   impl_->last_mesh = out;
+  ++impl_->mesh_version;
   impl_->mesh_vertices = out.numVertices();
   impl_->mesh_faces = out.numFaces();
   impl_->mesh_current = true;

@@ -53,6 +53,8 @@ class TsdfMapper : public Mapper {
   void reset() override;
   std::string name() const override { return "tsdf"; }
   json params() const override { return paramsToJson(params_); }
+  /// The mesh of its last extraction, ray-cast (see tsdf_mapper.cpp).
+  bool renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) override;
 
   /// TSDF value and weight at a voxel (tests): false if the voxel was never updated.
   bool voxel(int i, int j, int k, float* tsdf_m, float* weight) const;

@@ -10,7 +10,8 @@ set(MABDI_TEST_SOURCES
   test_quality.cpp
   test_sampled.cpp
   test_vertex_update.cpp
-  test_motion.cpp)
+  test_motion.cpp
+  test_front_end.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})

@@ -124,7 +124,7 @@ int main(int argc, char** argv) {
       fs::path p(dataset);
       if (p.filename().empty()) p = p.parent_path();
       r.name = r.base_name = p.filename().string();
-      for (const auto& m : mapperNames()) r.methods.push_back({m, m, json::object()});
+      for (const auto& m : baseMapperNames()) r.methods.push_back({m, m, json::object()});
       suite.name = r.name;
       suite.runs.push_back(r);
     } else {

@@ -49,6 +49,14 @@ class Mapper {
   virtual void exportPly(const std::string& path) { writePlyBinary(extractMesh(), path); }
   /// Called once after the last frame (the TSDF extracts its final mesh here).
   virtual void finish() {}
+  /// The depth image the map predicts from a camera (z along the optical axis, kInvalidDepth where
+  /// the map has nothing within the sensor's range), for MABDI's front end (`filtered`). Returns
+  /// false when the method keeps no ray-castable copy of its map: the caller then ray-casts
+  /// extractMesh() through a BVH of its own.
+  virtual bool renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) {
+    (void)K, (void)T_W_C, (void)out;
+    return false;
+  }
   virtual void reset() = 0;
   virtual std::string name() const = 0;
   virtual json params() const = 0;

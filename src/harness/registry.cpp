@@ -1,13 +1,17 @@
 #include "harness/registry.hpp"
 
+#include <algorithm>
+
 #include "baselines/append_mapper.hpp"
 #include "baselines/tsdf_mapper.hpp"
 #include "core/errors.hpp"
+#include "mabdi/front_end.hpp"
 #include "mabdi/mabdi_mapper.hpp"
 
 namespace mabdi {
 
-std::vector<std::string> mapperNames() { return {"mabdi", "append", "tsdf"}; }
+std::vector<std::string> mapperNames() { return {"mabdi", "append", "tsdf", "filtered"}; }
+std::vector<std::string> baseMapperNames() { return {"mabdi", "append", "tsdf"}; }
 
 namespace {
 template <class P>
@@ -24,7 +28,29 @@ P parse(const json& params, const std::string& context, const std::string& metho
 }
 }  // namespace
 
+namespace {
+// filtered: MABDI's classification in front of `inner`, built here with `inner_params`.
+std::unique_ptr<Mapper> makeFiltered(const json& params, const std::string& context) {
+  const std::string ctx = (context.empty() ? std::string() : context + ": ") + "methods.filtered";
+  json rest = params.is_null() ? json::object() : params;
+  if (!rest.is_object()) throw ConfigError(ctx, "params", describe(rest), "an object of parameter names to values");
+  json inner_params = json::object();
+  if (rest.contains("inner_params")) {
+    inner_params = rest["inner_params"];
+    if (!inner_params.is_object())
+      throw ConfigError(ctx, "inner_params", describe(inner_params), "an object: the inner method's parameters");
+    rest.erase("inner_params");
+  }
+  FrontEndParams p = parse<FrontEndParams>(rest, context, "filtered");
+  const auto names = baseMapperNames();
+  if (std::find(names.begin(), names.end(), p.inner) == names.end())
+    throw ConfigError(ctx, "inner", "\"" + p.inner + "\"", "one of: " + joinNames(names));
+  return std::make_unique<FilteredMapper>(p, makeMapper(p.inner, inner_params, ctx + ".inner_params"));
+}
+}  // namespace
+
 std::unique_ptr<Mapper> makeMapper(const std::string& name, const json& params, const std::string& context) {
+  if (name == "filtered") return makeFiltered(params, context);
   if (name == "mabdi") return std::make_unique<MabdiMapper>(parse<MabdiParams>(params, context, name));
   if (name == "append") return std::make_unique<AppendMapper>(parse<AppendParams>(params, context, name));
   if (name == "tsdf") return std::make_unique<TsdfMapper>(parse<TsdfParams>(params, context, name));
@@ -36,6 +62,11 @@ json defaultParams(const std::string& name) {
   if (name == "mabdi") return paramsToJson(MabdiParams{});
   if (name == "append") return paramsToJson(AppendParams{});
   if (name == "tsdf") return paramsToJson(TsdfParams{});
+  if (name == "filtered") {
+    json j = paramsToJson(FrontEndParams{});
+    j["inner_params"] = defaultParams(FrontEndParams{}.inner);
+    return j;
+  }
   throw ConfigError("methods", "method", "\"" + name + "\"", "one of: " + joinNames(mapperNames()));
 }
 

@@ -8,11 +8,14 @@
 
 namespace mabdi {
 
-/// "mabdi", "append", "tsdf". Unknown names or parameters throw ConfigError listing the valid
+/// "mabdi", "append", "tsdf", and "filtered" (MABDI's front end over one of the other three,
+/// mabdi/front_end.hpp: {"inner": NAME, "inner_params": {...}, classification parameters}). Unknown names or parameters throw ConfigError listing the valid
 /// ones; `context` names where the parameters came from (a suite file, the command line).
 std::unique_ptr<Mapper> makeMapper(const std::string& name, const json& params,
                                    const std::string& context = "");
 std::vector<std::string> mapperNames();
+/// The methods that map on their own (what a run with no suite runs): mapperNames() without filtered.
+std::vector<std::string> baseMapperNames();
 /// The default parameters of a method, as JSON.
 json defaultParams(const std::string& name);
 

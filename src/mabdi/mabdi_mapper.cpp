@@ -315,4 +315,11 @@ MapStats MabdiMapper::stats() const {
 
 TriangleMesh MabdiMapper::extractMesh() { return toTriangleMesh(map_->mesh()); }
 
+bool MabdiMapper::renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) {
+  RayHits hits;
+  map_->rays().render(K, T_W_C, hits, false, true);
+  out = std::move(hits.depth);
+  return true;
+}
+
 }  // namespace mabdi

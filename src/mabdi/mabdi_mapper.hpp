@@ -128,6 +128,8 @@ class MabdiMapper : public Mapper {
   void reset() override;
   std::string name() const override { return "mabdi"; }
   json params() const override { return paramsToJson(params_); }
+  /// Its own rays (the map's Embree copy).
+  bool renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) override;
 
   const OmMesh& mesh() const { return map_->mesh(); }
   /// The map's ray-cast copy (per-patch Embree scenes under a top-level scene).

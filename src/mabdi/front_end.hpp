@@ -1,0 +1,72 @@
+#pragma once
+// MABDI as a front end (the thesis' closing claim): MABDI's classification in front of any mapper.
+// Per frame, the inner mapper's map predicts the depth image (Mapper::renderExpected, or a ray cast
+// of its extractMesh() where it offers none), MABDI classifies the frame against it, and the inner
+// mapper integrates a copy of the frame in which every pixel MABDI would not add is invalid.
+#include <memory>
+#include <string>
+
+#include "core/mapper.hpp"
+#include "mabdi/classify.hpp"
+
+namespace mabdi {
+
+struct FrontEndParams {
+  std::string inner = "append";       // the registered method behind the filter
+  std::string mode = "reference";     // reference | metric: MABDI's classification (classify.hpp)
+  double classify_zbuf = 0.01;
+  double discontinuity_zbuf = 0.01;
+  double far_plane_zbuf = 0.99;
+  double classify_m = 0.01;
+  double discontinuity_m = 0.01;
+  bool scale_by_z2 = true;
+  /// usable: the pixels MABDI's grid triangulation would use as corners (what MABDI adds);
+  /// novel: every novel pixel (borders and discontinuities too).
+  std::string pass = "usable";
+
+  template <class V>
+  void forEachField(V&& v) {
+    v("inner", inner);
+    v("mode", mode);
+    v("classify_zbuf", classify_zbuf);
+    v("discontinuity_zbuf", discontinuity_zbuf);
+    v("far_plane_zbuf", far_plane_zbuf);
+    v("classify_m", classify_m);
+    v("discontinuity_m", discontinuity_m);
+    v("scale_by_z2", scale_by_z2);
+    v("pass", pass);
+  }
+  void validate() const;
+  ClassifyParams classifyParams() const;
+};
+
+namespace detail {
+/// The frame the inner mapper is given: `frame` with every pixel outside `pass` invalid. Returns
+/// the pixels passed (valid and in `pass`).
+std::size_t maskFrame(const Frame& frame, const PixelMask& pass, Frame& out);
+}  // namespace detail
+
+class FilteredMapper : public Mapper {
+ public:
+  /// `inner` is built by the caller (the registry) from FrontEndParams::inner and its parameters.
+  FilteredMapper(const FrontEndParams& params, std::unique_ptr<Mapper> inner);
+  FrameResult integrate(const Frame& frame) override;
+  MapStats stats() const override { return inner_->stats(); }
+  TriangleMesh extractMesh() override { return inner_->extractMesh(); }
+  void finish() override { inner_->finish(); }
+  void reset() override { inner_->reset(); }
+  bool renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) override {
+    return inner_->renderExpected(K, T_W_C, out);
+  }
+  std::string name() const override { return "filtered"; }
+  json params() const override;
+
+ private:
+  FrontEndParams params_;
+  std::unique_ptr<Mapper> inner_;
+  DepthImage expected_;
+  ClassifyResult classified_;
+  Frame masked_;
+};
+
+}  // namespace mabdi
