@@ -327,9 +327,10 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
 }
 
 bool TsdfMapper::renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) {
-  // The mesh of the last extraction (every extract_every frames): a ray cast of the volume itself
-  // would march every pixel through the truncation band; the mesh's BVH is rebuilt only when an
-  // extraction changed it.
+  // The current surface: the mesh is extracted now unless the last extraction is current (with
+  // extract_every 1 it always is), and its BVH is rebuilt only when the mesh changed. A ray march
+  // through the volume would cross the truncation band at every pixel.
+  if (!impl_->mesh_current) extractMesh();
   if (!impl_->mesh_rays || impl_->rays_version != impl_->mesh_version) {
     impl_->mesh_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow);
     impl_->mesh_rays->addMesh(impl_->last_mesh);

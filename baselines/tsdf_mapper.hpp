@@ -53,7 +53,7 @@ class TsdfMapper : public Mapper {
   void reset() override;
   std::string name() const override { return "tsdf"; }
   json params() const override { return paramsToJson(params_); }
-  /// The mesh of its last extraction, ray-cast (see tsdf_mapper.cpp).
+  /// Its current mesh (extracted now if the last extraction is older), ray-cast.
   bool renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) override;
 
   /// TSDF value and weight at a voxel (tests): false if the voxel was never updated.

@@ -139,6 +139,11 @@ TEST(FrontEnd, ItsParametersAreValidatedLikeEveryMethods) {
   EXPECT_NE(makeError({{"inner_params", 3}}).find("inner_params"), std::string::npos);
   EXPECT_NE(makeError({{"classify_zbuf", -1}}).find("classify_zbuf"), std::string::npos);
   EXPECT_EQ(makeError({{"inner", "tsdf"}, {"inner_params", {{"voxel_size_m", 0.02}}}}), "");
+  // Dropped pixels are invalid, not free space: an inner method that carves misses is refused.
+  e = makeError({{"inner", "tsdf"}, {"inner_params", {{"space_carving", true}, {"carve_misses", true}}}});
+  EXPECT_NE(e.find("carve_misses"), std::string::npos) << e;
+  e = makeError({{"inner", "mabdi"}, {"inner_params", {{"mode", "adaptive"}, {"miss_is_free_space", true}}}});
+  EXPECT_NE(e.find("miss_is_free_space"), std::string::npos) << e;
   const json d = defaultParams("filtered");
   EXPECT_EQ(d["inner"], "append");
   EXPECT_TRUE(d["inner_params"].is_object());

@@ -19,7 +19,7 @@ ProcessResult runProcess(const std::vector<std::string>& argv, bool quiet_stdout
     return res;
   }
   int fds[2];
-  if (pipe(fds) != 0) {
+  if (pipe2(fds, O_CLOEXEC) != 0) {
     res.error = std::string("pipe: ") + std::strerror(errno);
     return res;
   }
@@ -52,7 +52,12 @@ ProcessResult runProcess(const std::vector<std::string>& argv, bool quiet_stdout
   }
   close(fds[0]);
   int status = 0;
-  while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  pid_t w;
+  while ((w = waitpid(pid, &status, 0)) < 0 && errno == EINTR) {
+  }
+  if (w < 0) {
+    res.error = std::string("waitpid: ") + std::strerror(errno);
+    return res;
   }
   if (WIFEXITED(status))
     res.exit_code = WEXITSTATUS(status);

@@ -45,7 +45,15 @@ std::unique_ptr<Mapper> makeFiltered(const json& params, const std::string& cont
   const auto names = baseMapperNames();
   if (std::find(names.begin(), names.end(), p.inner) == names.end())
     throw ConfigError(ctx, "inner", "\"" + p.inner + "\"", "one of: " + joinNames(names));
-  return std::make_unique<FilteredMapper>(p, makeMapper(p.inner, inner_params, ctx + ".inner_params"));
+  std::unique_ptr<Mapper> inner = makeMapper(p.inner, inner_params, ctx + ".inner_params");
+  // The pixels the filter drops reach the inner method as invalid: a method that reads a missing
+  // measurement as free space would carve away exactly the surface the filter found known.
+  const json ip = inner->params();
+  for (const char* k : {"miss_is_free_space", "carve_misses"})
+    if (ip.contains(k) && ip[k].is_boolean() && ip[k].get<bool>())
+      throw ConfigError(ctx + ".inner_params", k, "true",
+                        "false behind a filter: the pixels it drops are invalid, not free space");
+  return std::make_unique<FilteredMapper>(p, std::move(inner));
 }
 }  // namespace
 

@@ -143,6 +143,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   const bool stale = run.stale_faces && source->simulated();
   const bool missing = run.missing_surface && source->simulated();
   std::unique_ptr<SceneTruth> scene_truth;
+  double truth_observe_ms = 0;  // the scene truth's per-frame set-up, shared by the methods
   if (stale || missing) {
     SceneTruthParams tp;
     tp.distance_m = run.stale_distance_m;
@@ -158,12 +159,11 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     const Frame frame = source->frame(k, sim_quality ? &truth_points : nullptr);
     sensor_ms.push_back(msSince(t0));
     if (sim_quality) cloud.add(truth_points);
-    double truth_frame_ms = 0;
     if (scene_truth) {
       const auto t0t = Clock::now();
       scene_truth->setFrame(k);
       scene_truth->observe(frame.K, frame.T_W_C);
-      truth_frame_ms = msSince(t0t);
+      truth_observe_ms += msSince(t0t);
     }
     for (auto& mr : methods) {
       if (mr.status != "ok") continue;
@@ -235,7 +235,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
               rec["moving_missing_area_m2"] = tf.moving_missing_area_m2;
             }
           }
-          rec["truth_ms"] = msSince(t0s) + truth_frame_ms;
+          rec["truth_ms"] = msSince(t0s);
         } catch (const std::exception& e) {
           mr.status = "failed";
           mr.error = "stale faces / missing surface at frame " + std::to_string(k) + ": " + e.what();
@@ -323,7 +323,8 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   run_block["stale_faces"] = {{"enabled", stale}, {"distance_m", run.stale_distance_m}, {"max_samples", run.stale_max_samples}};
   run_block["missing_surface"] = {{"enabled", missing}, {"distance_m", run.stale_distance_m},
                                   {"spacing_m", run.missing_spacing_m}, {"max_samples", run.missing_max_samples},
-                                  {"surface_samples", scene_truth && missing ? json(scene_truth->numSamples()) : json(nullptr)}};
+                                  {"surface_samples", scene_truth && missing ? json(scene_truth->numSamples()) : json(nullptr)},
+                                  {"observe_s", truth_observe_ms / 1000.0}};
   run_block["quality"] = {{"enabled", qp.enabled}, {"taus_m", qp.taus_m}, {"every", qp.every},
                           {"reference_points", ref_end.size()}};
   report["run"] = run_block;
