@@ -636,6 +636,12 @@ TEST(Adaptive, FreeSpaceFacesNeedAllThreeVerticesSeenThrough) {
     for (int c = 30; c < 33; ++c) g.depth.at(c, row) += 0.5f;
   r = m.integrate(g);
   EXPECT_EQ(counter(r, "faces_removed_free_space"), 8.0);
+  // Its own threshold: 0.5 m behind the box face at 1.7 m is 0.13 in z-buffer units, under 0.2.
+  MabdiParams q = p;
+  q.removal_free_space_zbuf = 0.2;
+  MabdiMapper m2(q);
+  m2.integrate(f);
+  EXPECT_EQ(counter(m2.integrate(g), "faces_removed_free_space"), 0.0);
 }
 
 TEST(Adaptive, NoiseBelowTheBlobSizeRemovesNothing) {

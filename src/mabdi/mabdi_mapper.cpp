@@ -25,6 +25,8 @@ void MabdiParams::validate() const {
   if (removal_memory_frames < 0 || removal_memory_frames > 1000)
     bad("removal_memory_frames", removal_memory_frames, "a number of frames in [0, 1000]");
   if (!(gc_fraction > 0 && gc_fraction <= 1)) bad("gc_fraction", gc_fraction, "a fraction in (0, 1]");
+  if (!(removal_free_space_zbuf >= 0 && removal_free_space_zbuf < 1))
+    bad("removal_free_space_zbuf", removal_free_space_zbuf, "a z-buffer threshold in [0, 1) (0: classify_zbuf)");
   if (!(classify_zbuf > 0 && classify_zbuf < 1)) bad("classify_zbuf", classify_zbuf, "a z-buffer threshold in (0, 1)");
   if (!(discontinuity_zbuf > 0 && discontinuity_zbuf < 1))
     bad("discontinuity_zbuf", discontinuity_zbuf, "a z-buffer threshold in (0, 1)");
@@ -232,7 +234,11 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   rp.min_blob_px = params_.min_blob_px;
   rp.miss_is_free_space = params_.miss_is_free_space;
   if (ac.removed > 0) removed = map_->removeHitFaces(frame, ac, expected_, promoted, want_ids, rp, frame_counter_);
-  if (params_.removal_free_space_faces) removed_free = map_->removeFreeSpaceFaces(frame, rp, frame_counter_);
+  if (params_.removal_free_space_faces) {
+    RemovalParams fp = rp;
+    if (params_.removal_free_space_zbuf > 0) fp.classify_zbuf = params_.removal_free_space_zbuf;
+    removed_free = map_->removeFreeSpaceFaces(frame, fp, frame_counter_);
+  }
   removed += removed_free;
   r.counter("faces_removed_free_space", static_cast<double>(removed_free));
   map_->collectGarbageIfDue();

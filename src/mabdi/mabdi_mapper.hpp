@@ -37,6 +37,9 @@ struct MabdiParams {
   /// Off by default: one pass over the map's vertices per frame (bunnies_noise: 8 ms, +38% frame
   /// time); the proposal suite's moving objects need it.
   bool removal_free_space_faces = false;
+  /// The free-space rule's threshold in z-buffer units; 0: classify_zbuf. Three vertices must all
+  /// pass it, so it can be lower than the per-pixel classification's.
+  double removal_free_space_zbuf = 0;
   double gc_fraction = 0.1;   // adaptive: garbage-collect OpenMesh when this share of faces is deleted
   bool miss_is_free_space = false;  // adaptive: a pixel with no measurement is free space to the far limit
   /// grid | sampled. grid: the thesis' pixel-grid triangles (with reference's corner rule);
@@ -84,6 +87,7 @@ struct MabdiParams {
     v("removal_edge_guard_px", removal_edge_guard_px);
     v("removal_memory_frames", removal_memory_frames);
     v("removal_free_space_faces", removal_free_space_faces);
+    v("removal_free_space_zbuf", removal_free_space_zbuf);
     v("gc_fraction", gc_fraction);
     v("miss_is_free_space", miss_is_free_space);
     v("triangulation", triangulation);
