@@ -98,6 +98,40 @@ json dynamicsSummary(const json& frames, const json& motions) {
   return out;
 }
 
+// The scene-truth figures of one method's map at frame k, into its last frame record (untimed).
+void recordSceneTruth(MethodRun& mr, const SceneTruth& truth, bool stale, bool missing,
+                      const std::vector<SceneObject>& objects, int k) {
+  if (mr.status != "ok" || mr.frames.empty()) return;
+  try {
+    const auto t0 = Clock::now();
+    const SceneTruthFigures tf = truth.measure(mr.mapper->extractMesh());
+    json& rec = mr.frames.back();
+    if (stale) {
+      rec["stale_faces"] = tf.stale_faces;
+      rec["stale_faces_tested"] = tf.faces_tested;
+      rec["stale_faces_in_view"] = tf.stale_faces_in_view;
+      if (truth.hasMovingObjects()) rec["moving_faces"] = tf.moving_faces;
+    }
+    if (missing) {
+      rec["visible_area_m2"] = tf.visible_area_m2;
+      rec["missing_area_m2"] = tf.missing_area_m2;
+      rec["missing_samples_tested"] = tf.samples_tested;
+      json by_obj = json::object();
+      for (std::size_t o = 0; o < tf.missing_by_object_m2.size(); ++o)
+        if (tf.missing_by_object_m2[o] > 0) by_obj[objects[o].name] = tf.missing_by_object_m2[o];
+      rec["missing_by_object_m2"] = by_obj;
+      if (truth.hasMovingObjects()) {
+        rec["moving_visible_area_m2"] = tf.moving_visible_area_m2;
+        rec["moving_missing_area_m2"] = tf.moving_missing_area_m2;
+      }
+    }
+    rec["truth_ms"] = msSince(t0);
+  } catch (const std::exception& e) {
+    mr.status = "failed";
+    mr.error = "stale faces / missing surface at frame " + std::to_string(k) + ": " + e.what();
+  }
+}
+
 std::string fmtSeconds(double s) {
   char buf[32];
   if (s < 60)
@@ -209,39 +243,8 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
         mr.mapper.reset();
       }
     }
-    if (scene_truth) {
-      for (auto& mr : methods) {
-        if (mr.status != "ok" || mr.frames.empty()) continue;
-        try {
-          const auto t0s = Clock::now();
-          const SceneTruthFigures tf = scene_truth->measure(mr.mapper->extractMesh());
-          json& rec = mr.frames.back();
-          if (stale) {
-            rec["stale_faces"] = tf.stale_faces;
-            rec["stale_faces_tested"] = tf.faces_tested;
-            rec["stale_faces_in_view"] = tf.stale_faces_in_view;
-            if (scene_truth->hasMovingObjects()) rec["moving_faces"] = tf.moving_faces;
-          }
-          if (missing) {
-            rec["visible_area_m2"] = tf.visible_area_m2;
-            rec["missing_area_m2"] = tf.missing_area_m2;
-            rec["missing_samples_tested"] = tf.samples_tested;
-            json by_obj = json::object();
-            for (std::size_t o = 0; o < tf.missing_by_object_m2.size(); ++o)
-              if (tf.missing_by_object_m2[o] > 0) by_obj[source->scene()->objects[o].name] = tf.missing_by_object_m2[o];
-            rec["missing_by_object_m2"] = by_obj;
-            if (scene_truth->hasMovingObjects()) {
-              rec["moving_visible_area_m2"] = tf.moving_visible_area_m2;
-              rec["moving_missing_area_m2"] = tf.moving_missing_area_m2;
-            }
-          }
-          rec["truth_ms"] = msSince(t0s);
-        } catch (const std::exception& e) {
-          mr.status = "failed";
-          mr.error = "stale faces / missing surface at frame " + std::to_string(k) + ": " + e.what();
-        }
-      }
-    }
+    if (scene_truth)
+      for (auto& mr : methods) recordSceneTruth(mr, *scene_truth, stale, missing, source->scene()->objects, k);
     // Quality over time: every K frames, each map against what has been observed so far.
     if (sim_quality && qp.every > 0 && (k + 1) % qp.every == 0 && k + 1 < n) {
       const TriangleMesh truth = source->surfaceAt(k);
