@@ -43,6 +43,20 @@ struct BoxWall {
   }
 };
 
+// The wall of BoxWall seen once, and that frame with 40 scattered pixels, or a 3x3 cluster at
+// rows 20-22, columns 30-32, pushed 0.5 m behind.
+struct PushedPixels {
+  Frame f, scattered, cluster;
+  explicit PushedPixels(const RayScene& world) {
+    const Isometry3d T = lookAt(Vec3d(0.1, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
+    f = renderFrame(world, test::smallCamera(64, 48), T, 0);
+    scattered = cluster = f;
+    for (int k = 0; k < 40; ++k) scattered.depth.depth_m[(k * 97) % f.depth.size()] += 0.5f;
+    for (int r = 20; r < 23; ++r)
+      for (int c = 30; c < 33; ++c) cluster.depth.at(c, r) += 0.5f;
+  }
+};
+
 }  // namespace
 
 TEST(Triangulate, FullMaskGivesExactly2WminusOneHminusOne) {
@@ -612,53 +626,41 @@ TEST(Adaptive, FreeSpaceFacesGoWithoutAnyMemory) {
 TEST(Adaptive, FreeSpaceFacesNeedAllThreeVerticesSeenThrough) {
   // Isolated pixels far behind a mapped wall remove nothing; a 3x3 cluster removes exactly the
   // grid faces with all three corners inside it: 2 (3 - 1)(3 - 1) = 8.
-  const Intrinsics K = test::smallCamera(64, 48);
   BoxWall s;
+  const PushedPixels px(s.world);
   MabdiParams p = adaptiveParams();
   p.removal_free_space_faces = true;
   MabdiMapper m(p);
-  const Isometry3d T = lookAt(Vec3d(0.1, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
-  Frame f = renderFrame(s.world, K, T, 0);
-  m.integrate(f);
+  m.integrate(px.f);
   const std::size_t faces = *m.stats().faces;
-  Frame g = f;
-  for (int k = 0; k < 40; ++k) g.depth.depth_m[(k * 97) % g.depth.size()] += 0.5f;
-  FrameResult r = m.integrate(g);
   auto counter = [](const FrameResult& fr, const char* name) {
     for (const auto& c : fr.counters)
       if (c.first == name) return c.second;
     return -1.0;
   };
-  EXPECT_EQ(counter(r, "faces_removed_free_space"), 0.0);
+  EXPECT_EQ(counter(m.integrate(px.scattered), "faces_removed_free_space"), 0.0);
   EXPECT_EQ(*m.stats().faces, faces);
-  g = f;
-  for (int row = 20; row < 23; ++row)
-    for (int c = 30; c < 33; ++c) g.depth.at(c, row) += 0.5f;
-  r = m.integrate(g);
-  EXPECT_EQ(counter(r, "faces_removed_free_space"), 8.0);
+  EXPECT_EQ(counter(m.integrate(px.cluster), "faces_removed_free_space"), 8.0);
   // Its own threshold: 0.5 m behind the box face at 1.7 m is 0.13 in z-buffer units, under 0.2.
   MabdiParams q = p;
   q.removal_free_space_zbuf = 0.2;
   MabdiMapper m2(q);
-  m2.integrate(f);
-  EXPECT_EQ(counter(m2.integrate(g), "faces_removed_free_space"), 0.0);
+  m2.integrate(px.f);
+  EXPECT_EQ(counter(m2.integrate(px.cluster), "faces_removed_free_space"), 0.0);
 }
 
 TEST(Adaptive, NoiseBelowTheBlobSizeRemovesNothing) {
-  const Intrinsics K = test::smallCamera(64, 48);
   BoxWall s;
   MabdiParams np = adaptiveParams();
   np.removal_free_space_faces = false;  // the blob test alone (see FreeSpaceFacesNeedAllThreeVerticesSeenThrough)
   MabdiMapper m(np);
-  const Isometry3d T = lookAt(Vec3d(0.1, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
-  Frame f = renderFrame(s.world, K, T, 0);
-  m.integrate(f);
+  const PushedPixels px(s.world);
+  m.integrate(px.f);
   const std::size_t faces = *m.stats().faces;
   // Push scattered pixels (isolated, and a 3x3 patch below the 10-pixel blob size) far behind.
-  Frame g = f;
-  for (int k = 0; k < 40; ++k) g.depth.depth_m[(k * 97) % g.depth.size()] += 0.5f;
+  Frame g = px.scattered;
   for (int r = 20; r < 23; ++r)
-    for (int c = 30; c < 33; ++c) g.depth.at(c, r) += 0.5f;
+    for (int c = 30; c < 33; ++c) g.depth.at(c, r) = px.cluster.depth.at(c, r);
   const FrameResult r = m.integrate(g);
   for (const auto& c : r.counters)
     if (c.first == "faces_removed") {

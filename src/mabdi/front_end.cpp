@@ -7,30 +7,18 @@
 namespace mabdi {
 
 void FrontEndParams::validate() const {
-  if (mode != "reference" && mode != "metric")
-    throw ConfigError("filtered params", "mode", "\"" + mode + "\"", "\"reference\" or \"metric\" (MABDI's classification)");
+  const ClassifyParams& c = classify;
+  if (c.mode != "reference" && c.mode != "metric")
+    throw ConfigError("filtered params", "mode", "\"" + c.mode + "\"", "\"reference\" or \"metric\" (MABDI's classification)");
   if (pass != "usable" && pass != "novel")
     throw ConfigError("filtered params", "pass", "\"" + pass + "\"", "\"usable\" (MABDI's corners) or \"novel\"");
   if (inner == "filtered") throw ConfigError("filtered params", "inner", "\"filtered\"", "a method other than filtered itself");
-  for (const auto& [name, v] : {std::pair<const char*, double>{"classify_zbuf", classify_zbuf},
-                                {"discontinuity_zbuf", discontinuity_zbuf}, {"classify_m", classify_m},
-                                {"discontinuity_m", discontinuity_m}})
+  for (const auto& [name, v] : {std::pair<const char*, double>{"classify_zbuf", c.classify_zbuf},
+                                {"discontinuity_zbuf", c.discontinuity_zbuf}, {"classify_m", c.classify_m},
+                                {"discontinuity_m", c.discontinuity_m}})
     if (!(v > 0)) throw ConfigError("filtered params", name, std::to_string(v), "a positive threshold");
-  if (!(far_plane_zbuf > 0 && far_plane_zbuf <= 1))
-    throw ConfigError("filtered params", "far_plane_zbuf", std::to_string(far_plane_zbuf), "a z-buffer value in (0, 1]");
-}
-
-ClassifyParams FrontEndParams::classifyParams() const {
-  ClassifyParams c;
-  c.mode = mode;
-  c.classify_zbuf = classify_zbuf;
-  c.discontinuity_zbuf = discontinuity_zbuf;
-  c.far_plane_zbuf = far_plane_zbuf;
-  c.classify_m = classify_m;
-  c.discontinuity_m = discontinuity_m;
-  c.scale_by_z2 = scale_by_z2;
-  c.corners = pass == "usable";
-  return c;
+  if (!(c.far_plane_zbuf > 0 && c.far_plane_zbuf <= 1))
+    throw ConfigError("filtered params", "far_plane_zbuf", std::to_string(c.far_plane_zbuf), "a z-buffer value in (0, 1]");
 }
 
 namespace detail {

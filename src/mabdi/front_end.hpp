@@ -12,14 +12,9 @@
 namespace mabdi {
 
 struct FrontEndParams {
-  std::string inner = "append";       // the registered method behind the filter
-  std::string mode = "reference";     // reference | metric: MABDI's classification (classify.hpp)
-  double classify_zbuf = 0.01;
-  double discontinuity_zbuf = 0.01;
-  double far_plane_zbuf = 0.99;
-  double classify_m = 0.01;
-  double discontinuity_m = 0.01;
-  bool scale_by_z2 = true;
+  std::string inner = "append";  // the registered method behind the filter
+  /// MABDI's classification (classify.hpp), under its own field names; `corners` follows `pass`.
+  ClassifyParams classify;
   /// usable: the pixels MABDI's grid triangulation would use as corners (what MABDI adds);
   /// novel: every novel pixel (borders and discontinuities too).
   std::string pass = "usable";
@@ -27,17 +22,21 @@ struct FrontEndParams {
   template <class V>
   void forEachField(V&& v) {
     v("inner", inner);
-    v("mode", mode);
-    v("classify_zbuf", classify_zbuf);
-    v("discontinuity_zbuf", discontinuity_zbuf);
-    v("far_plane_zbuf", far_plane_zbuf);
-    v("classify_m", classify_m);
-    v("discontinuity_m", discontinuity_m);
-    v("scale_by_z2", scale_by_z2);
+    v("mode", classify.mode);
+    v("classify_zbuf", classify.classify_zbuf);
+    v("discontinuity_zbuf", classify.discontinuity_zbuf);
+    v("far_plane_zbuf", classify.far_plane_zbuf);
+    v("classify_m", classify.classify_m);
+    v("discontinuity_m", classify.discontinuity_m);
+    v("scale_by_z2", classify.scale_by_z2);
     v("pass", pass);
   }
   void validate() const;
-  ClassifyParams classifyParams() const;
+  ClassifyParams classifyParams() const {
+    ClassifyParams c = classify;
+    c.corners = pass == "usable";
+    return c;
+  }
 };
 
 namespace detail {
