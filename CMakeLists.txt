@@ -44,6 +44,7 @@ endif()
 
 # ---- core: types, mesh container, errors, Mapper interface ----
 add_library(mabdi_core
+  src/core/atomic_file.cpp
   src/core/errors.cpp
   src/core/json_util.cpp
   src/core/mesh.cpp

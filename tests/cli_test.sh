@@ -6,6 +6,16 @@ BIN="$1"; DATA="$2"
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 fail() { echo "FAIL: $*"; exit 1; }
+# expect_exit CODE LOGFILE CMD...: runs CMD, output to LOGFILE, and checks its exit status.
+expect_exit() {
+  local want="$1" log="$2"; shift 2
+  "$@" > "$log" 2>&1
+  local got=$?
+  [ "$got" = "$want" ] || fail "exit status $got, expected $want, from: $* -- $(cat "$log")"
+}
+# The plots need Debian's matplotlib; say so instead of failing on a missing picture below.
+/usr/bin/python3 -c 'import matplotlib' 2> /dev/null ||
+  fail "python3-matplotlib is not installed for /usr/bin/python3 (tools/bootstrap.sh installs it: apt-get install python3-matplotlib)"
 
 "$BIN" run "$DATA/tiny_suite.json" --out "$OUT/tiny" --runs static > "$OUT/log" 2>&1 || fail "tiny suite exited non-zero: $(cat "$OUT/log")"
 grep -q "median ms" "$OUT/log" || fail "no table on stdout"
@@ -29,4 +39,31 @@ grep -q "built-in suite" "$OUT/err" || fail "unknown suite message: $(cat "$OUT/
 [ ! -e "$OUT/x" ] || fail "an output folder was left for a suite that never ran"
 if "$BIN" run "$DATA/tiny_suite.json" --set tsdf.voxel_size_m=-1 --out "$OUT/y" > "$OUT/err" 2>&1; then fail "bad --set accepted"; fi
 grep -q "voxel_size_m" "$OUT/err" || fail "bad --set message: $(cat "$OUT/err")"
+# Exit status 2: the command line or the input is wrong, nothing runs, nothing is written.
+expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --runs nope --out "$OUT/r1"
+grep -q "expected names of runs of suite 'tiny': static, noisy" "$OUT/err" || fail "unknown --runs message: $(cat "$OUT/err")"
+expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --methods octomap --out "$OUT/r2"
+grep -q "got octomap; expected methods of the suite: append, mabdi, mabdi_sampled, tsdf" "$OUT/err" || fail "unknown --methods message: $(cat "$OUT/err")"
+expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --dataset "$DATA/tum_fr1_xyz_3" --out "$OUT/r3"
+grep -q "a suite with dataset runs (this suite has only simulated ones)" "$OUT/err" || fail "--dataset message: $(cat "$OUT/err")"
+expect_exit 2 "$OUT/err" "$BIN" plot "$OUT/no_such_folder"
+grep -q "no_such_folder: results folder not found" "$OUT/err" || fail "plot on a missing folder: $(cat "$OUT/err")"
+for d in r1 r2 r3; do [ ! -e "$OUT/$d" ] || fail "an output folder $d was left by a refused command"; done
+# Exit status 1: the suite ran, one of its runs failed; the other's results and summary.json exist.
+sed -e 's#"scene": "tiny_scene.json", "frames": 4#"scene": "no_such_scene.json", "frames": 4#' \
+    -e "s#\"tiny_scene.json\"#\"$DATA/tiny_scene.json\"#" "$DATA/tiny_suite.json" > "$OUT/broken_suite.json"
+expect_exit 1 "$OUT/err" "$BIN" run "$OUT/broken_suite.json" --out "$OUT/r4" --no-plots --no-quality --methods mabdi
+grep -q "no_such_scene.json" "$OUT/err" || fail "the failed run is not named: $(cat "$OUT/err")"
+[ -s "$OUT/r4/summary.json" ] && [ -s "$OUT/r4/noisy/report.json" ] && [ -s "$OUT/r4/static/report.json" ] ||
+  fail "a failed run lost the suite's results: $(ls -R "$OUT/r4")"
+
+# Without matplotlib (a stand-in package that fails to import as a missing one does): a run still
+# succeeds, with a warning that names the package; `plot` fails with exit status 1 and says so.
+mkdir -p "$OUT/nompl/matplotlib"
+echo 'raise ModuleNotFoundError("No module named '"'"'matplotlib'"'"'", name="matplotlib")' > "$OUT/nompl/matplotlib/__init__.py"
+PYTHONPATH="$OUT/nompl" expect_exit 0 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --runs static --methods append --no-quality --out "$OUT/r5"
+grep -q "python3-matplotlib is missing" "$OUT/err" || fail "no word of the missing matplotlib: $(cat "$OUT/err")"
+[ -s "$OUT/r5/static/report.json" ] || fail "a run without matplotlib lost its report"
+PYTHONPATH="$OUT/nompl" expect_exit 1 "$OUT/err" "$BIN" plot "$OUT/r5"
+grep -q "python3-matplotlib is missing" "$OUT/err" || fail "plot without matplotlib: $(cat "$OUT/err")"
 echo "cli_test: all checks passed"

@@ -1,11 +1,19 @@
 #include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <functional>
+#include <iterator>
 
 #include "core/errors.hpp"
 #include "core/json_util.hpp"
 #include "core/mesh.hpp"
 #include "core/png_io.hpp"
+#include "sensor/trajectory.hpp"
 #include "test_util.hpp"
 
 using namespace mabdi;
@@ -33,18 +41,34 @@ TEST(Intrinsics, ImpossibleValuesAreErrors) {
   EXPECT_THROW(K.validate(), ConfigError);
 }
 
-TEST(Mesh, PlyRoundTripKeepsCounts) {
+TEST(Mesh, PlyRoundTripKeepsEveryIndexAndCoordinate) {
+  // A 6 x 5 grid with irregular coordinates (negative, tiny, large, not decimal-exact), its
+  // vertices stored in a scrambled order and its triangles shuffled and rotated.
+  const int nx = 6, ny = 5, nv = nx * ny;
+  std::vector<std::uint32_t> slot(nv);
+  for (int i = 0; i < nv; ++i) slot[i] = static_cast<std::uint32_t>((7 * i + 3) % nv);  // 7 is prime to 30
   TriangleMesh m;
-  m.vertices_W = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0}};
-  m.triangles = {{0, 1, 2}, {1, 3, 2}};
+  m.vertices_W.resize(nv);
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i)
+      m.vertices_W[slot[j * nx + i]] = Vec3f(-1234.5678f + 0.1f * i + 1e-7f * j, 3.3333333f * j - 0.001f * i, std::ldexp(1.0f, i - j) - 0.7f);
+  for (int j = 0; j + 1 < ny; ++j)
+    for (int i = 0; i + 1 < nx; ++i) {
+      const std::uint32_t a = slot[j * nx + i], b = slot[j * nx + i + 1], c = slot[(j + 1) * nx + i], d = slot[(j + 1) * nx + i + 1];
+      m.triangles.push_back((i + j) % 3 == 0 ? std::array<std::uint32_t, 3>{a, b, c} : std::array<std::uint32_t, 3>{b, c, a});
+      m.triangles.push_back({b, d, c});
+    }
+  std::reverse(m.triangles.begin() + 5, m.triangles.end());
   const std::string dir = test::tempDir("ply");
   const std::string path = dir + "/m.ply";
   writePlyBinary(m, path);
   EXPECT_FALSE(std::filesystem::exists(path + ".tmp"));
   const TriangleMesh r = readMeshFile(path);
-  EXPECT_EQ(r.numVertices(), 4u);
-  EXPECT_EQ(r.numFaces(), 2u);
-  EXPECT_FLOAT_EQ(r.vertices_W[3].x(), 1.0f);
+  ASSERT_EQ(r.numVertices(), m.numVertices());
+  ASSERT_EQ(r.numFaces(), m.numFaces());
+  for (std::size_t v = 0; v < m.numVertices(); ++v)
+    for (int d = 0; d < 3; ++d) ASSERT_EQ(r.vertices_W[v][d], m.vertices_W[v][d]) << "vertex " << v;  // bit for bit
+  for (std::size_t f = 0; f < m.numFaces(); ++f) ASSERT_EQ(r.triangles[f], m.triangles[f]) << "face " << f;
 }
 
 TEST(Mesh, MissingAndCorruptFilesAreIoErrors) {
@@ -121,4 +145,102 @@ TEST(Json, SyntaxErrorNamesTheFile) {
   } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("s.json"), std::string::npos);
   }
+}
+
+// ---- Atomic writes: a failed write keeps the old file and raises IoError -----------------------
+namespace {
+std::string readAll(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+// Every writer of result files, writing something to `path`.
+const std::vector<std::pair<const char*, std::function<void(const std::string&)>>>& writers() {
+  static const std::vector<std::pair<const char*, std::function<void(const std::string&)>>> w = {
+      {"json", [](const std::string& p) { writeJsonFileAtomic(p, json{{"new", std::string(100000, 'x')}}); }},
+      {"ply",
+       [](const std::string& p) {
+         TriangleMesh m;
+         m.vertices_W.assign(20000, Vec3f(1, 2, 3));
+         m.triangles.assign(10000, {0, 1, 2});
+         writePlyBinary(m, p);
+       }},
+      {"png",
+       [](const std::string& p) {
+         Gray16Image img;
+         img.width_px = 256;
+         img.height_px = 256;
+         img.pixels.resize(256 * 256);
+         for (std::size_t i = 0; i < img.pixels.size(); ++i) img.pixels[i] = static_cast<std::uint16_t>(i * 2654435761u >> 16);
+         writePng16(p, img);
+       }},
+      {"tum trajectory",
+       [](const std::string& p) { writeTumTrajectory(p, std::vector<StampedPose>(5000, StampedPose{})); }},
+  };
+  return w;
+}
+}  // namespace
+
+TEST(AtomicWrite, AFullDiskKeepsTheOldFileRaisesIoErrorAndLeavesNoTemporary) {
+  ASSERT_TRUE(std::filesystem::exists("/dev/full"));
+  const std::string dir = test::tempDir("atomic_full");
+  for (const auto& [what, write] : writers()) {
+    const std::string path = dir + "/out_" + std::string(what);
+    test::writeText(path, "old contents");
+    std::filesystem::create_symlink("/dev/full", path + ".tmp");  // every write to it fails: ENOSPC
+    try {
+      write(path);
+      ADD_FAILURE() << what << ": no error";
+    } catch (const IoError& e) {
+      EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << what << ": " << e.what();
+    }
+    EXPECT_EQ(readAll(path), "old contents") << what;
+    EXPECT_FALSE(std::filesystem::exists(std::filesystem::symlink_status(path + ".tmp"))) << what;
+  }
+}
+
+TEST(AtomicWrite, AFailedRenameIsAnIoErrorNotAFilesystemError) {
+  // The target is a folder that is not empty: the rename cannot replace it.
+  const std::string dir = test::tempDir("atomic_rename");
+  for (const auto& [what, write] : writers()) {
+    const std::string path = dir + "/out_" + std::string(what);
+    std::filesystem::create_directories(path + "/keep");
+    try {
+      write(path);
+      ADD_FAILURE() << what << ": no error";
+    } catch (const IoError& e) {
+      EXPECT_NE(std::string(e.what()).find("cannot rename into place"), std::string::npos) << what << ": " << e.what();
+    } catch (const std::exception& e) {
+      ADD_FAILURE() << what << ": not an IoError: " << e.what();
+    }
+    EXPECT_TRUE(std::filesystem::is_directory(path + "/keep")) << what;
+    EXPECT_FALSE(std::filesystem::exists(path + ".tmp")) << what;
+  }
+}
+
+TEST(TestUtil, TempDirsAreRemovedWhenTheTestProcessExits) {
+  // A child process makes a folder with a file in it and exits normally; the folder must be gone.
+  int fds[2];
+  ASSERT_EQ(::pipe(fds), 0);
+  const pid_t pid = ::fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    ::close(fds[0]);
+    ::unsetenv("MABDI_KEEP_TEST_DIRS");
+    const std::string dir = test::tempDir("cleanup_probe");
+    test::writeText(dir + "/file.txt", "x");
+    const bool written = ::write(fds[1], dir.data(), dir.size()) == static_cast<ssize_t>(dir.size());
+    ::close(fds[1]);
+    std::exit(written ? 0 : 3);  // runs the static destructors, as the end of a test process does
+  }
+  ::close(fds[1]);
+  char buf[4096];
+  const ssize_t n = ::read(fds[0], buf, sizeof buf);
+  ::close(fds[0]);
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  ASSERT_GT(n, 0);
+  const std::string dir(buf, static_cast<std::size_t>(n));
+  EXPECT_NE(dir.find("mabdi_test_cleanup_probe_"), std::string::npos) << dir;
+  EXPECT_FALSE(std::filesystem::exists(dir)) << dir;
 }

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <iterator>
 
 #include "core/errors.hpp"
 #include "core/json_util.hpp"
@@ -93,6 +95,53 @@ TEST(Harness, SameSuiteAndSeedGiveTheSameCounts) {
     }
 }
 
+TEST(Harness, OneAndTwoThreadsGiveIdenticalCountersAndPlyBytesForEveryMethod) {
+  // The box of tiny_removed vanishes at frame 2 (adaptive MABDI removes it), at 160 x 120 pixels
+  // so that the parallel loops split; kinect noise. Every per-frame figure that is not a time or
+  // the process's memory, and every PLY byte, must match.
+  const std::string dir = test::tempDir("threads");
+  json scene = readJsonFile(kData + "/tiny_removed.json");
+  scene["sensor"]["width_px"] = 160;
+  scene["sensor"]["height_px"] = 120;
+  writeJsonFileAtomic(dir + "/scene.json", scene);
+  test::writeText(dir + "/suite.json", R"({"name": "threads",
+    "methods": {"mabdi": {"mode": "reference"}, "mabdi_adaptive": {"method": "mabdi", "mode": "adaptive"},
+                "mabdi_sampled_qem": {"method": "mabdi", "mode": "adaptive", "triangulation": "sampled", "vertex_update": "qem"},
+                "append": {}, "tsdf": {"voxel_size_m": 0.04, "extract_every": 2}},
+    "runs": [{"name": "r", "scene": "scene.json", "frames": 5, "noise": "kinect", "seed": 7, "quality": {"enabled": false}}]})");
+  const SuiteSpec suite = loadSuite(dir + "/suite.json");
+  json reports[2];
+  for (int threads : {1, 2}) {
+    RunOptions opt = options(dir + "/t" + std::to_string(threads));
+    opt.threads = threads;
+    ASSERT_EQ(runSuite(suite, opt), 0);
+    reports[threads - 1] = readJsonFile(opt.out_dir + "/r/report.json");
+  }
+  auto isTiming = [](const std::string& k) {
+    return k == "rss_bytes" || k == "stages_ms" || (k.size() > 3 && k.compare(k.size() - 3, 3, "_ms") == 0);
+  };
+  for (const char* m : {"mabdi", "mabdi_adaptive", "mabdi_sampled_qem", "append", "tsdf"}) {
+    const json& a = reports[0]["methods"][m]["frames"];
+    const json& b = reports[1]["methods"][m]["frames"];
+    ASSERT_EQ(a.size(), 5u) << m;
+    ASSERT_EQ(b.size(), a.size()) << m;
+    std::size_t compared = 0;
+    for (std::size_t k = 0; k < a.size(); ++k)
+      for (auto it = a[k].begin(); it != a[k].end(); ++it) {
+        if (isTiming(it.key())) continue;
+        EXPECT_EQ(it.value(), b[k].value(it.key(), json("missing"))) << m << " frame " << k << " " << it.key();
+        ++compared;
+      }
+    EXPECT_GT(compared, 5u * 4) << m;
+    const std::string ply = std::string(m) + ".ply";
+    std::ifstream fa(dir + "/t1/r/" + ply, std::ios::binary), fb(dir + "/t2/r/" + ply, std::ios::binary);
+    const std::string ba((std::istreambuf_iterator<char>(fa)), {}), bb((std::istreambuf_iterator<char>(fb)), {});
+    EXPECT_GT(ba.size(), 1000u) << m;
+    EXPECT_TRUE(ba == bb) << m << ": the PLY files differ";
+  }
+  EXPECT_GT(reports[0]["methods"]["mabdi_adaptive"]["frames"][2]["faces_removed"].get<double>(), 0);
+}
+
 TEST(Harness, ABrokenRunKeepsTheOthersAndFails) {
   const std::string dir = test::tempDir("broken");
   test::writeText(dir + "/suite.json", R"({"name": "b", "methods": {"mabdi": {}, "append": {}},
@@ -105,9 +154,67 @@ TEST(Harness, ABrokenRunKeepsTheOthersAndFails) {
   EXPECT_EQ(validateReport(good), "");
   EXPECT_EQ(good["methods"]["mabdi"]["status"], "ok");
   const json bad = readJsonFile(out + "/bad/report.json");
+  EXPECT_EQ(validateReport(bad), "");  // a run that never started still reports in the schema
   EXPECT_EQ(bad["status"], "failed");
+  EXPECT_EQ(bad["run"]["frames_read"], 0);
   EXPECT_NE(bad["error"].get<std::string>().find("missing_scene.json"), std::string::npos);
   EXPECT_FALSE(anyTmpFile(out));
+}
+
+TEST(Report, TheValidatorRejectsEachKindOfBadReport) {
+  const json good = json::parse(R"({
+    "schema": "mabdi-bench.report/1", "status": "ok",
+    "run": {"name": "r", "frames": 1, "noise": "none", "seed": 1, "camera": {}},
+    "context": {"git_sha": "x", "compiler": "x", "build_type": "x", "threads": 1, "cpu": "x"},
+    "sensor": {"frame_ms_median": 1.0},
+    "methods": {"m": {"params": {}, "status": "ok", "error": null,
+      "frames": [{"frame": 0, "map_bytes": 1, "rss_bytes": 1, "frame_ms": 1.0, "vertices": 3, "faces": 1,
+                  "voxels": null, "stages_ms": {}}],
+      "summary": {"vertices": 3, "faces": 1, "voxels": null, "map_bytes": 1, "frame_ms_median": 1.0,
+                  "frame_ms_p95": 1.0, "total_s": 0.001, "mesh_file": "m.ply"}}}})");
+  ASSERT_EQ(validateReport(good), "");
+  const std::vector<std::pair<std::string, std::function<void(json&)>>> bad = {
+      {"schema", [](json& r) { r.erase("schema"); }},
+      {"schema", [](json& r) { r["schema"] = "mabdi-bench.report/0"; }},
+      {"status", [](json& r) { r["status"] = "done"; }},
+      {"status", [](json& r) { r.erase("status"); }},
+      {"error", [](json& r) { r["error"] = 3; }},
+      {"sensor", [](json& r) { r.erase("sensor"); }},
+      {"frame_ms_median", [](json& r) { r["sensor"]["frame_ms_median"] = nullptr; }},
+      {"camera", [](json& r) { r["run"].erase("camera"); }},
+      {"name", [](json& r) { r["run"]["name"] = 5; }},
+      {"cpu", [](json& r) { r["context"].erase("cpu"); }},
+      {"params", [](json& r) { r["methods"]["m"]["params"] = "none"; }},
+      {"status", [](json& r) { r["methods"]["m"]["status"] = "great"; }},
+      {"in a run whose status is ok", [](json& r) {
+         r["methods"]["m"]["status"] = "failed";
+         r["methods"]["m"]["error"] = "x";
+       }},
+      {"without an error", [](json& r) {
+         r["status"] = "failed";
+         r["methods"]["m"]["status"] = "failed";
+       }},
+      {"error", [](json& r) { r["methods"]["m"]["error"] = 1; }},
+      {"frame_ms", [](json& r) { r["methods"]["m"]["frames"][0].erase("frame_ms"); }},
+      {"faces", [](json& r) { r["methods"]["m"]["frames"][0]["faces"] = "many"; }},
+      {"stages_ms", [](json& r) { r["methods"]["m"]["frames"][0].erase("stages_ms"); }},
+      {"is not frame 1", [](json& r) {
+         json f = r["methods"]["m"]["frames"][0];
+         f["frame"] = 2;
+         r["methods"]["m"]["frames"].push_back(f);
+       }},
+      {"mesh_file", [](json& r) { r["methods"]["m"]["summary"].erase("mesh_file"); }},
+      {"must say why", [](json& r) {
+         r["status"] = "failed";
+         r["methods"] = json::object();
+       }},
+  };
+  for (const auto& [needle, corrupt] : bad) {
+    json r = good;
+    corrupt(r);
+    const std::string why = validateReport(r);
+    EXPECT_NE(why.find(needle), std::string::npos) << "expected a complaint about '" << needle << "', got '" << why << "'";
+  }
 }
 
 TEST(Harness, MapBudgetStopsOneMethodAndKeepsItsFrames) {

@@ -270,7 +270,7 @@ TEST(RayScene, ContinuedRaysFindTheFirstHitOverTheWholeInterval) {
   EXPECT_GT(continued_hits, 100u);
 }
 
-TEST(Mabdi, SecondIdenticalFrameAddsNoFaces) {
+TEST(Mabdi, SecondIdenticalFrameAddsOnlyTheTrianglesItsBoundaryRaysMiss) {
   for (const char* mode : {"reference", "metric"}) {
     const Intrinsics K = test::smallCamera(64, 48);
     const BoxWall s(Vec3d(-0.2, -0.3, -2.3), Vec3d(0.4, 0.3, -1.7));
@@ -282,9 +282,19 @@ TEST(Mabdi, SecondIdenticalFrameAddsNoFaces) {
     const std::size_t faces1 = *m.stats().faces;
     EXPECT_GT(faces1, 3000u) << mode;
     const FrameResult r2 = m.integrate(f);
-    // Bound: rays through the map's outermost vertices can slip past its edge (at most the image
-    // border, 2 (w + h) pixels, each giving at most 6 triangles); in practice zero.
-    EXPECT_LE(*m.stats().faces - faces1, 2u * (64 + 48)) << mode;
+    // The second frame's rays pass exactly through the first frame's vertices. Where those lie on
+    // the map's boundary (the image border, and the box's silhouette, where triangles spanning
+    // the depth jump were dropped) Embree's edge test lets them miss: 234 of the 3072 pixels come
+    // out novel. The reference erodes every novel region by its right and lower border, so none
+    // of them can be a triangle: 0 faces. Metric mode keeps borders: two L-shaped triples of
+    // missed pixels, (p, p+1, p+W) at the image's top-left corner (0, 0) and at the box face's
+    // top-left corner (25, 20), each make exactly one triangle: 2 faces, 6 vertices.
+    const std::size_t added = *m.stats().faces - faces1;
+    EXPECT_EQ(added, std::string(mode) == "reference" ? 0u : 2u) << mode;
+    for (const auto& c : r2.counters)
+      if (c.first == "novel_pixels") {
+        EXPECT_EQ(c.second, 234.0) << mode;
+      }
     EXPECT_EQ(r2.stages_ms.size(), 4u);
   }
 }
@@ -302,9 +312,16 @@ TEST(Mabdi, AnObjectThatAppearsAddsFacesOnlyWhereItIs) {
   const std::size_t before = *m.stats().faces;
   s.world.setEnabled(s.box, true);
   s.world.commit();
-  m.integrate(renderFrame(s.world, K, T1, 1));
+  const Frame f1 = renderFrame(s.world, K, T1, 1);
+  m.integrate(f1);
   const TriangleMesh all = m.extractMesh();
   ASSERT_GT(all.numFaces(), before + 150);
+  // At most two triangles per pixel of the box, and per pixel of the image border strip that the
+  // small change of pose uncovers: re-adding the whole wall (2 (w-1)(h-1) = 5922) fails.
+  std::size_t box_px = 0;
+  for (float z : f1.depth.depth_m) box_px += isValidDepth(z) && z < 2.9f;
+  EXPECT_GT(box_px, 150u);
+  EXPECT_LE(all.numFaces() - before, 2 * box_px + 2 * (64 + 48));  // measured: 338 for 225 box pixels
   for (std::size_t f = before; f < all.numFaces(); ++f)
     for (auto v : all.triangles[f]) {
       const Vec3d p = all.vertices_W[v].cast<double>();
@@ -649,24 +666,194 @@ TEST(Adaptive, FreeSpaceFacesNeedAllThreeVerticesSeenThrough) {
   EXPECT_EQ(counter(m2.integrate(px.cluster), "faces_removed_free_space"), 0.0);
 }
 
-TEST(Adaptive, NoiseBelowTheBlobSizeRemovesNothing) {
+namespace {
+// RememberedPatchesLoseTheirSliversToo's three poses: the box mapped from the origin, seen gone
+// from 1.2 m to the right (most of its place), then from the origin again (the rest).
+const Isometry3d kPoseMap = test::lookingDownMinusZ(Vec3d::Zero());
+const Isometry3d kPoseAside = test::lookingDownMinusZ(Vec3d(1.2, 0, 0));
+int facesOnTheBox(const TriangleMesh& mesh, const BoxWall& s) {
+  int n = 0;
+  for (const auto& t : mesh.triangles) {
+    const Vec3d c = ((mesh.vertices_W[t[0]] + mesh.vertices_W[t[1]] + mesh.vertices_W[t[2]]) / 3.0f).cast<double>();
+    n += distToBoxSurface(c, s.lo, s.hi) < 0.01;
+  }
+  return n;
+}
+// A mesh's triangles as corner positions, each rotated to start at its smallest corner (the
+// orientation kept), sorted: equal for two meshes that differ only in their order of storage.
+std::vector<std::array<float, 9>> trianglesByPosition(const TriangleMesh& mesh) {
+  std::vector<std::array<float, 9>> out;
+  for (const auto& t : mesh.triangles) {
+    std::array<std::array<float, 3>, 3> c;
+    for (int k = 0; k < 3; ++k) c[k] = {mesh.vertices_W[t[k]].x(), mesh.vertices_W[t[k]].y(), mesh.vertices_W[t[k]].z()};
+    const int first = static_cast<int>(std::min_element(c.begin(), c.end()) - c.begin());
+    std::array<float, 9> row;
+    for (int k = 0; k < 3; ++k)
+      for (int d = 0; d < 3; ++d) row[3 * k + d] = c[(first + k) % 3][d];
+    out.push_back(row);
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+double counterOf(const FrameResult& r, const char* name) {
+  for (const auto& c : r.counters)
+    if (c.first == name) return c.second;
+  return -1;
+}
+}  // namespace
+
+TEST(Adaptive, NoiseBelowTheBlobSizeRemovesNothingAtTheBlobSizeItRemoves) {
+  // Scattered pixels and a 3x3 patch pushed far behind the box. Without the opening and the edge
+  // guard (either would drop a 3x3 patch on its own), min_blob_px alone decides: 10 keeps the
+  // map, 9 removes the faces behind the patch.
   BoxWall s;
-  MabdiParams np = adaptiveParams();
-  np.removal_free_space_faces = false;  // the blob test alone (see FreeSpaceFacesNeedAllThreeVerticesSeenThrough)
-  MabdiMapper m(np);
   const PushedPixels px(s.world);
-  m.integrate(px.f);
-  const std::size_t faces = *m.stats().faces;
-  // Push scattered pixels (isolated, and a 3x3 patch below the 10-pixel blob size) far behind.
   Frame g = px.scattered;
   for (int r = 20; r < 23; ++r)
     for (int c = 30; c < 33; ++c) g.depth.at(c, r) = px.cluster.depth.at(c, r);
-  const FrameResult r = m.integrate(g);
-  for (const auto& c : r.counters)
-    if (c.first == "faces_removed") {
-      EXPECT_EQ(c.second, 0.0);
+  double removed[2] = {-1, -1};
+  for (int blob : {10, 9}) {
+    MabdiParams np = adaptiveParams();
+    np.removal_free_space_faces = false;  // the blob test alone (see FreeSpaceFacesNeedAllThreeVerticesSeenThrough)
+    np.removal_erode_px = 0;
+    np.removal_edge_guard_px = 0;
+    np.min_blob_px = blob;
+    MabdiMapper m(np);
+    m.integrate(px.f);
+    const std::size_t faces = *m.stats().faces;
+    const FrameResult r = m.integrate(g);
+    removed[blob == 9] = counterOf(r, "faces_removed");
+    if (blob == 10) {
+      EXPECT_EQ(*m.stats().faces, faces);
     }
-  EXPECT_GE(*m.stats().faces, faces);
+  }
+  EXPECT_EQ(removed[0], 0.0);
+  EXPECT_GT(removed[1], 0.0);
+}
+
+
+TEST(Adaptive, RemovalMemoryExpiresAfterItsFrames) {
+  // One idle frame (the aside pose again) between the removal and the pose that sees the strip:
+  // a memory of 2 frames still reaches it, a memory of 1 has expired (as if there were none).
+  const Intrinsics K = test::smallCamera(64, 48);
+  int left[3] = {0, 0, 0};
+  for (int memory : {2, 1, 0}) {
+    BoxWall s;
+    MabdiParams p = adaptiveParams();
+    p.min_blob_px = 30;
+    p.removal_memory_frames = memory;
+    p.removal_free_space_faces = false;
+    MabdiMapper m(p);
+    m.integrate(renderFrame(s.world, K, kPoseMap, 0));
+    s.world.setEnabled(s.box, false);
+    s.world.commit();
+    m.integrate(renderFrame(s.world, K, kPoseAside, 1));
+    m.integrate(renderFrame(s.world, K, kPoseAside, 2));
+    m.integrate(renderFrame(s.world, K, kPoseMap, 3));
+    left[memory] = facesOnTheBox(m.extractMesh(), s);
+  }
+  EXPECT_GT(left[0], 20);          // no memory: the strip stays
+  EXPECT_EQ(left[1], left[0]);     // expired: the same
+  EXPECT_LE(5 * left[2], left[0]);  // remembered: at least 80% of it goes
+}
+
+TEST(Adaptive, GarbageCollectionKeepsLaterRemovalsExact) {
+  // Box A before the wall; box B appears (its faces are the last of the map); A vanishes, then B.
+  // Collecting garbage after every removal (gc_fraction 0.001) moves the last faces, B's, into
+  // A's holes; B's removal must still take exactly the faces it takes without any collection
+  // (gc_fraction 1), and leave the same mesh.
+  const Intrinsics K = test::smallCamera(64, 48);
+  constexpr int kFrames = 4;
+  double faces[2][kFrames], removed[2][kFrames];
+  int on_boxes[2] = {-1, -1}, boxes_before = 0;
+  std::vector<std::array<float, 9>> kept;
+  for (int gc : {0, 1}) {
+    RayScene world;
+    const Vec3d lo_a(-0.6, -0.3, -2.3), hi_a(-0.1, 0.3, -1.8), lo_b(0.1, -0.3, -2.3), hi_b(0.6, 0.3, -1.8);
+    const auto a = world.addMesh(makeBox(hi_a - lo_a, 0.5 * (lo_a + hi_a)));
+    const auto b = world.addMesh(makeBox(hi_b - lo_b, 0.5 * (lo_b + hi_b)));
+    world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
+    world.commit();
+    MabdiParams p = adaptiveParams();
+    p.gc_fraction = gc ? 0.001 : 1.0;
+    MabdiMapper m(p);
+    const Isometry3d T = lookAt(Vec3d(0.05, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
+    auto onBoxes = [&](const TriangleMesh& mesh) {
+      int n = 0;
+      for (const auto& t : mesh.triangles) {
+        for (auto v : t) EXPECT_LT(v, mesh.numVertices());
+        const Vec3d c = ((mesh.vertices_W[t[0]] + mesh.vertices_W[t[1]] + mesh.vertices_W[t[2]]) / 3.0f).cast<double>();
+        n += distToBoxSurface(c, lo_a, hi_a) < 0.01 || distToBoxSurface(c, lo_b, hi_b) < 0.01;
+      }
+      return n;
+    };
+    world.setEnabled(b, false);
+    world.commit();
+    for (int k = 0; k < kFrames; ++k) {
+      if (k == 1) world.setEnabled(b, true);
+      if (k == 2) world.setEnabled(a, false);
+      if (k == 3) world.setEnabled(b, false);
+      world.commit();
+      const FrameResult r = m.integrate(renderFrame(world, K, T, k));
+      faces[gc][k] = static_cast<double>(*m.stats().faces);
+      removed[gc][k] = counterOf(r, "faces_removed");
+      if (k == 1) boxes_before = onBoxes(m.extractMesh());
+    }
+    const TriangleMesh mesh = m.extractMesh();
+    EXPECT_EQ(static_cast<double>(mesh.numFaces()), faces[gc][kFrames - 1]);
+    on_boxes[gc] = onBoxes(mesh);
+    if (gc == 1) {
+      EXPECT_EQ(trianglesByPosition(mesh), kept);  // the same triangles, in another order
+    }
+    kept = trianglesByPosition(mesh);
+  }
+  EXPECT_GT(boxes_before, 300);  // measured: 438
+  EXPECT_GT(removed[0][2], 150.0);
+  EXPECT_GT(removed[0][3], 150.0);
+  for (int k = 0; k < kFrames; ++k) {
+    EXPECT_EQ(faces[1][k], faces[0][k]) << "frame " << k;
+    EXPECT_EQ(removed[1][k], removed[0][k]) << "frame " << k;
+  }
+  EXPECT_EQ(on_boxes[1], on_boxes[0]);
+  EXPECT_LT(on_boxes[0] * 20, boxes_before);  // a few faces on the boxes' sides stay unseen
+}
+
+TEST(Adaptive, APatchRebuiltOnceHalfHiddenCastsExactlyItsRemainingFaces) {
+  // Small patches (8 px): the first removal hides most of the box's patches (rebuilt over what
+  // remains) and part of others (only hidden); the second takes the rest. After each, the map's
+  // own rays must see exactly what a fresh BVH of its mesh sees, from a third pose.
+  const Intrinsics K = test::smallCamera(64, 48);
+  BoxWall s;
+  MabdiParams p = adaptiveParams();
+  p.min_blob_px = 30;
+  p.patch_px = 8;
+  MabdiMapper m(p);
+  m.integrate(renderFrame(s.world, K, kPoseMap, 0));
+  s.world.setEnabled(s.box, false);
+  s.world.commit();
+  const Isometry3d T_check = lookAt(Vec3d(0.4, 0.2, 0.3), Vec3d(0, 0, -2.5), Vec3d::UnitY());
+  double rebuilt = 0;
+  for (const Isometry3d& T : {kPoseAside, kPoseMap}) {
+    const FrameResult r = m.integrate(renderFrame(s.world, K, T, 1));
+    EXPECT_GT(counterOf(r, "faces_removed"), 0.0);
+    rebuilt += counterOf(r, "patches_rebuilt");
+    DepthImage own;
+    ASSERT_TRUE(m.renderExpected(K, T_check, own));
+    RayScene fresh;
+    fresh.addMesh(m.extractMesh());
+    fresh.commit();
+    RayHits h;
+    fresh.render(K, T_check, h, false, true);
+    std::size_t differ = 0, hits = 0;
+    for (std::size_t i = 0; i < own.size(); ++i) {
+      const float a = own.depth_m[i], b = h.depth.depth_m[i];
+      hits += isValidDepth(b);
+      differ += isValidDepth(a) != isValidDepth(b) || (isValidDepth(a) && std::abs(a - b) > 1e-5f);
+    }
+    EXPECT_GT(hits, 1000u);
+    EXPECT_LE(differ, 3u);  // a ray along a shared edge may fall either way
+  }
+  EXPECT_GT(rebuilt, 0.0);  // measured: 3 patches
 }
 
 TEST(Adaptive, StaticSceneMatchesReference) {
@@ -681,4 +868,78 @@ TEST(Adaptive, StaticSceneMatchesReference) {
   }
   const double a = static_cast<double>(*ada.stats().faces), b = static_cast<double>(*ref.stats().faces);
   EXPECT_NEAR(a, b, 0.05 * b);
+}
+
+// ---- Band edges derived by hand from the z-buffer formula of MABDI.md --------------------------
+// A plane mapped at E = 2 m, sensor range n = 0.8 m .. f = 4 m: d(z) = f/(f-n) (1 - n/z) = 1.25 -
+// 1/z, so d(2) = 0.75 and a threshold of 0.01 puts the edges at d = 0.76 (z = 1 / 0.49 =
+// 2.0408 m, behind) and d = 0.74 (z = 1 / 0.51 = 1.9608 m, in front). Metric, 0.01 D^2: D - 2 =
+// 0.01 D^2 gives 2.04168 m behind and 2 - D = 0.01 D^2 gives 1.96152 m in front; unscaled, 2.01
+// and 1.99 m. Each case is probed 1e-4 m inside and outside its edge.
+namespace {
+struct BandCase {
+  const char* mode;
+  bool scale_by_z2;
+  double behind_m, front_m;
+};
+const BandCase kBandCases[] = {{"reference", true, 2.040816, 1.960784},
+                               {"metric", true, 2.041685, 1.961524},
+                               {"metric", false, 2.01, 1.99}};
+}  // namespace
+
+TEST(BandEdges, NovelPixelsAndTrianglesSwitchAtTheHandDerivedEdges) {
+  const int W = 16, H = 12;
+  const Intrinsics K = test::smallCamera(W, H);
+  const DepthImage E(W, H, 2.0f);
+  for (const BandCase& c : kBandCases) {
+    ClassifyParams p;
+    p.mode = c.mode;
+    p.scale_by_z2 = c.scale_by_z2;
+    const std::string what = std::string(c.mode) + (c.scale_by_z2 ? " z2" : "");
+    for (double edge : {c.behind_m, c.front_m}) {
+      const double out = edge > 2 ? 1 : -1;  // the direction away from the map
+      const DepthImage inside(W, H, static_cast<float>(edge - out * 1e-4)), outside(W, H, static_cast<float>(edge + out * 1e-4));
+      EXPECT_EQ(classify(inside, E, K, p).novel_pixels, 0u) << what << " edge " << edge;
+      const ClassifyResult r = classify(outside, E, K, p);
+      EXPECT_EQ(r.novel_pixels, static_cast<std::size_t>(W * H)) << what << " edge " << edge;
+      EXPECT_EQ(triangulateGrid(outside, r.usable, K, Isometry3d::Identity()).numFaces(),
+                static_cast<std::size_t>(2 * (W - 1) * (H - 1)))
+          << what << " edge " << edge;
+    }
+  }
+}
+
+TEST(BandEdges, AdaptiveSetsSwitchAtTheZBufferEdges) {
+  // D_s inside the band; beyond 2.0408 m the map's plane is in front of the measurement (D_r);
+  // in front of 1.9608 m something new stands before it (D_n), meshed as 2 (w - 1)(h - 1).
+  const int W = 16, H = 12;
+  const Intrinsics K = test::smallCamera(W, H);
+  const DepthImage E(W, H, 2.0f);
+  AdaptiveParams p;
+  p.min_blob_px = 1;
+  p.removal_erode_px = 0;
+  p.removal_edge_guard_px = 0;
+  const std::size_t all = static_cast<std::size_t>(W * H);
+  for (double z : {2.0407, 1.9609}) EXPECT_EQ(classifyAdaptive(DepthImage(W, H, static_cast<float>(z)), E, K, p).supporting, all) << z;
+  EXPECT_EQ(classifyAdaptive(DepthImage(W, H, 2.0409f), E, K, p).removed, all);
+  const DepthImage front(W, H, 1.9607f);
+  const AdaptiveClassification n = classifyAdaptive(front, E, K, p);
+  EXPECT_EQ(n.new_object, all);
+  PixelMask usable;
+  novelUsable(n, W, H, ClassifyParams{}, usable);
+  EXPECT_EQ(triangulateGrid(front, usable, K, Isometry3d::Identity()).numFaces(), static_cast<std::size_t>(2 * (W - 1) * (H - 1)));
+}
+
+TEST(BandEdges, TheAdaptiveRaysEndWhereTheZBufferBandEnds) {
+  // The rays of a pixel measured at 2 m stop at the band's far edge, d = 0.76: 2.0408 m (at 3 m:
+  // 1 / (1/3 - 0.01) = 3.0928 m); a pixel without a measurement is free space as far as a
+  // candidate could be, d = 1 - 0.01: 1 / 0.26 = 3.8462 m. Never short of the edge, and past it
+  // by the documented slack only (x 1.0001 + 0.1 mm).
+  const std::pair<float, double> cases[] = {{detail::bandEndMetric(2.0, 0.8, 4.0, 0.01), 1.0 / 0.49},
+                                            {detail::bandEndMetric(3.0, 0.8, 4.0, 0.01), 1.0 / (1.0 / 3.0 - 0.01)},
+                                            {detail::freeSpaceEndMetric(0.8, 4.0, 0.01), 1.0 / 0.26}};
+  for (const auto& [got, edge] : cases) {
+    EXPECT_GE(got, edge - 1e-6) << edge;
+    EXPECT_LE(got, edge * 1.0001 + 1e-4 + 1e-6) << edge;
+  }
 }

@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "harness/quality.hpp"
 #include "scene/primitives.hpp"
 #include "sensor/ray_scene.hpp"
@@ -42,8 +44,26 @@ TEST(Quality, SampleSurfaceHasTheRequestedDensity) {
   const TriangleMesh m = square(-0.25, 0.25);
   const auto s = sampleSurface(m, 0.005, 10000000, 1);
   EXPECT_NEAR(static_cast<double>(s.size()), 0.25 / (0.005 * 0.005), 0.02 * 10000);
-  EXPECT_LE(sampleSurface(m, 0.001, 5000, 1).size(), 5200u);  // capped and thinned
-  EXPECT_EQ(sampleSurface(m, 0.005, 10000000, 1), s);          // deterministic
+  const std::size_t capped = sampleSurface(m, 0.001, 5000, 1).size();  // capped and thinned
+  EXPECT_LE(capped, 5200u);
+  EXPECT_GE(capped, 4800u);
+  EXPECT_EQ(sampleSurface(m, 0.005, 10000000, 1), s);  // deterministic
+  // Another seed: other points, the same density, and uniform over the square (a quarter of the
+  // samples in each quadrant, within 3 standard deviations of a binomial count).
+  const auto s2 = sampleSurface(m, 0.005, 10000000, 2);
+  EXPECT_NE(s2, s);
+  EXPECT_NEAR(static_cast<double>(s2.size()), static_cast<double>(s.size()), 0.02 * 10000);
+  for (const auto* set : {&s, &s2}) {
+    std::size_t quadrant[4] = {0, 0, 0, 0};
+    for (const auto& p : *set) {
+      ASSERT_LE(std::abs(p.x()), 0.25f + 1e-6f);
+      ASSERT_LE(std::abs(p.y()), 0.25f + 1e-6f);
+      ASSERT_NEAR(p.z(), 0.0f, 1e-6f);
+      ++quadrant[(p.x() > 0) + 2 * (p.y() > 0)];
+    }
+    const double n = static_cast<double>(set->size()), sd = std::sqrt(n * 0.25 * 0.75);
+    for (std::size_t q : quadrant) EXPECT_NEAR(static_cast<double>(q), n / 4, 3 * sd);
+  }
 }
 
 TEST(Quality, ReferenceCloudKeepsOnePointPerVoxel) {
@@ -83,6 +103,51 @@ TEST(Quality, HalfTheSurfaceGivesHalfCompletion) {
   EXPECT_NEAR(q["per_tau"][0]["completion_ratio"].get<double>(), 0.5, 0.02);
   EXPECT_DOUBLE_EQ(q["per_tau"][0]["precision"].get<double>(), 1.0);
   EXPECT_LT(q["accuracy"]["mean_m"].get<double>(), 1e-6);
+}
+
+TEST(Quality, FScoreIsTheHarmonicMeanAndChamferTheMeanOfBothDirections) {
+  // Half the square, against the whole: precision 1, recall 1/2, so F = 2 P R / (P + R) = 2/3
+  // (an arithmetic mean would give 3/4). Accuracy 0; completeness: the missing half's points lie
+  // uniformly 0 to 0.25 m from the kept half's edge, 0.125 m on average, so 0.0625 m over all;
+  // Chamfer-L1 is the mean of the two directions, 0.03125 m (their sum or maximum: 0.0625 m).
+  const QualityParams p = params();
+  const TriangleMesh truth = square(-0.25, 0.25);
+  const json q = meshQuality(square(-0.25, 0.0), truth, referenceOf(truth, p), p);
+  for (const auto& t : q["per_tau"]) {
+    const double P = t["precision"].get<double>(), R = t["recall"].get<double>();
+    EXPECT_DOUBLE_EQ(P, 1.0);
+    EXPECT_NEAR(R, 0.5 + t["tau_m"].get<double>() / 0.5, 0.02);  // the band within tau of the edge counts too
+    EXPECT_NEAR(t["fscore"].get<double>(), 2 * P * R / (P + R), 1e-12);
+  }
+  EXPECT_NEAR(q["per_tau"][0]["fscore"].get<double>(), 2.0 / 3.0, 0.02);
+  EXPECT_NEAR(q["completeness"]["mean_m"].get<double>(), 0.0625, 0.002);
+  EXPECT_NEAR(q["chamfer_l1_m"].get<double>(), 0.03125, 0.001);
+}
+
+TEST(Quality, DepthConsistencyCountsOnlyMeasuredPixelsAndComparesOnlyWhereBothAreValid) {
+  // Measured D (4 x 2): six valid pixels. Rendered R misses two of them, covers a pixel that D
+  // does not measure, and is off by 3 cm at one: L1 over the 4 pixels valid in both is
+  // (0 + 0.03 + 0 + 0) / 4; explained at 1 cm: 3 of the 6 measured pixels; at 5 cm: 4 of 6.
+  const float x = kInvalidDepth;
+  DepthImage D(4, 2), R(4, 2);
+  D.depth_m = {2.0f, 2.0f, 2.0f, x, 2.0f, 2.0f, 2.0f, x};
+  R.depth_m = {2.0f, 2.03f, x, 2.0f, 2.0f, x, 2.0f, 2.0f};
+  DepthConsistencyAccumulator acc;
+  acc.taus_m = {0.01, 0.05};
+  acc.add(D, R);
+  const json r = acc.result();
+  EXPECT_EQ(r["measured_pixels"], 6);
+  EXPECT_EQ(r["valid_in_both"], 4);
+  EXPECT_NEAR(r["depth_l1_m"].get<double>(), 0.03 / 4, 1e-6);
+  EXPECT_DOUBLE_EQ(r["per_tau"][0]["explained_ratio"].get<double>(), 3.0 / 6.0);
+  EXPECT_DOUBLE_EQ(r["per_tau"][1]["explained_ratio"].get<double>(), 4.0 / 6.0);
+  // An empty rendering explains nothing, and a second frame adds to the counts.
+  acc.add(D, DepthImage(4, 2));
+  const json r2 = acc.result();
+  EXPECT_EQ(r2["frames"], 2);
+  EXPECT_EQ(r2["measured_pixels"], 12);
+  EXPECT_EQ(r2["valid_in_both"], 4);
+  EXPECT_DOUBLE_EQ(r2["per_tau"][1]["explained_ratio"].get<double>(), 4.0 / 12.0);
 }
 
 TEST(Quality, DepthConsistencyOfAPerfectAndAShiftedMap) {

@@ -136,6 +136,7 @@ TEST(Tsdf, SpaceCarvingRemovesAVanishedObjectWithoutItItStays) {
     world.setEnabled(box, true);
     world.commit();
     TsdfParams p = params(0.02);
+    p.truncation_vox = 4.5;
     p.space_carving = carve;
     if (variant >= 2) p.weighting = "per_ray";
     TsdfMapper m(p);
@@ -216,4 +217,126 @@ TEST(Tsdf, StatsReportVoxelsMemoryAndLastMesh) {
   const FrameResult r = m.integrate(render(world, K, test::lookingDownMinusZ(Vec3d::Zero()), 1));
   EXPECT_TRUE(m.stats().faces.has_value());
   EXPECT_TRUE(std::any_of(r.stages_ms.begin(), r.stages_ms.end(), [](const auto& s) { return s.first == "extract"; }));
+}
+
+// ---- Fusion by hand: fronto-parallel frames of constant depth, voxels on the optical axis -------
+namespace {
+// 64 x 48 pixels, fx = fy = 500, principal point on a pixel corner: the axis voxels project into
+// pixel (32, 24), whose ray has length exactly 1, so a voxel's signed distance is d - z.
+Intrinsics axisCamera() {
+  Intrinsics K;
+  K.width_px = 64;
+  K.height_px = 48;
+  K.fx = K.fy = 500.0;
+  K.cx = 32.0;
+  K.cy = 24.0;
+  return K;
+}
+Frame constantDepth(float d_m, int k) {
+  Frame f;
+  f.index = k;
+  f.K = axisCamera();
+  f.T_W_C = test::lookingDownMinusZ(Vec3d::Zero());
+  f.depth = DepthImage(f.K.width_px, f.K.height_px, d_m);
+  return f;
+}
+struct Voxel {
+  bool on = false;
+  float tsdf = 0, w = 0;
+};
+Voxel at(const TsdfMapper& m, int k) {  // voxel (0, 0, k) sits at depth -0.02 k on the axis
+  Voxel v;
+  v.on = m.voxel(0, 0, k, &v.tsdf, &v.w);
+  return v;
+}
+}  // namespace
+
+TEST(TsdfFusion, TwoFramesGiveTheWeightedMeanForEachWeighting) {
+  // Frame 0 at 2.00 m, frame 1 at 2.02 m. Voxel -100 (z = 2.00) sees 0 then 0.02; voxel -99
+  // (z = 1.98) sees 0.02 then 0.04. Weights per frame: constant 1; depth (1 m / d)^4 (d the
+  // measured depth); per_ray fx fy vs^2 / z^2 (z the voxel's depth) = 25 and 25.5076.
+  struct Case {
+    const char* weighting;
+    double w0_100, w1_100, w0_99, w1_99;
+  };
+  const double q0 = std::pow(1.0 / 2.00, 4), q1 = std::pow(1.0 / 2.02, 4);
+  const double r100 = 500.0 * 500.0 * 0.0004 / (2.00 * 2.00), r99 = 500.0 * 500.0 * 0.0004 / (1.98 * 1.98);
+  for (const Case& c : {Case{"constant", 1, 1, 1, 1}, Case{"depth", q0, q1, q0, q1}, Case{"per_ray", r100, r100, r99, r99}}) {
+    TsdfParams p = params(0.02);
+    p.weighting = c.weighting;
+    TsdfMapper m(p);
+    m.integrate(constantDepth(2.00f, 0));
+    Voxel a = at(m, -100), b = at(m, -99);
+    ASSERT_TRUE(a.on && b.on) << c.weighting;
+    EXPECT_NEAR(a.tsdf, 0.0, 1e-6) << c.weighting;
+    EXPECT_NEAR(a.w, c.w0_100, 1e-4 * c.w0_100) << c.weighting;
+    EXPECT_NEAR(b.tsdf, 0.02, 1e-6) << c.weighting;
+    m.integrate(constantDepth(2.02f, 1));
+    a = at(m, -100);
+    b = at(m, -99);
+    EXPECT_NEAR(a.tsdf, (0.00 * c.w0_100 + 0.02 * c.w1_100) / (c.w0_100 + c.w1_100), 2e-6) << c.weighting;
+    EXPECT_NEAR(a.w, c.w0_100 + c.w1_100, 1e-4 * (c.w0_100 + c.w1_100)) << c.weighting;
+    EXPECT_NEAR(b.tsdf, (0.02 * c.w0_99 + 0.04 * c.w1_99) / (c.w0_99 + c.w1_99), 2e-6) << c.weighting;
+    EXPECT_NEAR(b.w, c.w0_99 + c.w1_99, 1e-4 * (c.w0_99 + c.w1_99)) << c.weighting;
+  }
+}
+
+TEST(TsdfFusion, MaxWeightClampsTheRunningWeightAndSoTheNextUpdate) {
+  TsdfParams p = params(0.02);
+  p.max_weight = 1.5;
+  TsdfMapper m(p);
+  m.integrate(constantDepth(2.00f, 0));
+  m.integrate(constantDepth(2.02f, 1));
+  Voxel a = at(m, -100);
+  EXPECT_NEAR(a.tsdf, 0.01, 1e-6);  // the mean of 0 and 0.02 over the unclamped sum 2
+  EXPECT_FLOAT_EQ(a.w, 1.5f);
+  m.integrate(constantDepth(2.04f, 2));  // 0.04 against a weight of 1.5, not 2
+  a = at(m, -100);
+  EXPECT_NEAR(a.tsdf, (0.01 * 1.5 + 0.04) / 2.5, 1e-6);
+  EXPECT_FLOAT_EQ(a.w, 1.5f);
+}
+
+TEST(TsdfFusion, MinWeightMasksTheMeshUntilEnoughFramesAgree) {
+  TsdfParams p = params(0.02);
+  p.min_weight = 1.5;
+  TsdfMapper m(p);
+  m.integrate(constantDepth(2.00f, 0));
+  EXPECT_EQ(m.extractMesh().numFaces(), 0u);  // every voxel has weight 1 < 1.5
+  m.integrate(constantDepth(2.00f, 1));
+  const TriangleMesh mesh = m.extractMesh();
+  ASSERT_GT(mesh.numFaces(), 100u);
+  std::size_t on_plane = 0;  // all but the rim of the observed patch, where the band is cut
+  for (const auto& v : mesh.vertices_W) on_plane += std::abs(v.z() + 2.0f) < 1e-4f;
+  EXPECT_GT(4 * on_plane, 3 * mesh.numVertices());
+}
+
+TEST(TsdfFusion, CarvingUpdatesObservedVoxelsOnlyAndMissesOnlyWithCarveMisses) {
+  // Truncation 0.09 m. Frame 0 at 2.00 m allocates the leaf of voxels -96..-89 (its voxel -96, at
+  // 1.92 m, lies in the band), but voxel -90, 0.20 m in front of the surface, is beyond the
+  // truncation: never observed.
+  for (int variant = 0; variant < 4; ++variant) {
+    const bool carve = variant >= 1, carve_misses = variant == 3;
+    const bool miss_frame = variant >= 2;  // frame 1 has no measurement at all
+    TsdfParams p = params(0.02);
+    p.truncation_vox = 4.5;
+    p.space_carving = carve;
+    p.carve_misses = carve_misses;
+    TsdfMapper m(p);
+    m.integrate(constantDepth(2.00f, 0));
+    EXPECT_TRUE(at(m, -96).on);
+    EXPECT_FALSE(at(m, -90).on);
+    // Frame 1: the surface is gone to 2.5 m (or not measured): the voxel at 2.00 m is free space.
+    m.integrate(constantDepth(miss_frame ? kInvalidDepth : 2.5f, 1));
+    EXPECT_FALSE(at(m, -90).on) << variant;  // carving clears observed voxels, it creates none
+    const Voxel a = at(m, -100);
+    ASSERT_TRUE(a.on);
+    const bool carved = carve && (!miss_frame || carve_misses);
+    if (carved) {
+      EXPECT_NEAR(a.tsdf, (0.0 + 0.09) / 2.0, 1e-6) << variant;  // the truncation, as free space
+      EXPECT_FLOAT_EQ(a.w, 2.0f) << variant;
+    } else {
+      EXPECT_NEAR(a.tsdf, 0.0, 1e-6) << variant;
+      EXPECT_FLOAT_EQ(a.w, 1.0f) << variant;
+    }
+  }
 }

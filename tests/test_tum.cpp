@@ -202,3 +202,60 @@ TEST(Tum, ShippedSuiteRunsOnTheShippedFrames) {
   EXPECT_EQ(q["frames"], 2);
   EXPECT_GT(q["per_tau"][1]["explained_ratio"].get<double>(), 0.8);
 }
+
+TEST(Tum, AWriterThatCannotPlaceItsIndexRaisesIoError) {
+  // depth.txt is a folder that is not empty: the rename of the finished index cannot replace it.
+  const std::string dir = test::tempDir("tum_writer") + "/seq";
+  TumWriter writer(dir, test::smallCamera(8, 6));
+  Frame f;
+  f.K = test::smallCamera(8, 6);
+  f.depth = DepthImage(8, 6, 2.0f);
+  writer.write(f);
+  fs::create_directories(dir + "/depth.txt/keep");
+  try {
+    writer.close();
+    FAIL() << "no error";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("depth.txt"), std::string::npos) << e.what();
+  } catch (const std::exception& e) {
+    FAIL() << "not an IoError: " << e.what();
+  }
+  EXPECT_FALSE(fs::exists(dir + "/depth.txt.tmp"));
+}
+
+TEST(Tum, ACorruptFrameMidRunKeepsTheFramesBeforeItAndFailsTheRun) {
+  // Frame 2 of the three is cut to half its bytes. Every method keeps frames 0 and 1, writes its
+  // mesh, and measures depth consistency over the frames it saw; the run fails, naming the file.
+  const std::string seq = copyOfTum("tum_corrupt");
+  const std::string png = seq + "/depth/1305031102.226738.png";
+  const auto size = fs::file_size(png);
+  fs::resize_file(png, size / 2);
+  SuiteSpec s = loadSuite("tum_fr1_xyz");
+  s.runs[0].dataset = seq;
+  SuiteOverrides o;
+  o.methods = {"append"};
+  applyOverrides(s, o);
+  RunOptions opt;
+  opt.out_dir = test::tempDir("tum_corrupt_out");
+  opt.plots = false;
+  EXPECT_EQ(runSuite(s, opt), 1);
+  const json rep = readJsonFile(opt.out_dir + "/tum_fr1_xyz/report.json");
+  EXPECT_EQ(validateReport(rep), "");
+  EXPECT_EQ(rep["status"], "failed");
+  EXPECT_EQ(rep["run"]["frames_read"], 2);
+  EXPECT_NE(rep["error"].get<std::string>().find("1305031102.226738.png"), std::string::npos) << rep["error"];
+  for (const char* m : {"append"}) {
+    const json& mj = rep["methods"][m];
+    EXPECT_EQ(mj["status"], "failed") << m;
+    EXPECT_NE(mj["error"].get<std::string>().find("1305031102.226738.png"), std::string::npos) << mj["error"];
+    EXPECT_EQ(mj["frames"].size(), 2u) << m;
+    EXPECT_GT(mj["summary"]["faces"].get<double>(), 100000) << m;
+    EXPECT_TRUE(fs::exists(opt.out_dir + "/tum_fr1_xyz/" + std::string(m) + ".ply")) << m;
+    EXPECT_EQ(mj["summary"]["quality"]["frames"], 2) << m;
+  }
+  const json summary = readJsonFile(opt.out_dir + "/summary.json");
+  EXPECT_EQ(summary["runs"][0]["status"], "failed");
+  EXPECT_EQ(summary["runs"][0]["methods"]["append"]["status"], "failed");
+  const std::string table = formatTable(summary);
+  EXPECT_NE(table.find("failed"), std::string::npos) << table;
+}

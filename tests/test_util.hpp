@@ -2,9 +2,11 @@
 // Small analytic scenes and cameras shared by the tests.
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <vector>
 #include <unistd.h>
 
 #include "core/types.hpp"
@@ -28,11 +30,32 @@ inline Isometry3d lookingDownMinusZ(const Vec3d& eye) {
   return lookAt(eye, eye + Vec3d(0, 0, -1), Vec3d::UnitY());
 }
 
-/// A fresh temporary folder for one test.
+namespace detail {
+/// The folders tempDir made in this process, removed when it exits (each test runs in its own
+/// process under ctest), unless MABDI_KEEP_TEST_DIRS is set, to look at them after a failure.
+struct TempDirs {
+  std::vector<std::filesystem::path> made;
+  ~TempDirs() {
+    if (std::getenv("MABDI_KEEP_TEST_DIRS")) return;
+    for (const auto& p : made) {
+      std::error_code ec;
+      std::filesystem::remove_all(p, ec);
+    }
+  }
+};
+inline TempDirs& tempDirs() {
+  static TempDirs dirs;
+  return dirs;
+}
+}  // namespace detail
+
+/// A fresh temporary folder for one test, removed at the end of the test process.
 inline std::string tempDir(const std::string& name) {
   const auto p = std::filesystem::temp_directory_path() / ("mabdi_test_" + name + "_" + std::to_string(::getpid()));
   std::filesystem::remove_all(p);
   std::filesystem::create_directories(p);
+  auto& made = detail::tempDirs().made;
+  if (std::find(made.begin(), made.end(), p) == made.end()) made.push_back(p);
   return p.string();
 }
 

@@ -6,6 +6,8 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/atomic_file.hpp"
+
 namespace mabdi {
 
 json readJsonFile(const std::string& path) {
@@ -25,16 +27,8 @@ json readJsonFile(const std::string& path) {
 }
 
 void writeJsonFileAtomic(const std::string& path, const json& j, int indent) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    if (!out) throw IoError(tmp + ": cannot be written");
-    out << j.dump(indent) << '\n';
-    if (!out) throw IoError(tmp + ": write failed");
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) throw IoError(path + ": cannot rename into place: " + ec.message());
+  const std::string text = j.dump(indent);
+  writeFileAtomic(path, [&](std::ostream& out) { out << text << '\n'; });
 }
 
 std::string describe(const json& j) {

@@ -7,6 +7,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 
 namespace mabdi {
@@ -80,10 +81,7 @@ TriangleMesh toTriangleMesh(const OmMesh& mesh) {
 }
 
 void writePlyBinary(const TriangleMesh& mesh, const std::string& path) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw IoError(tmp + ": cannot be written");
+  writeFileAtomic(path, [&](std::ostream& out) {
     out << "ply\nformat binary_little_endian 1.0\ncomment written by mabdi-bench\n"
         << "element vertex " << mesh.vertices_W.size() << "\n"
         << "property float x\nproperty float y\nproperty float z\n"
@@ -97,11 +95,7 @@ void writePlyBinary(const TriangleMesh& mesh, const std::string& path) {
                                    static_cast<std::int32_t>(t[2])};
       out.write(reinterpret_cast<const char*>(idx), 12);
     }
-    if (!out) throw IoError(tmp + ": write failed");
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) throw IoError(path + ": cannot rename into place: " + ec.message());
+  }, /*binary=*/true);
 }
 
 namespace detail {

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <memory>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 
 namespace mabdi {
@@ -18,34 +19,50 @@ struct FileCloser {
 };
 using FilePtr = std::unique_ptr<std::FILE, FileCloser>;
 
+// libpng reports through this instead of printing to stderr; the message goes into the IoError.
+void pngWriteError(png_structp png, png_const_charp msg) {
+  auto* why = static_cast<std::string*>(png_get_error_ptr(png));
+  if (why) *why = msg ? msg : "unknown error";
+  png_longjmp(png, 1);
+}
+void pngWriteWarning(png_structp, png_const_charp) {}
+
 void writePng(const std::string& path, int w, int h, int bit_depth, int color_type, int channels,
               const std::uint8_t* data, std::size_t row_bytes) {
   const std::string tmp = path + ".tmp";
+  std::string why;  // set before any throw below: the temporary is then removed
   {
     FilePtr f(std::fopen(tmp.c_str(), "wb"));
-    if (!f) throw IoError(tmp + ": cannot be written");
-    png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+    if (!f) throw IoError(path + ": cannot be written (" + tmp + ")");
+    png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &why, pngWriteError, pngWriteWarning);
     png_infop info = png ? png_create_info_struct(png) : nullptr;
-    if (!png || !info) throw IoError(path + ": libpng initialisation failed");
-    if (setjmp(png_jmpbuf(png))) {
+    if (!png || !info) {
       png_destroy_write_struct(&png, &info);
-      throw IoError(path + ": PNG encoding failed");
+      why = "libpng initialisation failed";
+    } else if (setjmp(png_jmpbuf(png))) {
+      png_destroy_write_struct(&png, &info);
+      why = "PNG encoding failed: " + why;
+    } else {
+      png_init_io(png, f.get());
+      png_set_IHDR(png, info, w, h, bit_depth, color_type, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT,
+                   PNG_FILTER_TYPE_DEFAULT);
+      png_set_compression_level(png, 3);
+      png_write_info(png, info);
+      if (bit_depth == 16) png_set_swap(png);  // our buffer is little-endian host order
+      for (int r = 0; r < h; ++r) png_write_row(png, const_cast<png_bytep>(data + static_cast<std::size_t>(r) * row_bytes));
+      png_write_end(png, nullptr);
+      png_destroy_write_struct(&png, &info);
+      (void)channels;
+      const bool write_error = std::ferror(f.get()) != 0;
+      if (std::fclose(f.release()) != 0 || write_error) why = "write failed (" + tmp + ")";
     }
-    png_init_io(png, f.get());
-    png_set_IHDR(png, info, w, h, bit_depth, color_type, PNG_INTERLACE_NONE,
-                 PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
-    png_set_compression_level(png, 3);
-    png_write_info(png, info);
-    if (bit_depth == 16) png_set_swap(png);  // our buffer is little-endian host order
-    for (int r = 0; r < h; ++r)
-      png_write_row(png, const_cast<png_bytep>(data + static_cast<std::size_t>(r) * row_bytes));
-    png_write_end(png, nullptr);
-    png_destroy_write_struct(&png, &info);
-    (void)channels;
   }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) throw IoError(path + ": cannot rename into place: " + ec.message());
+  if (!why.empty()) {
+    std::error_code ignored;
+    std::filesystem::remove(tmp, ignored);
+    throw IoError(path + ": " + why);
+  }
+  renameIntoPlace(tmp, path);
 }
 
 }  // namespace

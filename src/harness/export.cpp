@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/png_io.hpp"
 
@@ -41,14 +42,10 @@ void TumWriter::write(const Frame& f) {
 }
 
 void TumWriter::close() {
-  const std::string tmp = (fs::path(dir_) / "depth.txt.tmp").string();
-  {
-    std::ofstream out(tmp);
-    if (!out) throw IoError(tmp + ": cannot be written");
+  writeFileAtomic((fs::path(dir_) / "depth.txt").string(), [&](std::ostream& out) {
     out << "# depth maps\n# written by mabdi-bench simulate\n# timestamp filename\n";
     for (const auto& r : depth_rows_) out << r << '\n';
-  }
-  fs::rename(tmp, fs::path(dir_) / "depth.txt");
+  });
   writeTumTrajectory((fs::path(dir_) / "groundtruth.txt").string(), poses_);
   writeJsonFileAtomic((fs::path(dir_) / "camera.json").string(), cameraJson(K_, scale_));
 }

@@ -93,11 +93,21 @@ std::string validateReport(const json& r) {
   if (r["schema"] != kReportSchema) return "report: schema is not " + std::string(kReportSchema);
   for (const char* k : {"run", "context", "sensor", "methods"})
     if (!(e = need(r, k, &json::is_object, "report")).empty()) return e;
+  if (!(e = need(r, "status", &json::is_string, "report")).empty()) return e;
+  const std::string status = r["status"];
+  if (status != "ok" && status != "failed") return "report: status '" + status + "' is not ok|failed";
+  if (r.contains("error") && !r["error"].is_string()) return "report: error must be a string";
+  if (status == "failed" && r["methods"].empty() && !r.contains("error"))
+    return "report: a failed run without methods must say why ('error')";
   for (const char* k : {"name", "frames", "noise", "seed", "camera"})
     if (!r["run"].contains(k)) return std::string("run: missing '") + k + "'";
+  if (!r["run"]["name"].is_string()) return "run: 'name' must be a string";
   for (const char* k : {"git_sha", "compiler", "build_type", "threads", "cpu"})
     if (!r["context"].contains(k)) return std::string("context: missing '") + k + "'";
-  if (!(e = need(r["sensor"], "frame_ms_median", &json::is_number, "sensor")).empty()) return e;
+  // A run that read no frame (it failed before the first) has no sensor timing.
+  const bool no_frames = status == "failed" && r["run"].value("frames_read", -1) == 0;
+  if (!(no_frames && r["sensor"].contains("frame_ms_median") && r["sensor"]["frame_ms_median"].is_null()))
+    if (!(e = need(r["sensor"], "frame_ms_median", &json::is_number, "sensor")).empty()) return e;
   for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
     const std::string w = "methods." + it.key();
     const json& m = it.value();
@@ -106,8 +116,12 @@ std::string validateReport(const json& r) {
     const std::string st = m["status"];
     if (st != "ok" && st != "failed" && st != "budget") return w + ": status '" + st + "' is not ok|failed|budget";
     if (!m.contains("error") || !(m["error"].is_null() || m["error"].is_string())) return w + ": error must be null or a string";
+    if (st != "ok" && !m["error"].is_string()) return w + ": status '" + st + "' without an error";
     if (!(e = need(m, "frames", &json::is_array, w)).empty()) return e;
+    std::size_t index = 0;
     for (const auto& f : m["frames"]) {
+      if (!f.is_object() || !f.contains("frame") || f["frame"] != index++)
+        return w + ".frames: record " + std::to_string(index - 1) + " is not frame " + std::to_string(index - 1);
       for (const char* k : {"frame", "map_bytes", "rss_bytes", "frame_ms"})
         if (!f.contains(k) || !f[k].is_number()) return w + ".frames: '" + k + "' missing or not a number";
       for (const char* k : {"vertices", "faces", "voxels"})
@@ -115,6 +129,7 @@ std::string validateReport(const json& r) {
       if (!f.contains("stages_ms") || !f["stages_ms"].is_object()) return w + ".frames: 'stages_ms' missing";
     }
     if (!(e = need(m, "summary", &json::is_object, w)).empty()) return e;
+    if (st != "ok" && status == "ok") return w + ": status '" + st + "' in a run whose status is ok";
     for (const char* k : {"vertices", "faces", "voxels", "map_bytes", "frame_ms_median", "frame_ms_p95", "total_s", "mesh_file"})
       if (!m["summary"].contains(k)) return w + ".summary: missing '" + k + "'";
   }

@@ -188,9 +188,20 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     tp.surface = missing;
     scene_truth = std::make_unique<SceneTruth>(*source->scene(), n, tp);
   }
+  // A frame that cannot be read (a corrupt PNG of a recording) ends the run there: every frame
+  // integrated so far is kept, measured and exported, and the run is marked failed.
+  int n_read = n;
+  std::string input_error;
   for (int k = 0; k < n; ++k) {
     auto t0 = Clock::now();
-    const Frame frame = source->frame(k, sim_quality ? &truth_points : nullptr);
+    Frame frame;
+    try {
+      frame = source->frame(k, sim_quality ? &truth_points : nullptr);
+    } catch (const std::exception& e) {
+      input_error = "frame " + std::to_string(k) + " could not be read: " + e.what();
+      n_read = k;
+      break;
+    }
     sensor_ms.push_back(msSince(t0));
     if (sim_quality) cloud.add(truth_points);
     if (scene_truth) {
@@ -271,8 +282,8 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   // Finish (the TSDF extracts its final mesh), export meshes, measure quality.
   TriangleMesh truth_end;
   std::vector<Vec3f> ref_end;
-  if (sim_quality) {
-    truth_end = source->surfaceAt(n - 1);
+  if (sim_quality && n_read > 0) {
+    truth_end = source->surfaceAt(n_read - 1);
     ref_end = cloud.onSurface(truth_end);
   }
   for (auto& mr : methods) {
@@ -286,7 +297,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
       const std::string ply = mr.spec.label + ".ply";
       writePlyBinary(mesh, (run_dir / ply).string());
       mr.mesh_file = ply;
-      if (qp.enabled) {
+      if (qp.enabled && n_read > 0) {
         if (tty) std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s quality", run_index + 1, run_count, run.name.c_str(), mr.spec.label.c_str());
         t0 = Clock::now();
         if (sim_quality) {
@@ -298,7 +309,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
           rs.addMesh(mesh);
           rs.commit();
           RayHits hits;
-          for (int k = 0; k < n; ++k) {
+          for (int k = 0; k < n_read; ++k) {
             const Frame f = source->frame(k, nullptr);
             rs.render(f.K, f.T_W_C, hits, false, true);
             acc.add(f.depth, hits.depth);
@@ -315,12 +326,21 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     }
   }
   if (tty) std::fprintf(stderr, "\r\033[K");
+  if (!input_error.empty()) {
+    std::cerr << "run " << run.name << ": " << input_error << "\n";
+    for (auto& mr : methods)
+      if (mr.status == "ok") {
+        mr.status = "failed";
+        mr.error = input_error + " (the " + std::to_string(n_read) + " frames before it are kept)";
+      }
+  }
 
   json report;
   report["schema"] = kReportSchema;
   json run_block = source->describe();
   run_block["name"] = run.name;
   run_block["frames"] = n;
+  run_block["frames_read"] = n_read;
   run_block["seed"] = run.seed;
   run_block["events"] = source->eventFrames();
   run_block["stale_faces"] = {{"enabled", stale}, {"distance_m", run.stale_distance_m}, {"max_samples", run.stale_max_samples}};
@@ -368,6 +388,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   report["status"] = "ok";
   for (auto& mr : methods)
     if (mr.status != "ok") report["status"] = "failed";
+  if (!input_error.empty()) report["error"] = input_error;
   writeJsonFileAtomic((run_dir / "report.json").string(), report);
   if (opt.plots) drawPlots(run_dir.string(), true);
   return report;
@@ -397,10 +418,17 @@ int runSuite(const SuiteSpec& suite, const RunOptions& opt_in) {
     } catch (const std::exception& e) {
       any_failed = true;
       std::cerr << "run " << run.name << " failed: " << e.what() << "\n";
+      // The report of a run that never started: the schema's fields, null where nothing was measured.
       json failed = {{"schema", kReportSchema},
                      {"run", {{"name", run.name}, {"scene", run.scene.empty() ? json(nullptr) : json(run.scene)},
-                              {"dataset", run.dataset.empty() ? json(nullptr) : json(run.dataset)}}},
+                              {"dataset", run.dataset.empty() ? json(nullptr) : json(run.dataset)},
+                              {"frames", run.frames > 0 ? json(run.frames) : json(nullptr)},
+                              {"frames_read", 0},
+                              {"noise", nullptr},
+                              {"seed", run.seed},
+                              {"camera", nullptr}}},
                      {"context", reportContext(opt.threads)},
+                     {"sensor", {{"frame_ms_median", nullptr}, {"frame_ms_p95", nullptr}, {"total_s", 0.0}, {"frame_ms", json::array()}}},
                      {"status", "failed"},
                      {"error", e.what()},
                      {"methods", json::object()}};

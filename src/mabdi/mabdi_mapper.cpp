@@ -229,6 +229,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
 
   t0 = Clock::now();
   std::size_t removed = 0, removed_free = 0;
+  const std::size_t rebuilds_before = map_->numRebuilds();
   RemovalParams rp;
   rp.classify_zbuf = params_.classify_zbuf;
   rp.min_blob_px = params_.min_blob_px;
@@ -241,6 +242,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   }
   removed += removed_free;
   r.counter("faces_removed_free_space", static_cast<double>(removed_free));
+  r.counter("patches_rebuilt", static_cast<double>(map_->numRebuilds() - rebuilds_before));
   map_->collectGarbageIfDue();
   r.stage("remove", msSince(t0));
 

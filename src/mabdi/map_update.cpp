@@ -141,7 +141,7 @@ void MeshMap::clear() {
   obj_direct_.clear();
   deleted_faces_ = deleted_vertices_ = 0;
   removed_at_.clear();
-  merged_tris_ = recent_tris_ = merges_ = 0;
+  merged_tris_ = recent_tris_ = merges_ = rebuilds_ = 0;
 }
 
 namespace {
@@ -465,6 +465,7 @@ std::pair<std::size_t, std::size_t> MeshMap::deleteFaces(std::uint32_t obj, cons
       rebuilt.triangles.push_back({base, base + 1, base + 2});
     }
     rays_->replaceMesh(obj, rebuilt);
+    ++rebuilds_;
     faces = std::move(kept);
     if (params_.vertex_state) {
       obj_verts_[obj] = std::move(kept_verts);

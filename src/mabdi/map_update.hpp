@@ -139,6 +139,8 @@ class MeshMap {
   /// (no patch is remembered by a removal). Returns whether it merged.
   bool mergeIfDue(bool allowed);
   std::size_t numMerges() const { return merges_; }
+  /// Patches rebuilt over their remaining triangles (once half of one was hidden) since clear().
+  std::size_t numRebuilds() const { return rebuilds_; }
 
   // ---- vertex adaptation (vertex_state) ----
   /// The three map vertices of a primitive of a map object (as its Embree triangle holds them).
@@ -206,6 +208,7 @@ class MeshMap {
   std::size_t merged_tris_ = 0;  // triangles in the merged object at its merge
   std::size_t recent_tris_ = 0;  // triangles added since
   std::size_t merges_ = 0;
+  std::size_t rebuilds_ = 0;
 };
 
 }  // namespace mabdi

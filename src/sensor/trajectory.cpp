@@ -7,6 +7,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 
 namespace mabdi {
@@ -123,15 +124,11 @@ std::string tumRow(const StampedPose& p) {
 }
 
 void writeTumTrajectory(const std::string& path, const std::vector<StampedPose>& poses) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    if (!out) throw IoError(tmp + ": cannot be written");
+  writeFileAtomic(path, [&](std::ostream& out) {
     out << "# ground truth trajectory (camera-to-world), written by mabdi-bench\n"
         << "# timestamp tx ty tz qx qy qz qw\n";
     for (const auto& p : poses) out << tumRow(p) << '\n';
-  }
-  std::filesystem::rename(tmp, path);
+  });
 }
 
 }  // namespace mabdi
