@@ -33,6 +33,7 @@ class AppendMapper : public Mapper {
   void reset() override;
   std::string name() const override { return "append"; }
   json params() const override { return paramsToJson(params_); }
+  bool meshGrowsByAppending() const override { return true; }  // each frame's triangles go at the end
   /// Ray casts of the map for a front end: at the first call the map so far becomes one Embree
   /// object, and from then on every frame's surface is added as one more (an instanced scene, one
   /// BVH build per frame over that frame's triangles, timed as the stage "rays"). A plain append

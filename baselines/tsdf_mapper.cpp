@@ -345,6 +345,18 @@ bool TsdfMapper::renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, De
 
 TriangleMesh TsdfMapper::extractMesh() {
   if (impl_->mesh_current) return impl_->last_mesh;
+  TriangleMesh out = meshOfGrid();
+  impl_->last_mesh = out;
+  ++impl_->mesh_version;
+  impl_->mesh_vertices = out.numVertices();
+  impl_->mesh_faces = out.numFaces();
+  impl_->mesh_current = true;
+  return out;
+}
+
+TriangleMesh TsdfMapper::snapshotMesh() { return impl_->mesh_current ? impl_->last_mesh : meshOfGrid(); }
+
+TriangleMesh TsdfMapper::meshOfGrid() const {
   const float min_w = static_cast<float>(params_.min_weight);
   // Surface mask: voxels whose whole marching-cubes cell (v .. v + (1,1,1)) has been observed
   // with at least min_weight, so nothing is meshed between observed and never-observed voxels.
@@ -416,11 +428,6 @@ TriangleMesh TsdfMapper::extractMesh() {
       for (auto& id : t) id = remap[id];
     out.vertices_W = std::move(kept);
   }
-  impl_->last_mesh = out;
-  ++impl_->mesh_version;
-  impl_->mesh_vertices = out.numVertices();
-  impl_->mesh_faces = out.numFaces();
-  impl_->mesh_current = true;
   return out;
 }
 

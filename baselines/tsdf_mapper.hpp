@@ -49,6 +49,8 @@ class TsdfMapper : public Mapper {
   FrameResult integrate(const Frame& frame) override;
   MapStats stats() const override;
   TriangleMesh extractMesh() override;
+  /// The grid meshed now, not kept: the reported faces stay those of the last extraction.
+  TriangleMesh snapshotMesh() override;
   void finish() override;
   void reset() override;
   std::string name() const override { return "tsdf"; }
@@ -62,6 +64,7 @@ class TsdfMapper : public Mapper {
   std::uint64_t gridDigest() const;
 
  private:
+  TriangleMesh meshOfGrid() const;  // volumeToMesh of the grid under the min_weight mask
   struct Impl;
   TsdfParams params_;
   std::unique_ptr<Impl> impl_;

@@ -19,13 +19,23 @@ expect_exit() {
 
 "$BIN" run "$DATA/tiny_suite.json" --out "$OUT/tiny" --runs static > "$OUT/log" 2>&1 || fail "tiny suite exited non-zero: $(cat "$OUT/log")"
 grep -q "median ms" "$OUT/log" || fail "no table on stdout"
-for f in report.json mabdi.ply append.ply tsdf.ply mesh_progression.png map_memory.png frame_time.png; do
+for f in report.json mabdi.ply append.ply tsdf.ply mesh_progression.png map_memory.png frame_time.png meshes.png error.png progression.png; do
   [ -s "$OUT/tiny/static/$f" ] || fail "missing $f"
 done
 [ -s "$OUT/tiny/summary.json" ] || fail "missing summary.json"
 rm "$OUT/tiny/static/mesh_progression.png"
 "$BIN" plot "$OUT/tiny" > /dev/null 2>&1 || fail "plot failed"
 [ -s "$OUT/tiny/static/mesh_progression.png" ] || fail "plot did not redraw"
+
+# render: the pictures again from the PLY files, from another camera, at another size.
+rm "$OUT/tiny/static/meshes.png"
+"$BIN" render "$OUT/tiny" --pose "0 0.0 1.2 3.0 0 0 0 1" --width 160 --height 120 > "$OUT/log" 2>&1 || fail "render failed: $(cat "$OUT/log")"
+[ -s "$OUT/tiny/static/meshes.png" ] && [ -s "$OUT/tiny/static/renders/tsdf_pose_error.png" ] || fail "render did not redraw: $(ls "$OUT/tiny/static/renders")"
+mkdir -p "$OUT/noply/run" && cp "$OUT/tiny/static/report.json" "$OUT/noply/run/"
+expect_exit 2 "$OUT/err" "$BIN" render "$OUT/noply"
+grep -q "no PLY mesh to render" "$OUT/err" || fail "render without PLY files: $(cat "$OUT/err")"
+expect_exit 2 "$OUT/err" "$BIN" render "$OUT/tiny" --pose "1 2 3"
+grep -q "a TUM line" "$OUT/err" || fail "render with a bad pose: $(cat "$OUT/err")"
 
 "$BIN" simulate "$DATA/tiny_scene.json" --frames 3 --noise zbuffer --out "$OUT/sim" > /dev/null || fail "simulate failed"
 [ "$(ls "$OUT/sim/depth" | wc -l)" = 3 ] || fail "simulate wrote $(ls "$OUT/sim/depth" | wc -l) frames"

@@ -366,6 +366,7 @@ TEST(Mappers, ContractOverEveryRegisteredMapper) {
     m->finish();
     EXPECT_EQ(m->stats().faces.value_or(0), 0u) << name;
     std::size_t last = 0;
+    TriangleMesh before;
     for (int k = 0; k < 3; ++k) {
       const Isometry3d T = lookAt(Vec3d(0.2 * k, 0.3, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
       m->integrate(renderFrame(world, K, T, k));
@@ -375,7 +376,18 @@ TEST(Mappers, ContractOverEveryRegisteredMapper) {
         EXPECT_GE(faces, last) << name;  // mesh methods never lose faces
       }
       last = faces;
+      // A map that says it grows by appending keeps every earlier vertex and triangle as it was.
+      const TriangleMesh now = m->extractMesh();
+      if (m->meshGrowsByAppending()) {
+        ASSERT_GE(now.numFaces(), before.numFaces()) << name;
+        ASSERT_GE(now.numVertices(), before.numVertices()) << name;
+        EXPECT_TRUE(std::equal(before.triangles.begin(), before.triangles.end(), now.triangles.begin())) << name;
+        EXPECT_TRUE(std::equal(before.vertices_W.begin(), before.vertices_W.end(), now.vertices_W.begin())) << name;
+      }
+      EXPECT_EQ(m->snapshotMesh().numFaces(), now.numFaces()) << name;
+      before = now;
     }
+    EXPECT_EQ(m->meshGrowsByAppending(), name == "append" || name == "filtered") << name;  // filtered: over append by default
     EXPECT_GT(last, 0u) << name;
     const std::string ply = dir + "/" + name + ".ply";
     m->exportPly(ply);

@@ -212,10 +212,15 @@ TEST(Tsdf, StatsReportVoxelsMemoryAndLastMesh) {
   TsdfMapper m(p);
   m.integrate(render(world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
   EXPECT_FALSE(m.stats().faces.has_value());  // no mesh extracted yet
+  // A snapshot (the pictures') meshes the grid without becoming the reported last mesh.
+  const TriangleMesh snap = m.snapshotMesh();
+  EXPECT_GT(snap.numFaces(), 100u);
+  EXPECT_FALSE(m.stats().faces.has_value());
   EXPECT_GT(*m.stats().voxels, 0u);
   EXPECT_GT(m.stats().map_bytes, *m.stats().voxels * 8);
   const FrameResult r = m.integrate(render(world, K, test::lookingDownMinusZ(Vec3d::Zero()), 1));
   EXPECT_TRUE(m.stats().faces.has_value());
+  EXPECT_EQ(m.snapshotMesh().triangles, m.extractMesh().triangles);  // the last mesh, when current
   EXPECT_TRUE(std::any_of(r.stages_ms.begin(), r.stages_ms.end(), [](const auto& s) { return s.first == "extract"; }));
 }
 

@@ -12,6 +12,9 @@ usage: plot_report.py DIR   -- DIR is a run folder (DIR/report.json) or a suite 
   crack_pixels.png      MABDI's crack pixels against frame
   quality.png           F-score against frame (when quality was sampled over time)
   accuracy.png          accuracy median and p90 (mm) against frame (the same)
+  meshes.png            every method's final mesh, shaded, from the last pose and the overview
+  error.png             the same views coloured by the distance to the true surface (simulated runs)
+  progression.png       each mesh method's map at four moments of the run, from the overview
 Files are written under a temporary name and renamed into place.
 """
 import json
@@ -135,6 +138,64 @@ def plot_accuracy(report, out_dir):
     return True
 
 
+def picture_grid(report, run_dir, rows, fname, title, colour_scale=None):
+    """Panels of report["pictures"]["panels"] in a grid: one row per (key, row label), one column
+    per method that has them, each titled with the method and its final face count."""
+    import matplotlib.image as mpimg
+    panels = (report.get("pictures") or {}).get("panels") or {}
+    labels = [m for m in report["methods"] if m in panels and any(k in panels[m] for k, _ in rows)]
+    if not labels:
+        return 0
+    fig, axes = plt.subplots(len(rows), len(labels), figsize=(3.4 * len(labels), 2.7 * len(rows)), squeeze=False)
+    for c, label in enumerate(labels):
+        faces = report["methods"][label]["summary"].get("faces")
+        head = "%s\n%s faces" % (label, "{:,}".format(int(faces)) if faces is not None else "-")
+        for r, (key, row_label) in enumerate(rows):
+            ax = axes[r][c]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            f = panels[label].get(key)
+            if f and os.path.exists(os.path.join(run_dir, f)):
+                ax.imshow(mpimg.imread(os.path.join(run_dir, f)))
+            else:
+                ax.text(0.5, 0.5, "no picture", ha="center", va="center", transform=ax.transAxes)
+            if r == 0:
+                ax.set_title(head, fontsize=9)
+            if c == 0:
+                ax.set_ylabel(row_label, fontsize=9)
+    fig.suptitle("%s: %s" % (report["run"]["name"], title), fontsize=10)
+    if colour_scale:
+        from matplotlib.colors import LinearSegmentedColormap, Normalize
+        cmap = LinearSegmentedColormap.from_list(
+            "error", [(a[0], (a[1] / 255.0, a[2] / 255.0, a[3] / 255.0)) for a in colour_scale["anchors"]])
+        sm = plt.cm.ScalarMappable(norm=Normalize(0, colour_scale["scale_mm"]), cmap=cmap)
+        bar = fig.colorbar(sm, ax=axes.ravel().tolist(), shrink=0.8, extend="max")
+        bar.set_label("distance to the true surface (mm)")
+    save(fig, os.path.join(run_dir, fname))
+    return 1
+
+
+def plot_pictures(report, run_dir):
+    pics = report.get("pictures") or {}
+    if not pics.get("enabled") or not pics.get("panels"):
+        return 0
+    n = picture_grid(report, run_dir, [("last", "last pose"), ("overview", "overview")], "meshes.png",
+                     "final meshes, Lambert-shaded")
+    if pics.get("error"):
+        n += picture_grid(report, run_dir, [("last error", "last pose"), ("overview error", "overview")], "error.png",
+                          "distance of each surface point to the true surface", colour_scale=pics["error"])
+    events = set(report["run"].get("events") or [])
+    frames = pics.get("progression_frames") or []
+    rows = []
+    for k in frames:
+        mark = " (after an event)" if (k - 1) in events or k in events else ""
+        rows.append(("frame %d" % k, "frame %d/%d%s" % (k + 1, report["run"]["frames"], mark)))
+    if rows:
+        # One row per moment, one column per mesh method (the panels exist for mesh methods only).
+        n += picture_grid(report, run_dir, rows, "progression.png", "the map at four moments, from the overview")
+    return n
+
+
 def plot_run(run_dir):
     with open(os.path.join(run_dir, "report.json")) as f:
         report = json.load(f)
@@ -153,6 +214,7 @@ def plot_run(run_dir):
                      "crack_pixels.png")
     n += plot_metric(report, run_dir, "fscore", "F-score at the first tau", "quality over time", "quality.png")
     n += plot_accuracy(report, run_dir)
+    n += plot_pictures(report, run_dir)
     return n
 
 

@@ -2,6 +2,7 @@
 //   run [SUITE] ...          run a benchmark suite (default: thesis) or a recorded --dataset
 //   simulate SCENE ...       export a simulated sequence in the TUM RGB-D layout
 //   plot DIR                 redraw the plots from the reports under DIR
+//   render DIR ...           draw the pictures of the meshes again from the PLY files under DIR
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
@@ -12,6 +13,7 @@
 #include "core/errors.hpp"
 #include "core/png_io.hpp"
 #include "harness/export.hpp"
+#include "harness/pictures.hpp"
 #include "harness/registry.hpp"
 #include "harness/runner.hpp"
 #include "harness/suite.hpp"
@@ -71,7 +73,7 @@ int main(int argc, char** argv) {
   long long seed = -1;
   double max_map_mb = 0;
   std::vector<std::string> sets;
-  bool no_plots = false, no_quality = false;
+  bool no_plots = false, no_quality = false, no_render = false;
   int quality_every = -1;
   run->add_option("suite", suite_name, "Suite JSON file or built-in suite name")->capture_default_str();
   run->add_option("--out", out_dir, "Output folder (default results/<suite>)");
@@ -87,6 +89,7 @@ int main(int argc, char** argv) {
   run->add_option("--camera", camera, "Dataset intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
   run->add_flag("--no-plots", no_plots, "Do not draw plots");
   run->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
+  run->add_flag("--no-render", no_render, "Do not draw the pictures of the meshes (meshes.png, error.png, progression.png)");
   run->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)");
 
   // ---- simulate ----
@@ -105,6 +108,17 @@ int main(int argc, char** argv) {
   std::string plot_dir;
   plot->add_option("dir", plot_dir, "A run or suite results folder")->required();
 
+  // ---- render ----
+  auto* ren = app.add_subcommand("render", "Draw the pictures of the meshes again from the PLY files of finished runs");
+  std::string render_dir, render_pose;
+  RedrawOptions ro;
+  ren->add_option("dir", render_dir, "A run or suite results folder")->required();
+  ren->add_option("--view", ro.view, "last | overview | pose | all")->capture_default_str()->check(CLI::IsMember({"last", "overview", "pose", "all"}));
+  ren->add_option("--pose", render_pose, "A camera as a TUM line: [timestamp] tx ty tz qx qy qz qw (camera-to-world)");
+  ren->add_option("--width", ro.render.width_px, "Picture width in pixels [16, 8192]")->capture_default_str();
+  ren->add_option("--height", ro.render.height_px, "Picture height in pixels [16, 8192]")->capture_default_str();
+  ren->add_flag("--no-plots", no_plots, "Only the panels (renders/), not meshes.png, error.png, progression.png");
+
   CLI11_PARSE(app, argc, argv);
 
   try {
@@ -112,6 +126,12 @@ int main(int argc, char** argv) {
     if (*plot) {
       if (!fs::is_directory(plot_dir)) throw IoError(plot_dir + ": results folder not found");
       return drawPlots(plot_dir) ? 0 : 1;
+    }
+    if (*ren) {
+      if (!render_pose.empty()) ro.pose = parseTumPose(render_pose, "--pose");
+      const int drawn = redrawPictures(render_dir, ro);
+      std::cout << "drew " << drawn << " pictures under " << render_dir << "\n";
+      return no_plots || drawPlots(render_dir) ? 0 : 1;
     }
     // run
     if (format != "tum") throw ConfigError("--format", "--format", "\"" + format + "\"", "tum");
@@ -157,6 +177,8 @@ int main(int argc, char** argv) {
     opt.max_map_bytes = static_cast<std::size_t>(max_map_mb * 1024.0 * 1024.0);
     opt.progress = isatty(STDERR_FILENO) != 0;
     opt.plots = !no_plots;
+    if (no_render)
+      for (auto& r : suite.runs) r.render.enabled = false;
     return runSuite(suite, opt);
   } catch (const std::exception& e) {
     std::cerr << "error: " << e.what() << "\n";

@@ -47,6 +47,9 @@ class Mapper {
   /// The current map as triangles (the TSDF extracts it now).
   virtual TriangleMesh extractMesh() = 0;
   virtual void exportPly(const std::string& path) { writePlyBinary(extractMesh(), path); }
+  /// The map's mesh now, for a measurement (the pictures) that must not change what the method
+  /// reports: a volume method meshes its grid without keeping the result as its last mesh.
+  virtual TriangleMesh snapshotMesh() { return extractMesh(); }
   /// Called once after the last frame (the TSDF extracts its final mesh here).
   virtual void finish() {}
   /// The depth image the map predicts from a camera (z along the optical axis, kInvalidDepth where
@@ -57,6 +60,10 @@ class Mapper {
     (void)K, (void)T_W_C, (void)out;
     return false;
   }
+  /// True when the map only grows at its end: the mesh after any frame is a prefix (vertices and
+  /// triangles, unchanged) of the mesh after every later frame. Pictures of earlier maps can then
+  /// be drawn from the final mesh instead of a copy kept at each moment.
+  virtual bool meshGrowsByAppending() const { return false; }
   virtual void reset() = 0;
   virtual std::string name() const = 0;
   virtual json params() const = 0;

@@ -39,6 +39,11 @@ class SimFrameSource : public FrameSource {
   std::vector<int> eventFrames() const override { return scene_->eventFrames(); }
   bool simulated() const override { return true; }
   TriangleMesh surfaceAt(int k) const override { return scene_->surfaceAt(k); }
+  std::vector<Isometry3d> poses() const override {
+    std::vector<Isometry3d> out;
+    for (const auto& p : poses_) out.push_back(p.T_W_C);
+    return out;
+  }
 
  private:
   SceneSpec spec_;
@@ -54,6 +59,11 @@ class TumFrameSource : public FrameSource {
   TumFrameSource(const RunSpec& run, const TumOptions& opt) : seq_(run.dataset, opt) {}
   int numFrames() const override { return static_cast<int>(seq_.frames().size()); }
   Frame frame(int k, std::vector<Vec3f>*) override { return seq_.read(k); }
+  std::vector<Isometry3d> poses() const override {
+    std::vector<Isometry3d> out;
+    for (const auto& f : seq_.frames()) out.push_back(f.pose.T_W_C);
+    return out;
+  }
   const Intrinsics& intrinsics() const override { return seq_.intrinsics(); }
   json describe() const override {
     json skipped = json::array();

@@ -28,6 +28,8 @@ class FrameSource {
   virtual bool simulated() const { return false; }
   /// The true surface present at frame k (simulated sources; empty otherwise).
   virtual TriangleMesh surfaceAt(int k) const { return {}; }
+  /// The camera-to-world pose of every frame, known before the frames are read.
+  virtual std::vector<Isometry3d> poses() const = 0;
   /// The scene of a simulated source (its objects, events and motions); null otherwise.
   virtual const SceneSpec* scene() const { return nullptr; }
 };

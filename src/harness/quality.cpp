@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <numeric>
 
 #include "harness/report.hpp"
@@ -69,11 +70,16 @@ std::vector<Vec3f> sampleSurface(const TriangleMesh& mesh, double spacing_m, std
 }
 
 std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const TriangleMesh& mesh, float cap_m) {
-  std::vector<double> d(points.size(), cap_m);
-  if (mesh.empty() || points.empty()) return d;
+  if (mesh.empty() || points.empty()) return std::vector<double>(points.size(), cap_m);
   RayScene scene(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
   scene.addMesh(mesh);
   scene.commit();
+  return distancesToMesh(points, scene, cap_m);
+}
+
+std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const RayScene& scene, float cap_m) {
+  std::vector<double> d(points.size(), cap_m);
+  if (scene.numTriangles() == 0 || points.empty()) return d;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
     for (std::size_t i = r.begin(); i < r.end(); ++i) {
       const ClosestPoint cp = scene.closestPoint(points[i], cap_m);
@@ -102,9 +108,20 @@ double fractionBelow(const std::vector<double>& v, double tau) {
 
 json meshQuality(const TriangleMesh& recon, const TriangleMesh& truth, const std::vector<Vec3f>& reference,
                  const QualityParams& p) {
+  auto bvh = [](const TriangleMesh& m) {
+    auto s = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
+    s->addMesh(m);
+    s->commit();
+    return s;
+  };
+  return meshQuality(recon, *bvh(recon), *bvh(truth), reference, p);
+}
+
+json meshQuality(const TriangleMesh& recon, const RayScene& recon_rays, const RayScene& truth_rays,
+                 const std::vector<Vec3f>& reference, const QualityParams& p) {
   const std::vector<Vec3f> samples = sampleSurface(recon, p.spacing_m(), p.max_samples, p.seed);
-  const std::vector<double> acc = distancesToMesh(samples, truth);
-  const std::vector<double> comp = distancesToMesh(reference, recon);
+  const std::vector<double> acc = distancesToMesh(samples, truth_rays);
+  const std::vector<double> comp = distancesToMesh(reference, recon_rays);
   json per_tau = json::array();
   for (double tau : p.taus_m) {
     const double precision = fractionBelow(acc, tau), recall = fractionBelow(comp, tau);
@@ -116,7 +133,7 @@ json meshQuality(const TriangleMesh& recon, const TriangleMesh& truth, const std
   std::vector<Vec3f> verts;
   const std::size_t stride = std::max<std::size_t>(1, (recon.vertices_W.size() + p.max_samples - 1) / p.max_samples);
   for (std::size_t i = 0; i < recon.vertices_W.size(); i += stride) verts.push_back(recon.vertices_W[i]);
-  const std::vector<double> vd = distancesToMesh(verts, truth);
+  const std::vector<double> vd = distancesToMesh(verts, truth_rays);
   return {{"reference_points", reference.size()},
           {"vertex_accuracy", {{"median_m", percentile(vd, 0.5)}, {"p95_m", percentile(vd, 0.95)}, {"tested", verts.size()}}},
           {"samples", samples.size()},

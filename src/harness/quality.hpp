@@ -18,6 +18,8 @@
 
 namespace mabdi {
 
+class RayScene;
+
 struct QualityParams {
   std::vector<double> taus_m = {0.01, 0.05};
   int every = 0;                   // also sample quality every K frames (0: final mesh only)
@@ -50,12 +52,18 @@ std::vector<Vec3f> sampleSurface(const TriangleMesh& mesh, double spacing_m, std
 
 /// Distance from each point to the nearest triangle of `mesh` (capped at cap_m), in parallel.
 std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const TriangleMesh& mesh, float cap_m = 10.0f);
+/// The same against a BVH already built (`rays`: a kFlat RayScene of the mesh; empty: all cap_m).
+std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const RayScene& rays, float cap_m = 10.0f);
 
 /// {"reference_points", "samples", "accuracy": {"mean_m","median_m","p90_m","rms_m"},
 ///  "completeness": {"mean_m","median_m","p90_m"}, "chamfer_l1_m",
 ///  "per_tau": [{"tau_m","precision","recall","fscore","completion_ratio"}]}
 json meshQuality(const TriangleMesh& recon, const TriangleMesh& truth, const std::vector<Vec3f>& reference,
                  const QualityParams& p);
+/// The same with the BVHs of the reconstruction and of the truth already built (kFlat scenes of
+/// those meshes; the figures are the same): a harness shares them with the pictures.
+json meshQuality(const TriangleMesh& recon, const RayScene& recon_rays, const RayScene& truth_rays,
+                 const std::vector<Vec3f>& reference, const QualityParams& p);
 
 /// Depth consistency of a mesh over recorded frames: {"frames", "depth_l1_m" (mean |D - R| over
 /// pixels valid in both), "valid_in_both", "per_tau": [{"tau_m", "explained_ratio"}]} where the

@@ -22,6 +22,7 @@
 #include "core/process.hpp"
 #include "core/timing.hpp"
 #include "harness/frame_source.hpp"
+#include "harness/pictures.hpp"
 #include "harness/quality.hpp"
 #include "sensor/ray_scene.hpp"
 #include "harness/registry.hpp"
@@ -132,6 +133,28 @@ void recordSceneTruth(MethodRun& mr, const SceneTruth& truth, bool stale, bool m
   }
 }
 
+// The pictures are a by-product: a failure to draw one is reported, never a failed method.
+template <class F>
+void picturesSafely(F&& draw) {
+  try {
+    draw();
+  } catch (const std::exception& e) {
+    std::cerr << "warning: pictures: " << e.what() << "\n";
+  }
+}
+
+// What a recorded run's overview frames: the points of its first frame and the camera path.
+Aabb seenBounds(const Frame& f, const std::vector<Isometry3d>& path) {
+  Aabb b;
+  for (int row = 0; row < f.K.height_px; row += 4)
+    for (int col = 0; col < f.K.width_px; col += 4) {
+      const float z = f.depth.at(col, row);
+      if (isValidDepth(z)) b.extend(backProject_W(f.K, f.T_W_C, col, row, z));
+    }
+  for (const auto& T : path) b.extend(Vec3d(T.translation()));
+  return b;
+}
+
 std::string fmtSeconds(double s) {
   char buf[32];
   if (s < 60)
@@ -192,6 +215,14 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   // integrated so far is kept, measured and exported, and the run is marked failed.
   int n_read = n;
   std::string input_error;
+  const Intrinsics& K_run = source->intrinsics();
+  RunPictures pictures(run.render, run_dir, source->poses(), 2.0 * std::atan((K_run.height_px / 2.0) / K_run.fy) * 180.0 / M_PI,
+                       n, source->eventFrames());
+  if (pictures.enabled() && source->scene()) {
+    Aabb b = source->scene()->boundsWithoutFloor();
+    if (b.empty()) b = source->surfaceAt(0).bounds();
+    pictures.setSceneBounds(b);
+  }
   for (int k = 0; k < n; ++k) {
     auto t0 = Clock::now();
     Frame frame;
@@ -256,6 +287,18 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     }
     if (scene_truth)
       for (auto& mr : methods) recordSceneTruth(mr, *scene_truth, stale, missing, source->scene()->objects, k);
+    if (k == 0 && pictures.enabled() && !source->scene()) pictures.setSceneBounds(seenBounds(frame, source->poses()));
+    // Every method's map at the progression's moments: an appending map is drawn at the end from
+    // its final mesh, any other now from a snapshot (which changes nothing the method reports).
+    if (pictures.wantsProgression(k))
+      for (auto& mr : methods)
+        if (mr.status == "ok")
+          picturesSafely([&] {
+            if (mr.mapper->meshGrowsByAppending())
+              pictures.deferProgression(mr.spec.label, k, mr.mapper->stats().faces.value_or(0));
+            else
+              pictures.drawProgression(mr.spec.label, mr.mapper->snapshotMesh(), k);
+          });
     // Quality over time: every K frames, each map against what has been observed so far.
     if (sim_quality && qp.every > 0 && (k + 1) % qp.every == 0 && k + 1 < n) {
       const TriangleMesh truth = source->surfaceAt(k);
@@ -286,6 +329,15 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     truth_end = source->surfaceAt(n_read - 1);
     ref_end = cloud.onSurface(truth_end);
   }
+  // One BVH of the true surface for every method's quality and pictures.
+  std::unique_ptr<RayScene> truth_rays;
+  if ((sim_quality || (pictures.enabled() && source->simulated())) && n_read > 0) {
+    if (truth_end.empty()) truth_end = source->surfaceAt(n_read - 1);
+    truth_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
+    truth_rays->addMesh(truth_end);
+    truth_rays->commit();
+    pictures.setTruth(truth_rays.get());
+  }
   for (auto& mr : methods) {
     if (mr.status != "ok") continue;
     try {
@@ -297,17 +349,27 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
       const std::string ply = mr.spec.label + ".ply";
       writePlyBinary(mesh, (run_dir / ply).string());
       mr.mesh_file = ply;
+      // One BVH of the final mesh for the quality's queries and the pictures (which come last:
+      // they hide triangles in it).
+      std::unique_ptr<RayScene> mesh_rays;
+      auto meshRays = [&]() -> RayScene& {
+        if (!mesh_rays) {
+          mesh_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium, /*hideable=*/true);
+          const std::uint32_t id = mesh_rays->addMesh(mesh);
+          if (pictures.enabled()) mesh_rays->installHideFilter(id);  // the progression hides triangles later
+          mesh_rays->commit();
+        }
+        return *mesh_rays;
+      };
       if (qp.enabled && n_read > 0) {
         if (tty) std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s quality", run_index + 1, run_count, run.name.c_str(), mr.spec.label.c_str());
         t0 = Clock::now();
         if (sim_quality) {
-          mr.quality = meshQuality(mesh, truth_end, ref_end, qp);
+          mr.quality = meshQuality(mesh, meshRays(), *truth_rays, ref_end, qp);
         } else {
           DepthConsistencyAccumulator acc;
           acc.taus_m = qp.taus_m;
-          RayScene rs(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
-          rs.addMesh(mesh);
-          rs.commit();
+          const RayScene& rs = meshRays();
           RayHits hits;
           for (int k = 0; k < n_read; ++k) {
             const Frame f = source->frame(k, nullptr);
@@ -320,6 +382,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
         mr.quality["time_s"] = msSince(t0) / 1000.0;
         if (sim_quality) mr.quality["kind"] = "ground_truth";
       }
+      if (pictures.enabled()) picturesSafely([&] { pictures.drawFinal(mr.spec.label, mesh, meshRays(), n_read - 1); });
     } catch (const std::exception& e) {
       mr.status = "failed";
       mr.error = std::string("finish: ") + e.what();
@@ -351,6 +414,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   run_block["quality"] = {{"enabled", qp.enabled}, {"taus_m", qp.taus_m}, {"every", qp.every},
                           {"reference_points", ref_end.size()}};
   report["run"] = run_block;
+  report["pictures"] = pictures.report();
   report["context"] = reportContext(opt.threads);
   report["sensor"] = {{"frame_ms_median", percentile(sensor_ms, 0.5)},
                       {"frame_ms_p95", percentile(sensor_ms, 0.95)},

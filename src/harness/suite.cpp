@@ -102,19 +102,26 @@ QualityParams parseQuality(const JsonObject& q, QualityParams p) {
 
 SuiteSpec parseSuite(const json& j, const std::string& file) {
   const JsonObject top(j, file, "");
-  top.allowOnly({"name", "description", "methods", "runs", "quality"});
+  top.allowOnly({"name", "description", "methods", "runs", "quality", "render"});
   SuiteSpec s;
   s.file = file;
   s.name = top.string("name", fs::path(file).stem().string());
   const std::vector<MethodSpec> suite_methods = parseMethods(top, "methods");
   QualityParams suite_quality;
   if (top.has("quality")) suite_quality = parseQuality(top.object("quality"), suite_quality);
+  RenderParams suite_render;
+  auto parseRender = [&](const json& value, RenderParams p, const std::string& where) {
+    paramsFromJson(p, value, file + ": " + where);
+    p.validate(file + ": " + where);
+    return p;
+  };
+  if (top.has("render")) suite_render = parseRender(top.raw("render"), suite_render, "render");
   const auto runs = top.objects("runs");
   if (runs.empty()) top.fail("runs", "a non-empty array of runs");
   std::set<std::string> names;
   for (const auto& r : runs) {
     r.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "only",
-                 "quality", "stale_faces", "missing_surface"});
+                 "quality", "render", "stale_faces", "missing_surface"});
     RunSpec run;
     run.name = r.string("name");
     if (run.name.empty() || run.name.find('/') != std::string::npos)
@@ -131,6 +138,7 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
     if (run.scene.find('/') != std::string::npos || fs::path(run.scene).extension() == ".json") run.scene = besideSuite(run.scene);
     run.dataset = besideSuite(run.dataset);
     run.quality = r.has("quality") ? parseQuality(r.object("quality"), suite_quality) : suite_quality;
+    run.render = r.has("render") ? parseRender(r.raw("render"), suite_render, "runs." + run.name + ".render") : suite_render;
     if (r.has("stale_faces")) {
       const json& sf = r.raw("stale_faces");
       if (sf.is_boolean()) {
@@ -272,6 +280,7 @@ void applyOverrides(SuiteSpec& suite, const SuiteOverrides& o) {
     if (o.frames > 0) r.frames = o.frames;
     if (o.quality_every >= 0) r.quality.every = o.quality_every;
     if (o.no_quality) r.quality.enabled = false;
+    if (o.no_render) r.render.enabled = false;
     if (o.seed >= 0) r.seed = static_cast<std::uint64_t>(o.seed);
     for (const auto& set : o.sets) {
       const auto dot = set.find('.'), eq = set.find('=');

@@ -7,6 +7,7 @@
 
 #include "core/json_util.hpp"
 #include "harness/quality.hpp"
+#include "harness/render.hpp"
 
 namespace mabdi {
 
@@ -30,6 +31,7 @@ struct RunSpec {
   std::uint64_t seed = 1;
   std::vector<MethodSpec> methods;
   QualityParams quality;
+  RenderParams render;  // the pictures of the meshes (harness/render.hpp)
   // Stale faces: map faces farther than stale_distance_m from the scene as it is at that frame,
   // counted every frame (simulated runs). Off unless the suite asks for it.
   bool stale_faces = false;
@@ -65,6 +67,7 @@ struct SuiteOverrides {
   std::vector<std::string> sets;     // "LABEL.PARAM=VALUE"
   int quality_every = -1;            // -1: as the suite says
   bool no_quality = false;
+  bool no_render = false;
 };
 void applyOverrides(SuiteSpec& suite, const SuiteOverrides& o);
 

@@ -54,6 +54,8 @@ class FilteredMapper : public Mapper {
   TriangleMesh extractMesh() override { return inner_->extractMesh(); }
   void finish() override { inner_->finish(); }
   void reset() override { inner_->reset(); }
+  bool meshGrowsByAppending() const override { return inner_->meshGrowsByAppending(); }
+  TriangleMesh snapshotMesh() override { return inner_->snapshotMesh(); }
   bool renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) override {
     return inner_->renderExpected(K, T_W_C, out);
   }

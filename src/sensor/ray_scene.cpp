@@ -390,20 +390,26 @@ void RayScene::hideTriangles(std::uint32_t object_id, const std::vector<std::uin
     obj.num_hidden += h[p] ? 0 : 1;
     h[p] = 1;
   }
-  if (obj.num_hidden > 0 && !obj.filtered) {
-    // Every candidate hit of a filtered geometry calls the filter, so only geometries with hidden
-    // triangles get one; setting it re-commits this object's own scene only.
-    rtcSetGeometryIntersectFilterFunction(obj.geom, &hiddenFilter);
-    rtcSetGeometryOccludedFilterFunction(obj.geom, &hiddenFilter);
-    rtcCommitGeometry(obj.geom);
-    impl_->check("rtcCommitGeometry(filter)");
-    if (obj.child) {
-      rtcCommitScene(obj.child);
-      impl_->check("rtcCommitScene(child)");
-    }
-    obj.filtered = true;
-    impl_->dirty = true;
+  // Every candidate hit of a filtered geometry calls the filter, so only geometries with hidden
+  // triangles get one; setting it re-commits this object's own scene only.
+  if (obj.num_hidden > 0 && !obj.filtered) installHideFilter(object_id);
+}
+
+void RayScene::installHideFilter(std::uint32_t object_id) {
+  if (!impl_->hideable) throw Error("RayScene::installHideFilter on a scene made without hideable = true");
+  if (object_id >= impl_->objects.size()) throw Error("RayScene::installHideFilter: object id " + std::to_string(object_id) + " does not exist");
+  Object& obj = impl_->objects[object_id];
+  if (obj.filtered) return;
+  rtcSetGeometryIntersectFilterFunction(obj.geom, &hiddenFilter);
+  rtcSetGeometryOccludedFilterFunction(obj.geom, &hiddenFilter);
+  rtcCommitGeometry(obj.geom);
+  impl_->check("rtcCommitGeometry(filter)");
+  if (obj.child) {
+    rtcCommitScene(obj.child);
+    impl_->check("rtcCommitScene(child)");
   }
+  obj.filtered = true;
+  impl_->dirty = true;
 }
 
 std::size_t RayScene::numHidden(std::uint32_t object_id) const {

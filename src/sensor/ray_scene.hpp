@@ -68,6 +68,10 @@ class RayScene {
   /// once; call commit() before the next render after a first hiding.
   void hideTriangles(std::uint32_t object_id, const std::vector<std::uint32_t>& prims);
   std::size_t numHidden(std::uint32_t object_id) const;
+  /// Gives an object the filter that hiding needs now: called after addMesh() and before the
+  /// first commit(), a later first hiding rebuilds nothing (every candidate hit of the object
+  /// calls the filter from then on). hideTriangles() installs it itself otherwise.
+  void installHideFilter(std::uint32_t object_id);
   /// Read access to an object's triangles as Embree holds them (vertices xyz, three indices per
   /// triangle; hidden ones included).
   struct MeshView {
