@@ -108,7 +108,8 @@ TEST(Harness, OneAndTwoThreadsGiveIdenticalCountersAndPlyBytesForEveryMethod) {
     "methods": {"mabdi": {"mode": "reference"}, "mabdi_adaptive": {"method": "mabdi", "mode": "adaptive"},
                 "mabdi_sampled_qem": {"method": "mabdi", "mode": "adaptive", "triangulation": "sampled", "vertex_update": "qem"},
                 "append": {}, "tsdf": {"voxel_size_m": 0.04, "extract_every": 2}},
-    "runs": [{"name": "r", "scene": "scene.json", "frames": 5, "noise": "kinect", "seed": 7, "quality": {"enabled": false}}]})");
+    "runs": [{"name": "r", "scene": "scene.json", "frames": 5, "noise": "kinect", "seed": 7, "quality": {"enabled": false},
+              "render": {"enabled": false}}]})");
   const SuiteSpec suite = loadSuite(dir + "/suite.json");
   json reports[2];
   for (int threads : {1, 2}) {

@@ -157,6 +157,7 @@ TEST(Tum, SimulateExportRoundTripsPosesDepthAndCounts) {
   for (const char* m : {"mabdi", "append", "tsdf"}) r.methods.push_back({m, m, json{{"voxel_size_m", 0.04}}});
   r.methods[0].params = json::object();
   r.methods[1].params = json::object();
+  r.render.enabled = false;
   mem.runs.push_back(r);
   SuiteSpec rec = mem;
   rec.runs[0].name = "rec";
@@ -235,6 +236,8 @@ TEST(Tum, ACorruptFrameMidRunKeepsTheFramesBeforeItAndFailsTheRun) {
   SuiteOverrides o;
   o.methods = {"append"};
   applyOverrides(s, o);
+  s.runs[0].render.width_px = 160;  // the pictures of the frames before the corrupt one, small
+  s.runs[0].render.height_px = 120;
   RunOptions opt;
   opt.out_dir = test::tempDir("tum_corrupt_out");
   opt.plots = false;
