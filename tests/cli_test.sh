@@ -58,7 +58,14 @@ expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --dataset "$DATA/tum
 grep -q "a suite with dataset runs (this suite has only simulated ones)" "$OUT/err" || fail "--dataset message: $(cat "$OUT/err")"
 expect_exit 2 "$OUT/err" "$BIN" plot "$OUT/no_such_folder"
 grep -q "no_such_folder: results folder not found" "$OUT/err" || fail "plot on a missing folder: $(cat "$OUT/err")"
-for d in r1 r2 r3; do [ ! -e "$OUT/$d" ] || fail "an output folder $d was left by a refused command"; done
+expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --threads 0 --out "$OUT/r6"
+grep -q -- "--threads: Value 0 not in range 1 to 1024" "$OUT/err" || fail "--threads 0: $(cat "$OUT/err")"
+expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --frames 0 --out "$OUT/r7"
+grep -q -- "--frames: Value 0 not in range 1 to 1000000" "$OUT/err" || fail "--frames 0: $(cat "$OUT/err")"
+expect_exit 2 "$OUT/err" "$BIN" fly
+grep -q "unknown subcommand 'fly'; expected one of: run, simulate, plot, render" "$OUT/err" || fail "unknown subcommand: $(cat "$OUT/err")"
+"$BIN" run --help | grep -q "INT in \[1 - 1024\]" || fail "run --help does not show the range of --threads"
+for d in r1 r2 r3 r6 r7; do [ ! -e "$OUT/$d" ] || fail "an output folder $d was left by a refused command"; done
 # Exit status 1: the suite ran, one of its runs failed; the other's results and summary.json exist.
 sed -e 's#"scene": "tiny_scene.json", "frames": 4#"scene": "no_such_scene.json", "frames": 4#' \
     -e "s#\"tiny_scene.json\"#\"$DATA/tiny_scene.json\"#" "$DATA/tiny_suite.json" > "$OUT/broken_suite.json"

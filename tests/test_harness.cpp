@@ -327,6 +327,28 @@ TEST(Suite, BadSuiteFilesNameFileFieldAndForm) {
   EXPECT_NE(e.find("a JSON object"), std::string::npos) << e;
 }
 
+TEST(Suite, RunNamesAndLabelsCannotLeaveTheOutputFolder) {
+  // A run name or a method label becomes a folder or file name under --out.
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {R"({"methods": {"mabdi": {}}, "runs": [{"name": "../../etc", "scene": "table"}]})", "runs[0].name"},
+      {R"({"methods": {"mabdi": {}}, "runs": [{"name": "..", "scene": "table"}]})", "it names a folder"},
+      {R"({"methods": {"mabdi": {}}, "runs": [{"name": "/dev/null", "scene": "table"}]})", "the character '/'"},
+      {R"({"methods": {"mabdi": {}}, "runs": [{"name": "a b;rm -rf x", "scene": "table"}]})", "the character ' '"},
+      {R"({"methods": {"mabdi": {}}, "runs": [{"name": "tab\there", "scene": "table"}]})", "code 9"},
+      {R"({"methods": {"../../x": {"method": "mabdi"}}, "runs": [{"name": "a", "scene": "table"}]})", "methods.../../x"},
+      {R"({"methods": {"": {"method": "mabdi"}}, "runs": [{"name": "a", "scene": "table"}]})", "it is empty"},
+      {R"({"methods": {"mabdi": {"mode": ["reference", "x;y"]}}, "runs": [{"name": "a", "scene": "table"}]})",
+       "the swept run name"},
+  };
+  for (const auto& [text, needle] : bad) {
+    const std::string e = suiteError(text);
+    EXPECT_NE(e.find(needle), std::string::npos) << text << " -> " << e;
+    EXPECT_NE(e.find("letters, digits"), std::string::npos) << e;
+  }
+  EXPECT_EQ(fileNameProblem("bunnies_noise-tsdf.voxel_size_m=0.01"), "");  // what sweeps make
+  EXPECT_EQ(suiteError(R"({"methods": {"mabdi-2": {"method": "mabdi"}}, "runs": [{"name": "a.b=c+d,e", "scene": "table"}]})"), "");
+}
+
 TEST(Report, PercentileAndTable) {
   EXPECT_DOUBLE_EQ(percentile({3, 1, 2}, 0.5), 2.0);
   EXPECT_DOUBLE_EQ(percentile({1, 2, 3, 4}, 0.5), 2.5);

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <filesystem>
 #include <iostream>
 #include <sstream>
@@ -79,18 +80,18 @@ int main(int argc, char** argv) {
   run->add_option("--out", out_dir, "Output folder (default results/<suite>)");
   run->add_option("--runs", runs_csv, "Only these runs, comma-separated");
   run->add_option("--methods", methods_csv, "Only these methods, comma-separated (mabdi,append,tsdf)");
-  run->add_option("--frames", frames, "Frames per run (overrides the suite)");
-  run->add_option("--threads", threads, "Worker threads (default: all cores)");
-  run->add_option("--seed", seed, "Noise seed (overrides the suite)");
+  run->add_option("--frames", frames, "Frames per run (overrides the suite)")->check(CLI::Range(1, 1000000));
+  run->add_option("--threads", threads, "Worker threads (default: all cores)")->check(CLI::Range(1, 1024));
+  run->add_option("--seed", seed, "Noise seed (overrides the suite)")->check(CLI::Range(0LL, 9007199254740992LL));
   run->add_option("--set", sets, "METHOD.PARAM=VALUE parameter override (repeatable)");
-  run->add_option("--max-map-mb", max_map_mb, "Map budget per method in MB (default: a quarter of RAM)");
+  run->add_option("--max-map-mb", max_map_mb, "Map budget per method in MB (default: a quarter of RAM)")->check(CLI::Range(0.001, 1e9));
   run->add_option("--dataset", dataset, "A recorded sequence folder: run it without a suite, or use it for the suite's dataset runs");
   run->add_option("--format", format, "Dataset format")->capture_default_str();
   run->add_option("--camera", camera, "Dataset intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
   run->add_flag("--no-plots", no_plots, "Do not draw plots");
   run->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
   run->add_flag("--no-render", no_render, "Do not draw the pictures of the meshes (meshes.png, error.png, progression.png)");
-  run->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)");
+  run->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)")->check(CLI::Range(0, 1000000));
 
   // ---- simulate ----
   auto* sim = app.add_subcommand("simulate", "Export a simulated sequence in the TUM RGB-D layout");
@@ -98,7 +99,7 @@ int main(int argc, char** argv) {
   int sim_frames = -1;
   std::uint64_t sim_seed = 1;
   sim->add_option("scene", scene_name, "Scene JSON file or built-in scene name")->required();
-  sim->add_option("--frames", sim_frames, "Number of frames (default: the scene's)");
+  sim->add_option("--frames", sim_frames, "Number of frames (default: the scene's)")->check(CLI::Range(1, 1000000));
   sim->add_option("--noise", noise, "none | zbuffer | kinect")->capture_default_str();
   sim->add_option("--seed", sim_seed, "Noise seed")->capture_default_str();
   sim->add_option("--out", sim_out, "Output folder")->required();
@@ -115,11 +116,28 @@ int main(int argc, char** argv) {
   ren->add_option("dir", render_dir, "A run or suite results folder")->required();
   ren->add_option("--view", ro.view, "last | overview | pose | all")->capture_default_str()->check(CLI::IsMember({"last", "overview", "pose", "all"}));
   ren->add_option("--pose", render_pose, "A camera as a TUM line: [timestamp] tx ty tz qx qy qz qw (camera-to-world)");
-  ren->add_option("--width", ro.render.width_px, "Picture width in pixels [16, 8192]")->capture_default_str();
-  ren->add_option("--height", ro.render.height_px, "Picture height in pixels [16, 8192]")->capture_default_str();
+  ren->add_option("--width", ro.render.width_px, "Picture width in pixels")->capture_default_str()->check(CLI::Range(16, 8192));
+  ren->add_option("--height", ro.render.height_px, "Picture height in pixels")->capture_default_str()->check(CLI::Range(16, 8192));
   ren->add_flag("--no-plots", no_plots, "Only the panels (renders/), not meshes.png, error.png, progression.png");
 
-  CLI11_PARSE(app, argc, argv);
+  // An unknown subcommand is named, with the valid ones (CLI11 would only say one is required).
+  const std::vector<std::string> subcommands = {"run", "simulate", "plot", "render"};
+  if (argc < 2 || (argv[1][0] != '-' && std::find(subcommands.begin(), subcommands.end(), argv[1]) == subcommands.end())) {
+    std::cerr << "error: " << (argc < 2 ? std::string("a subcommand is required") : "unknown subcommand '" + std::string(argv[1]) + "'")
+              << "; expected one of: run, simulate, plot, render (mabdi-bench --help)\n";
+    return 2;
+  }
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    // Every wrong flag or value: exit status 2 and the flag's message (its range, its form).
+    std::cerr << "error: " << e.what() << " (mabdi-bench " << (argc > 1 ? argv[1] : "") << " --help)\n";
+    return 2;
+  }
 
   try {
     if (*sim) return simulate(scene_name, sim_frames, noise, sim_seed, sim_out);
@@ -143,7 +161,12 @@ int main(int argc, char** argv) {
       r.camera = camera;
       fs::path p(dataset);
       if (p.filename().empty()) p = p.parent_path();
-      r.name = r.base_name = p.filename().string();
+      // The folder's name, made safe as a file name (it names the run's output folder).
+      std::string name = p.filename().string();
+      for (char& c : name)
+        if (!fileNameProblem(std::string(1, c)).empty()) c = '_';
+      if (!fileNameProblem(name).empty()) name = "dataset";
+      r.name = r.base_name = name;
       for (const auto& m : baseMapperNames()) r.methods.push_back({m, m, json::object()});
       suite.name = r.name;
       suite.runs.push_back(r);
@@ -169,8 +192,7 @@ int main(int argc, char** argv) {
     ov.quality_every = quality_every;
     ov.no_quality = no_quality;
     applyOverrides(suite, ov);
-    if (max_map_mb < 0) throw ConfigError("--max-map-mb", "--max-map-mb", std::to_string(max_map_mb), "a positive budget in MB");
-    if (threads < 0) throw ConfigError("--threads", "--threads", std::to_string(threads), "a thread count >= 1 (0: all cores)");
+
     RunOptions opt;
     opt.out_dir = out_dir.empty() ? (fs::path("results") / suite.name).string() : out_dir;
     opt.threads = threads;

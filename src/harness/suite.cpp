@@ -1,6 +1,7 @@
 #include "harness/suite.hpp"
 
 #include <algorithm>
+#include <cctype>
 #include <filesystem>
 #include <set>
 
@@ -33,6 +34,21 @@ std::string valueName(const json& v) {
   return s;
 }
 
+}  // namespace
+
+std::string fileNameProblem(const std::string& name) {
+  if (name.empty()) return "it is empty";
+  if (name == "." || name == "..") return "it names a folder ('" + name + "')";
+  if (name.size() > 200) return "it is longer than 200 characters";
+  for (unsigned char c : name)
+    if (!(std::isalnum(c) || c == '_' || c == '-' || c == '.' || c == '=' || c == '+' || c == ','))
+      return std::string("it holds the character ") + (std::isprint(c) ? std::string("'") + static_cast<char>(c) + "'" : "code " + std::to_string(c));
+  return "";
+}
+
+namespace {
+constexpr const char* kNameForm = "a name of letters, digits and _ - . = + , (it becomes a file or folder name under --out)";
+
 // Method specs from a "methods" object: label -> {"method": name?, params...}.
 std::vector<MethodSpec> parseMethods(const JsonObject& parent, const std::string& key) {
   const JsonObject m = parent.object(key);
@@ -40,6 +56,8 @@ std::vector<MethodSpec> parseMethods(const JsonObject& parent, const std::string
   const json& raw = parent.raw(key);
   for (auto it = raw.begin(); it != raw.end(); ++it) {
     const JsonObject entry = m.object(it.key());
+    if (const std::string why = fileNameProblem(it.key()); !why.empty())
+      throw ConfigError(m.file(), m.fieldPath(it.key()), "the label \"" + it.key() + "\" (" + why + ")", kNameForm);
     MethodSpec spec;
     spec.label = it.key();
     spec.method = entry.string("method", it.key());
@@ -124,8 +142,8 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
                  "quality", "render", "stale_faces", "missing_surface"});
     RunSpec run;
     run.name = r.string("name");
-    if (run.name.empty() || run.name.find('/') != std::string::npos)
-      r.fail("name", "a non-empty run name without '/'");
+    if (const std::string why = fileNameProblem(run.name); !why.empty())
+      throw ConfigError(r.file(), r.fieldPath("name"), "\"" + run.name + "\" (" + why + ")", kNameForm);
     if (r.has("scene") == r.has("dataset")) r.fail("scene", "exactly one of 'scene' (a simulated scene) or 'dataset' (a recorded sequence)");
     run.scene = r.string("scene", "");
     run.dataset = r.string("dataset", "");
@@ -224,6 +242,9 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
         e.base_name = run.name;
         e.name = run.name + (noises.size() > 1 ? "-noise=" + e.noise : "") + v.suffix;
         e.methods = v.methods;
+        if (const std::string why = fileNameProblem(e.name); !why.empty())
+          throw ConfigError(r.file(), r.fieldPath("name"), "the swept run name \"" + e.name + "\" (" + why + ")",
+                            "sweep values that make names of letters, digits and _ - . = + ,");
         if (!names.insert(e.name).second) r.fail("name", "a run name not used by another run (\"" + e.name + "\" repeats)");
         // Validate every method's parameters now, before anything runs.
         for (const auto& m : e.methods) makeMapper(m.method, m.params, file + ": runs[" + e.name + "]");

@@ -53,6 +53,10 @@ struct SuiteSpec {
 /// Parse and validate a suite (structure, keys, types, method names and parameters). Throws
 /// ConfigError naming `file` and the field.
 SuiteSpec parseSuite(const json& j, const std::string& file);
+/// Why `name` may not become a file or folder name under --out (empty: it may): only letters,
+/// digits and _ - . = + , are allowed, and not "." or "..", so a name cannot climb out of the
+/// output folder, name a device or hold a shell or control character.
+std::string fileNameProblem(const std::string& name);
 /// A suite file path, or a built-in name (scenes/suites/<name>.json).
 SuiteSpec loadSuite(const std::string& name_or_path);
 std::vector<std::string> builtinSuiteNames();
