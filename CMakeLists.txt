@@ -3,6 +3,18 @@ project(mabdi_bench VERSION 0.1.0 LANGUAGES CXX)
 
 option(MABDI_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(MABDI_BUILD_BENCH "Build the Google Benchmark microbenchmarks" ON)
+# Sanitizers for the whole build, e.g. -DMABDI_SANITIZE=address,undefined (.ci/run builds the
+# tests a second time so, in build-asan/).
+set(MABDI_SANITIZE "" CACHE STRING "Comma-separated -fsanitize= list (empty: none)")
+if(MABDI_SANITIZE)
+  add_compile_options(-fsanitize=${MABDI_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=${MABDI_SANITIZE})
+endif()
+# libFuzzer targets only (clang, with MABDI_SANITIZE; tools/fuzz.sh builds them in build-fuzz/).
+option(MABDI_FUZZ "Build the libFuzzer targets instead of the tests" OFF)
+if(MABDI_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -33,7 +45,7 @@ add_library(mabdi_warnings INTERFACE)
 # -Wno-maybe-uninitialized: GCC 12 reports false positives inside OpenMesh's property templates
 # (std::vector<VectorT>::push_back inlined from its headers into every unit that grows a mesh).
 target_compile_options(mabdi_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter
-                       -Wno-maybe-uninitialized)
+                       $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
 
 # Git revision and compiler for report context.
 execute_process(COMMAND git rev-parse --short HEAD WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
@@ -46,6 +58,7 @@ endif()
 add_library(mabdi_core
   src/core/atomic_file.cpp
   src/core/errors.cpp
+  src/core/interrupt.cpp
   src/core/json_util.cpp
   src/core/mesh.cpp
   src/core/png_io.cpp
@@ -126,7 +139,9 @@ target_compile_definitions(mabdi_harness PUBLIC
 add_executable(mabdi-bench src/app/main.cpp)
 target_link_libraries(mabdi-bench PRIVATE mabdi_harness CLI11::CLI11 mabdi_warnings)
 
-if(MABDI_BUILD_TESTS)
+if(MABDI_FUZZ)
+  add_subdirectory(tests/fuzz)
+elseif(MABDI_BUILD_TESTS)
   find_package(GTest CONFIG REQUIRED)
   enable_testing()
   add_subdirectory(tests)

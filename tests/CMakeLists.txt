@@ -24,3 +24,11 @@ endforeach()
 
 add_test(NAME cli_end_to_end COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:mabdi-bench> ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_end_to_end PROPERTIES TIMEOUT 300)
+
+# Every reader of outside data replays its fuzz corpus and crash reproducers (tests/fuzz/).
+add_subdirectory(fuzz)
+
+# SIGKILL at random points (every file left must be whole) and SIGINT mid-run (interrupted runs).
+add_test(NAME kill_and_interrupt COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/kill_test.sh $<TARGET_FILE:mabdi-bench>
+         ${CMAKE_CURRENT_SOURCE_DIR}/data ${CMAKE_SOURCE_DIR}/tools 20)
+set_tests_properties(kill_and_interrupt PROPERTIES TIMEOUT 600)

@@ -1,4 +1,5 @@
 #include <gtest/gtest.h>
+#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -8,6 +9,7 @@
 #include <fstream>
 #include <functional>
 #include <iterator>
+#include <tuple>
 
 #include "core/errors.hpp"
 #include "core/json_util.hpp"
@@ -17,6 +19,8 @@
 #include "test_util.hpp"
 
 using namespace mabdi;
+
+extern char** environ;
 
 TEST(Intrinsics, ReferenceCameraFromFov) {
   const Intrinsics K = Intrinsics::fromVerticalFov(640, 480, 60.0, 0.8, 4.0);
@@ -81,6 +85,36 @@ TEST(Mesh, MissingAndCorruptFilesAreIoErrors) {
   } catch (const IoError& e) {
     EXPECT_NE(std::string(e.what()).find("bad.ply"), std::string::npos);
   }
+}
+
+TEST(Mesh, HeadersThatPromiseTooMuchAndFacesWithoutCornersAreIoErrors) {
+  // What fuzzing found in OpenMesh's readers (tests/fuzz/crashes/): an OBJ face corner without a
+  // vertex index trips an assertion (abort), an OFF or PLY header with absurd counts makes it
+  // allocate gigabytes or loop. Each is refused before OpenMesh reads the file.
+  const std::string dir = test::tempDir("mesh_checks");
+  const std::vector<std::tuple<std::string, std::string, std::string>> bad = {
+      {"a.obj", "v 0 0 0\nv 1 0 0\nf /2 ///1 3//1\n", "line 3: face corner '/2'"},
+      {"b.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", "not a vertex index in [1, 3]"},
+      {"c.obj", "v 0 0 0\nv 1 0 0\nf 1 2\n", "a face with 2 corners"},
+      {"d.off", "OFFOF", "does not start with an OFF keyword"},
+      {"e.off", "OFF\n900000000 1 0\n0 0 0\n", "more than its"},
+      {"f.ply", "ply\nformat ascii 1ele.0ementace 2\nend_header\n", "malformed format line"},
+      {"g.ply", "ply\nformat ascii 1.0\nproperty float x\nend_header\n", "a property before any element"},
+      {"h.ply", "ply\nformat ascii 1.0\nelement vertex 100000000\nproperty float x\nend_header\n0\n", "promises at least"},
+  };
+  for (const auto& [name, text, needle] : bad) {
+    test::writeText(dir + "/" + name, text);
+    try {
+      readMeshFile(dir + "/" + name);
+      ADD_FAILURE() << name << ": no error";
+    } catch (const IoError& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << name << ": " << e.what();
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  }
+  // Negative (relative) OBJ indices stay valid.
+  test::writeText(dir + "/ok.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n");
+  EXPECT_EQ(readMeshFile(dir + "/ok.obj").numFaces(), 1u);
 }
 
 TEST(Png, Depth16RoundTripAndRejects8Bit) {
@@ -217,30 +251,35 @@ TEST(AtomicWrite, AFailedRenameIsAnIoErrorNotAFilesystemError) {
   }
 }
 
+// The child of the test below: makes a temporary folder with a file in it, tells its path, exits.
+TEST(TestUtil, ChildMakesATempDir) {
+  const char* out = std::getenv("MABDI_TEST_CHILD_OUT");
+  if (!out) GTEST_SKIP() << "only as the child of TempDirsAreRemovedWhenTheTestProcessExits";
+  const std::string dir = test::tempDir("cleanup_probe");
+  test::writeText(dir + "/file.txt", "x");
+  test::writeText(out, dir);
+}
+
 TEST(TestUtil, TempDirsAreRemovedWhenTheTestProcessExits) {
-  // A child process makes a folder with a file in it and exits normally; the folder must be gone.
-  int fds[2];
-  ASSERT_EQ(::pipe(fds), 0);
-  const pid_t pid = ::fork();
-  ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    ::close(fds[0]);
-    ::unsetenv("MABDI_KEEP_TEST_DIRS");
-    const std::string dir = test::tempDir("cleanup_probe");
-    test::writeText(dir + "/file.txt", "x");
-    const bool written = ::write(fds[1], dir.data(), dir.size()) == static_cast<ssize_t>(dir.size());
-    ::close(fds[1]);
-    std::exit(written ? 0 : 3);  // runs the static destructors, as the end of a test process does
-  }
-  ::close(fds[1]);
-  char buf[4096];
-  const ssize_t n = ::read(fds[0], buf, sizeof buf);
-  ::close(fds[0]);
+  // This test binary again, as a child process running only the test above; once it has exited
+  // normally, its folder must be gone. (A new process, not a fork: the sanitizers' leak check
+  // cannot stop the threads of a forked copy.)
+  const std::string out = test::tempDir("cleanup_parent") + "/child_dir.txt";
+  const std::string exe = std::filesystem::read_symlink("/proc/self/exe").string();
+  ::setenv("MABDI_TEST_CHILD_OUT", out.c_str(), 1);
+  ::unsetenv("MABDI_KEEP_TEST_DIRS");
+  std::vector<std::string> args = {exe, "--gtest_filter=TestUtil.ChildMakesATempDir"};
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  pid_t pid = 0;
+  ASSERT_EQ(::posix_spawn(&pid, exe.c_str(), nullptr, nullptr, argv.data(), environ), 0);
+  ::unsetenv("MABDI_TEST_CHILD_OUT");
   int status = 0;
   ASSERT_EQ(::waitpid(pid, &status, 0), pid);
   ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
-  ASSERT_GT(n, 0);
-  const std::string dir(buf, static_cast<std::size_t>(n));
+  std::ifstream in(out);
+  const std::string dir((std::istreambuf_iterator<char>(in)), {});
   EXPECT_NE(dir.find("mabdi_test_cleanup_probe_"), std::string::npos) << dir;
   EXPECT_FALSE(std::filesystem::exists(dir)) << dir;
 }

@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "core/errors.hpp"
+#include "core/interrupt.hpp"
 #include "core/png_io.hpp"
 #include "harness/export.hpp"
 #include "harness/pictures.hpp"
@@ -201,6 +202,7 @@ int main(int argc, char** argv) {
     opt.plots = !no_plots;
     if (no_render)
       for (auto& r : suite.runs) r.render.enabled = false;
+    installInterruptHandler();  // Ctrl-C: finish the frame, write what is done, mark the rest interrupted
     return runSuite(suite, opt);
   } catch (const std::exception& e) {
     std::cerr << "error: " << e.what() << "\n";

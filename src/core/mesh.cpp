@@ -2,7 +2,9 @@
 
 // OpenMesh's IO must be included before the mesh kernel in any unit that reads files.
 #include <OpenMesh/Core/IO/MeshIO.hh>
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -111,6 +113,10 @@ std::string checkPlyHeader(const std::string& path) {
   bool format = false, binary = false, end = false;
   std::size_t vertices = 0, vertex_bytes = 0;
   std::string element;
+  // The least bytes the body can take, from every element's count and properties: a header that
+  // promises more than the file holds would make OpenMesh allocate or loop on what it says.
+  double body_min = 0, element_min = 0, element_count = 0;
+  auto closeElement = [&] { body_min += element_count * element_min; };
   auto type_size = [](const std::string& t) -> std::size_t {
     if (t == "char" || t == "uchar" || t == "int8" || t == "uint8") return 1;
     if (t == "short" || t == "ushort" || t == "int16" || t == "uint16") return 2;
@@ -127,27 +133,36 @@ std::string checkPlyHeader(const std::string& path) {
     ss >> kw;
     if (kw == "end_header") {
       end = true;
+      closeElement();
       break;
     }
     if (kw == "comment" || kw == "obj_info" || kw.empty()) continue;
+    std::string extra;
     if (kw == "format") {
       std::string f, v;
       ss >> f >> v;
       if (f != "ascii" && f != "binary_little_endian" && f != "binary_big_endian") return "unknown format '" + f + "'";
+      if (v != "1.0" || (ss >> extra)) return "malformed format line '" + line + "' (expected 'format " + f + " 1.0')";
       format = true;
       binary = f != "ascii";
     } else if (kw == "element") {
       std::size_t n = 0;
-      if (!(ss >> element >> n)) return "malformed element line '" + line + "'";
+      if (!(ss >> element >> n) || (ss >> extra)) return "malformed element line '" + line + "'";
       if (element == "vertex") vertices = n;
+      closeElement();
+      element_count = static_cast<double>(n);
+      element_min = 0;
     } else if (kw == "property") {
       std::string t;
       ss >> t;
+      if (element.empty()) return "a property before any element: '" + line + "'";
       if (t == "list") {
         std::string a, b, name;
         if (!(ss >> a >> b >> name) || !type_size(a) || !type_size(b)) return "malformed property line '" + line + "'";
+        element_min += binary ? static_cast<double>(type_size(a)) : 2.0;  // at least the count
       } else {
         if (!type_size(t)) return "unknown property type in '" + line + "'";
+        element_min += binary ? static_cast<double>(type_size(t)) : 2.0;  // a digit and a separator
         if (element == "vertex") vertex_bytes += type_size(t);
       }
     } else {
@@ -156,9 +171,70 @@ std::string checkPlyHeader(const std::string& path) {
   }
   if (!format) return "no format line";
   if (!end) return "no end_header";
-  if (binary) {
-    const auto size = std::filesystem::file_size(path);
-    if (size < read + vertices * vertex_bytes) return "file is truncated (shorter than its vertex records)";
+  const auto size = std::filesystem::file_size(path);
+  if (binary && size < read + vertices * vertex_bytes) return "file is truncated (shorter than its vertex records)";
+  if (static_cast<double>(size) < static_cast<double>(read) + body_min)
+    return "its header promises at least " + std::to_string(static_cast<std::uint64_t>(body_min)) + " bytes of elements, the file holds " +
+           std::to_string(size - std::min<std::uintmax_t>(size, read));
+  return "";
+}
+
+std::string checkOffHeader(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string first;
+  if (!(in >> first) || first.size() < 3 || first.compare(first.size() - 3, 3, "OFF") != 0)
+    return "does not start with an OFF keyword";
+  std::string word;
+  std::vector<double> counts;
+  bool binary = false;
+  while (counts.size() < 3 && in >> word) {
+    if (word == "BINARY") {
+      binary = true;
+      continue;
+    }
+    if (word[0] == '#') {
+      std::getline(in, word);
+      continue;
+    }
+    char* end = nullptr;
+    const double v = std::strtod(word.c_str(), &end);
+    if (*end != '\0' || !(v >= 0) || v != std::floor(v)) return "malformed counts (expected 'vertices faces edges' after OFF)";
+    counts.push_back(v);
+  }
+  if (counts.size() < 2) return "no vertex and face counts";
+  // At least "0 0 0\n" per vertex and "3 0 0 0\n" per face in text; 12 and 16 bytes in binary.
+  const double need = binary ? 12 * counts[0] + 16 * counts[1] : 6 * counts[0] + 8 * counts[1];
+  const auto size = std::filesystem::file_size(path);
+  if (need > static_cast<double>(size))
+    return "its header counts " + std::to_string(static_cast<std::uint64_t>(counts[0])) + " vertices and " +
+           std::to_string(static_cast<std::uint64_t>(counts[1])) + " faces, more than its " + std::to_string(size) + " bytes can hold";
+  return "";
+}
+
+std::string checkObjFaces(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string line;
+  long long vertices = 0, row = 0;
+  while (std::getline(in, line)) {
+    ++row;
+    if (line.size() < 2) continue;
+    if (line[0] == 'v' && (line[1] == ' ' || line[1] == '\t')) {
+      ++vertices;
+      continue;
+    }
+    if (line[0] != 'f' || (line[1] != ' ' && line[1] != '\t')) continue;
+    std::istringstream ss(line.substr(2));
+    std::string corner;
+    int n = 0;
+    while (ss >> corner) {
+      char* end = nullptr;
+      const long long i = std::strtoll(corner.c_str(), &end, 10);
+      if (end == corner.c_str() || (*end != '\0' && *end != '/') || i == 0 || i > vertices || -i > vertices)
+        return "line " + std::to_string(row) + ": face corner '" + corner + "' is not a vertex index in [1, " + std::to_string(vertices) +
+               "] (or a negative one back to it)";
+      ++n;
+    }
+    if (n < 3) return "line " + std::to_string(row) + ": a face with " + std::to_string(n) + " corners (expected at least 3)";
   }
   return "";
 }
@@ -174,10 +250,17 @@ TriangleMesh readMeshFile(const std::string& path) {
   }
   std::string ext = fs::path(path).extension().string();
   for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  // OpenMesh's readers assert, loop or allocate on what a corrupt file says: each is checked first.
   if (ext == ".ply") {
     const std::string why = detail::checkPlyHeader(path);
     if (!why.empty()) throw IoError(path + ": corrupt PLY (" + why + "); expected a valid PLY, OBJ, STL or OFF file");
-  } else if (ext != ".obj" && ext != ".stl" && ext != ".off") {
+  } else if (ext == ".off") {
+    const std::string why = detail::checkOffHeader(path);
+    if (!why.empty()) throw IoError(path + ": corrupt OFF (" + why + ")");
+  } else if (ext == ".obj") {
+    const std::string why = detail::checkObjFaces(path);
+    if (!why.empty()) throw IoError(path + ": corrupt OBJ (" + why + ")");
+  } else if (ext != ".stl") {
     throw IoError(path + ": unsupported mesh extension '" + ext + "'; expected .ply, .obj, .stl or .off");
   }
   OmMesh om;

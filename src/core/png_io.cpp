@@ -20,12 +20,12 @@ struct FileCloser {
 using FilePtr = std::unique_ptr<std::FILE, FileCloser>;
 
 // libpng reports through this instead of printing to stderr; the message goes into the IoError.
-void pngWriteError(png_structp png, png_const_charp msg) {
+void pngError(png_structp png, png_const_charp msg) {
   auto* why = static_cast<std::string*>(png_get_error_ptr(png));
   if (why) *why = msg ? msg : "unknown error";
   png_longjmp(png, 1);
 }
-void pngWriteWarning(png_structp, png_const_charp) {}
+void pngWarning(png_structp, png_const_charp) {}
 
 void writePng(const std::string& path, int w, int h, int bit_depth, int color_type, int channels,
               const std::uint8_t* data, std::size_t row_bytes) {
@@ -34,7 +34,7 @@ void writePng(const std::string& path, int w, int h, int bit_depth, int color_ty
   {
     FilePtr f(std::fopen(tmp.c_str(), "wb"));
     if (!f) throw IoError(path + ": cannot be written (" + tmp + ")");
-    png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &why, pngWriteError, pngWriteWarning);
+    png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &why, pngError, pngWarning);
     png_infop info = png ? png_create_info_struct(png) : nullptr;
     if (!png || !info) {
       png_destroy_write_struct(&png, &info);
@@ -81,19 +81,24 @@ void writePngRgb8(const std::string& path, int width_px, int height_px,
 
 Gray16Image readPng16(const std::string& path) {
   if (!std::filesystem::exists(path)) throw IoError(path + ": depth image not found");
+  if (!std::filesystem::is_regular_file(path)) throw IoError(path + ": not a regular file (expected a 16-bit PNG depth image)");
   FilePtr f(std::fopen(path.c_str(), "rb"));
   if (!f) throw IoError(path + ": depth image cannot be read");
   unsigned char sig[8] = {0};
   if (std::fread(sig, 1, 8, f.get()) != 8 || png_sig_cmp(sig, 0, 8) != 0)
     throw IoError(path + ": not a PNG file (expected a 16-bit grey PNG depth image)");
-  png_structp png = png_create_read_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  std::string error;  // libpng's own message, from pngError
+  png_structp png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &error, pngError, pngWarning);
   png_infop info = png ? png_create_info_struct(png) : nullptr;
-  if (!png || !info) throw IoError(path + ": libpng initialisation failed");
+  if (!png || !info) {
+    png_destroy_read_struct(&png, &info, nullptr);
+    throw IoError(path + ": libpng initialisation failed");
+  }
   Gray16Image img;
-  std::string error;
   if (setjmp(png_jmpbuf(png))) {
     png_destroy_read_struct(&png, &info, nullptr);
-    throw IoError(path + ": corrupt PNG (expected a 16-bit grey PNG depth image)");
+    throw IoError(path + ": corrupt PNG (" + (error.empty() ? std::string("unknown error") : error) +
+                  "; expected a 16-bit grey PNG depth image)");
   }
   png_init_io(png, f.get());
   png_set_sig_bytes(png, 8);

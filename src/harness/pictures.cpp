@@ -234,8 +234,9 @@ int redrawRun(const fs::path& run_dir, const RedrawOptions& o) {
   if (truth) pictures["error"] = errorColourScale(o.render.error_scale_m);
   if (o.pose) pictures["views"]["pose"] = poseJson(*o.pose);
   int drawn = 0;
-  for (const auto& [label, ply] : meshes) {
-    const TriangleMesh mesh = readMeshFile(ply);
+  for (const auto& entry : meshes) {
+    const std::string& label = entry.first;  // a plain name: lambdas below capture it
+    const TriangleMesh mesh = readMeshFile(entry.second);
     RayScene rays(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow);
     rays.addMesh(mesh);
     rays.commit();

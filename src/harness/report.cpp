@@ -95,17 +95,17 @@ std::string validateReport(const json& r) {
     if (!(e = need(r, k, &json::is_object, "report")).empty()) return e;
   if (!(e = need(r, "status", &json::is_string, "report")).empty()) return e;
   const std::string status = r["status"];
-  if (status != "ok" && status != "failed") return "report: status '" + status + "' is not ok|failed";
+  if (status != "ok" && status != "failed" && status != "interrupted") return "report: status '" + status + "' is not ok|failed|interrupted";
   if (r.contains("error") && !r["error"].is_string()) return "report: error must be a string";
-  if (status == "failed" && r["methods"].empty() && !r.contains("error"))
-    return "report: a failed run without methods must say why ('error')";
+  if (status != "ok" && r["methods"].empty() && !r.contains("error"))
+    return "report: a run that is not ok and has no methods must say why ('error')";
   for (const char* k : {"name", "frames", "noise", "seed", "camera"})
     if (!r["run"].contains(k)) return std::string("run: missing '") + k + "'";
   if (!r["run"]["name"].is_string()) return "run: 'name' must be a string";
   for (const char* k : {"git_sha", "compiler", "build_type", "threads", "cpu"})
     if (!r["context"].contains(k)) return std::string("context: missing '") + k + "'";
   // A run that read no frame (it failed before the first) has no sensor timing.
-  const bool no_frames = status == "failed" && r["run"].value("frames_read", -1) == 0;
+  const bool no_frames = status != "ok" && r["run"].value("frames_read", -1) == 0;
   if (!(no_frames && r["sensor"].contains("frame_ms_median") && r["sensor"]["frame_ms_median"].is_null()))
     if (!(e = need(r["sensor"], "frame_ms_median", &json::is_number, "sensor")).empty()) return e;
   for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
@@ -114,7 +114,8 @@ std::string validateReport(const json& r) {
     if (!(e = need(m, "params", &json::is_object, w)).empty()) return e;
     if (!(e = need(m, "status", &json::is_string, w)).empty()) return e;
     const std::string st = m["status"];
-    if (st != "ok" && st != "failed" && st != "budget") return w + ": status '" + st + "' is not ok|failed|budget";
+    if (st != "ok" && st != "failed" && st != "budget" && st != "interrupted")
+      return w + ": status '" + st + "' is not ok|failed|budget|interrupted";
     if (!m.contains("error") || !(m["error"].is_null() || m["error"].is_string())) return w + ": error must be null or a string";
     if (st != "ok" && !m["error"].is_string()) return w + ": status '" + st + "' without an error";
     if (!(e = need(m, "frames", &json::is_array, w)).empty()) return e;

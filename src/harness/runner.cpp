@@ -19,6 +19,7 @@
 #include <thread>
 
 #include "core/errors.hpp"
+#include "core/interrupt.hpp"
 #include "core/process.hpp"
 #include "core/timing.hpp"
 #include "harness/frame_source.hpp"
@@ -133,6 +134,20 @@ void recordSceneTruth(MethodRun& mr, const SceneTruth& truth, bool stale, bool m
   }
 }
 
+// Quality of a recorded run: the final mesh (`mesh_rays`) rendered at every pose read, against
+// the measured depth.
+json depthConsistency(const RayScene& mesh_rays, FrameSource& source, int n_read, const std::vector<double>& taus_m) {
+  DepthConsistencyAccumulator acc;
+  acc.taus_m = taus_m;
+  RayHits hits;
+  for (int k = 0; k < n_read; ++k) {
+    const Frame f = source.frame(k, nullptr);
+    mesh_rays.render(f.K, f.T_W_C, hits, false, true);
+    acc.add(f.depth, hits.depth);
+  }
+  return acc.result();
+}
+
 // The pictures are a by-product: a failure to draw one is reported, never a failed method.
 template <class F>
 void picturesSafely(F&& draw) {
@@ -223,7 +238,13 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     if (b.empty()) b = source->surfaceAt(0).bounds();
     pictures.setSceneBounds(b);
   }
+  int interrupted_at = -1;  // the first frame not integrated after an interrupt
   for (int k = 0; k < n; ++k) {
+    if (k > 0 && interruptRequested()) {  // the frame before has been integrated by every method
+      interrupted_at = k;
+      n_read = k;
+      break;
+    }
     auto t0 = Clock::now();
     Frame frame;
     try {
@@ -322,6 +343,15 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   }
   if (tty) std::fprintf(stderr, "\r\033[K");
 
+  const std::string interrupt_note =
+      interrupted_at < 0 ? "" : "interrupted by signal " + std::to_string(interruptSignal()) + " after frame " + std::to_string(interrupted_at - 1);
+  if (interrupted_at >= 0)
+    for (auto& mr : methods)
+      if (mr.status == "ok") {
+        mr.status = "interrupted";  // its frames so far are kept; no mesh, no quality
+        mr.error = interrupt_note;
+      }
+
   // Finish (the TSDF extracts its final mesh), export meshes, measure quality.
   TriangleMesh truth_end;
   std::vector<Vec3f> ref_end;
@@ -364,23 +394,10 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
       if (qp.enabled && n_read > 0) {
         if (tty) std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s quality", run_index + 1, run_count, run.name.c_str(), mr.spec.label.c_str());
         t0 = Clock::now();
-        if (sim_quality) {
-          mr.quality = meshQuality(mesh, meshRays(), *truth_rays, ref_end, qp);
-        } else {
-          DepthConsistencyAccumulator acc;
-          acc.taus_m = qp.taus_m;
-          const RayScene& rs = meshRays();
-          RayHits hits;
-          for (int k = 0; k < n_read; ++k) {
-            const Frame f = source->frame(k, nullptr);
-            rs.render(f.K, f.T_W_C, hits, false, true);
-            acc.add(f.depth, hits.depth);
-          }
-          mr.quality = acc.result();
-          mr.quality["kind"] = "depth_consistency";
-        }
+        mr.quality = sim_quality ? meshQuality(mesh, meshRays(), *truth_rays, ref_end, qp)
+                                 : depthConsistency(meshRays(), *source, n_read, qp.taus_m);
+        mr.quality["kind"] = sim_quality ? "ground_truth" : "depth_consistency";
         mr.quality["time_s"] = msSince(t0) / 1000.0;
-        if (sim_quality) mr.quality["kind"] = "ground_truth";
       }
       if (pictures.enabled()) picturesSafely([&] { pictures.drawFinal(mr.spec.label, mesh, meshRays(), n_read - 1); });
     } catch (const std::exception& e) {
@@ -453,6 +470,10 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   for (auto& mr : methods)
     if (mr.status != "ok") report["status"] = "failed";
   if (!input_error.empty()) report["error"] = input_error;
+  if (interrupted_at >= 0) {
+    report["status"] = "interrupted";
+    report["error"] = interrupt_note;
+  }
   writeJsonFileAtomic((run_dir / "report.json").string(), report);
   if (opt.plots) drawPlots(run_dir.string(), true);
   return report;
@@ -471,45 +492,53 @@ int runSuite(const SuiteSpec& suite, const RunOptions& opt_in) {
 
   bool any_failed = false;
   json runs = json::array();
-  std::vector<json> reports;
+  // The report of a run that never started (it failed, or an interrupt came first): the schema's
+  // fields, null where nothing was measured.
+  auto notRun = [&](const RunSpec& run, const std::string& status, const std::string& why) {
+    const json rep = {{"schema", kReportSchema},
+                      {"run", {{"name", run.name}, {"scene", run.scene.empty() ? json(nullptr) : json(run.scene)},
+                               {"dataset", run.dataset.empty() ? json(nullptr) : json(run.dataset)},
+                               {"frames", run.frames > 0 ? json(run.frames) : json(nullptr)},
+                               {"frames_read", 0},
+                               {"noise", nullptr},
+                               {"seed", run.seed},
+                               {"camera", nullptr}}},
+                      {"context", reportContext(opt.threads)},
+                      {"sensor", {{"frame_ms_median", nullptr}, {"frame_ms_p95", nullptr}, {"total_s", 0.0}, {"frame_ms", json::array()}}},
+                      {"status", status},
+                      {"error", why},
+                      {"methods", json::object()}};
+    try {
+      const fs::path d = fs::path(opt.out_dir) / run.name;
+      fs::create_directories(d);
+      writeJsonFileAtomic((d / "report.json").string(), rep);
+    } catch (const std::exception& e2) {
+      std::cerr << "  (could not write its report: " << e2.what() << ")\n";
+    }
+    runs.push_back({{"name", run.name}, {"status", status}, {"error", why}, {"methods", json::object()}});
+  };
   for (std::size_t i = 0; i < suite.runs.size(); ++i) {
     const RunSpec& run = suite.runs[i];
+    if (interruptRequested()) {
+      notRun(run, "interrupted", "not started: interrupted by signal " + std::to_string(interruptSignal()));
+      continue;
+    }
     try {
       json rep = runOne(run, opt, static_cast<int>(i), static_cast<int>(suite.runs.size()));
       if (rep["status"] != "ok") any_failed = true;
-      reports.push_back(rep);
       runs.push_back(summarizeReport(rep));
     } catch (const std::exception& e) {
       any_failed = true;
       std::cerr << "run " << run.name << " failed: " << e.what() << "\n";
-      // The report of a run that never started: the schema's fields, null where nothing was measured.
-      json failed = {{"schema", kReportSchema},
-                     {"run", {{"name", run.name}, {"scene", run.scene.empty() ? json(nullptr) : json(run.scene)},
-                              {"dataset", run.dataset.empty() ? json(nullptr) : json(run.dataset)},
-                              {"frames", run.frames > 0 ? json(run.frames) : json(nullptr)},
-                              {"frames_read", 0},
-                              {"noise", nullptr},
-                              {"seed", run.seed},
-                              {"camera", nullptr}}},
-                     {"context", reportContext(opt.threads)},
-                     {"sensor", {{"frame_ms_median", nullptr}, {"frame_ms_p95", nullptr}, {"total_s", 0.0}, {"frame_ms", json::array()}}},
-                     {"status", "failed"},
-                     {"error", e.what()},
-                     {"methods", json::object()}};
-      try {
-        const fs::path d = fs::path(opt.out_dir) / run.name;
-        fs::create_directories(d);
-        writeJsonFileAtomic((d / "report.json").string(), failed);
-      } catch (const std::exception& e2) {
-        std::cerr << "  (could not write its report: " << e2.what() << ")\n";
-      }
-      runs.push_back({{"name", run.name}, {"status", "failed"}, {"error", e.what()}, {"methods", json::object()}});
+      notRun(run, "failed", e.what());
     }
   }
   json summary = {{"schema", kSummarySchema}, {"suite", suite.name}, {"context", reportContext(opt.threads)}, {"runs", runs}};
+  if (interruptRequested()) summary["interrupted_by_signal"] = interruptSignal();
   writeJsonFileAtomic((fs::path(opt.out_dir) / "summary.json").string(), summary);
   std::cout << formatTable(summary);
   std::cout << "results: " << opt.out_dir << "\n";
+  if (interruptRequested()) return 128 + interruptSignal();
   return any_failed ? 1 : 0;
 }
 

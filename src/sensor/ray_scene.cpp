@@ -215,8 +215,26 @@ struct RayScene::Impl {
   }
 
   RTCGeometry makeTriangles(const TriangleMesh& mesh) {
+    // Indices are checked before Embree owns anything, so a bad mesh leaks no geometry.
+    const std::uint32_t n_vert = static_cast<std::uint32_t>(mesh.vertices_W.size());
+    for (std::size_t i = 0; i < mesh.triangles.size(); ++i)
+      for (int k = 0; k < 3; ++k)
+        if (mesh.triangles[i][k] >= n_vert)
+          throw EmbreeError("triangle " + std::to_string(i) + " references vertex " + std::to_string(mesh.triangles[i][k]) +
+                            " of " + std::to_string(n_vert) + "; expected indices below the vertex count");
     RTCGeometry g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
     check("rtcNewGeometry");
+    try {
+      fillTriangles(g, mesh);
+    } catch (...) {
+      rtcReleaseGeometry(g);
+      throw;
+    }
+    return g;
+  }
+
+  void fillTriangles(RTCGeometry g, const TriangleMesh& mesh) {
+    static_assert(sizeof(std::array<std::uint32_t, 3>) == 3 * sizeof(std::uint32_t), "triangles are packed index triples");
     const std::size_t nv = std::max<std::size_t>(mesh.vertices_W.size(), 1);
     const std::size_t nt = std::max<std::size_t>(mesh.triangles.size(), 1);
     // Embree allocates these buffers itself, padded so 16-byte loads past the end are safe.
@@ -231,19 +249,9 @@ struct RayScene::Impl {
       idx[0] = idx[1] = idx[2] = 0;
     } else {
       std::memcpy(v, mesh.vertices_W.data(), mesh.vertices_W.size() * 3 * sizeof(float));
-      const std::uint32_t n_vert = static_cast<std::uint32_t>(mesh.vertices_W.size());
-      for (std::size_t i = 0; i < mesh.triangles.size(); ++i)
-        for (int k = 0; k < 3; ++k) {
-          const std::uint32_t id = mesh.triangles[i][k];
-          if (id >= n_vert)
-            throw EmbreeError("triangle " + std::to_string(i) + " references vertex " +
-                              std::to_string(id) + " of " + std::to_string(n_vert) +
-                              "; expected indices below the vertex count");
-          idx[3 * i + k] = id;
-        }
+      std::memcpy(idx, mesh.triangles.data(), mesh.triangles.size() * 3 * sizeof(std::uint32_t));
     }
     rtcSetGeometryBuildQuality(g, rtcQuality());
-    return g;
   }
 
   void build(Object& obj, const TriangleMesh& mesh, std::uint32_t id) {

@@ -1,0 +1,52 @@
+#!/usr/bin/env python3
+"""The long-run memory slope of every method (suite long_run).
+
+usage: memory_slope.py DIR   -- DIR holds one run folder per method (report.json each)
+For each method: the per-frame process RSS minus the method's map bytes, fitted by least squares
+over the frames after the first 100 (warm-up: first allocations, the first BVHs), as MB per 1,000
+frames, and the fitted value at the last frame against the fitted value at frame 100: 'flat' when
+it has grown by at most 5%.
+"""
+import json
+import os
+import sys
+
+
+def fit(xs, ys):
+    n = len(xs)
+    mx, my = sum(xs) / n, sum(ys) / n
+    sxx = sum((x - mx) ** 2 for x in xs)
+    b = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx if sxx else 0.0
+    return my - b * mx, b
+
+
+def main():
+    if len(sys.argv) != 2:
+        print(__doc__)
+        return 2
+    root = sys.argv[1]
+    print("| run | method | frames | RSS - map at 100 (MB) | at end (MB) | slope (MB / 1,000 frames) | growth | flat |")
+    print("|---|---|---:|---:|---:|---:|---:|---|")
+    worst = 0.0
+    for name in sorted(os.listdir(root)):
+        path = os.path.join(root, name, "report.json")
+        if not os.path.exists(path):
+            continue
+        rep = json.load(open(path))
+        for label, m in rep["methods"].items():
+            fr = [f for f in m["frames"] if f["frame"] >= 100]
+            if len(fr) < 10:
+                continue
+            xs = [f["frame"] for f in fr]
+            ys = [(f["rss_bytes"] - f["map_bytes"]) / 2**20 for f in fr]
+            a, b = fit(xs, ys)
+            start, end = a + b * xs[0], a + b * xs[-1]
+            growth = (end - start) / start if start else 0.0
+            worst = max(worst, growth)
+            print("| %s | %s | %d | %.1f | %.1f | %+.2f | %+.1f%% | %s |" % (name, label, len(m["frames"]), start, end, 1000 * b,
+                                                                           100 * growth, "yes" if growth <= 0.05 else "no"))
+    return 0 if worst <= 0.05 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
