@@ -29,7 +29,7 @@ for t in "${TARGETS[@]}"; do
     -artifact_prefix="tests/fuzz/crashes/$t/" "build-fuzz/corpus/$t" "tests/fuzz/corpus/$t" > "$log" 2>&1
   rc=$?
   set -e
-  runs=$(grep -o "stat::number_of_executed_units: *[0-9]*" "$log" | grep -o "[0-9]*$" || echo "?")
+  runs=$(grep -a -o "stat::number_of_executed_units: *[0-9]*" "$log" | grep -o "[0-9]*$" || echo "?")
   found=$(ls "tests/fuzz/crashes/$t" | wc -l)
   echo "$t: $((SECONDS_EACH / 60)) min, $runs executions, exit $rc, $found reproducer(s) in tests/fuzz/crashes/$t"
 done

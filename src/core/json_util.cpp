@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <sstream>
 
 #include "core/atomic_file.hpp"
@@ -23,7 +24,7 @@ json readJsonFile(const std::string& path) {
   ss << in.rdbuf();
   try {
     return json::parse(ss.str());
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // a syntax error, or a number out of range (out_of_range.406)
     throw ConfigError(path + ": not valid JSON (" + std::string(e.what()) +
                       "); expected a JSON object");
   }
@@ -88,9 +89,19 @@ double JsonObject::number(const std::string& key) const {
 double JsonObject::number(const std::string& key, double def) const {
   return has(key) ? number(key) : def;
 }
+namespace {
+// Beyond int, a value would wrap around (2^32 + 1 frames would read as 1).
+bool fitsInt(const json& v) {
+  if (v.is_number_unsigned()) return v.get<std::uint64_t>() <= static_cast<std::uint64_t>(std::numeric_limits<int>::max());
+  const std::int64_t i = v.get<std::int64_t>();
+  return i >= std::numeric_limits<int>::min() && i <= std::numeric_limits<int>::max();
+}
+}  // namespace
+
 int JsonObject::integer(const std::string& key) const {
   const json& v = raw(key);
   if (!v.is_number_integer()) fail(key, "an integer");
+  if (!fitsInt(v)) fail(key, "an integer within +-2147483647");
   return v.get<int>();
 }
 int JsonObject::integer(const std::string& key, int def) const {
@@ -151,11 +162,12 @@ void assignParam(const std::string& context, const char* name, const json& v, do
   out = v.get<double>();
 }
 void assignParam(const std::string& context, const char* name, const json& v, float& out) {
-  if (!v.is_number()) badParam(context, name, v, "a number");
+  if (!v.is_number() || std::abs(v.get<double>()) > std::numeric_limits<float>::max())
+    badParam(context, name, v, "a number within the range of a float");
   out = v.get<float>();
 }
 void assignParam(const std::string& context, const char* name, const json& v, int& out) {
-  if (!v.is_number_integer()) badParam(context, name, v, "an integer");
+  if (!v.is_number_integer() || !fitsInt(v)) badParam(context, name, v, "an integer within +-2147483647");
   out = v.get<int>();
 }
 void assignParam(const std::string& context, const char* name, const json& v, bool& out) {

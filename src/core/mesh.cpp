@@ -104,6 +104,13 @@ namespace detail {
 // OpenMesh's PLY reader can loop forever on a malformed header, so every PLY header is checked
 // here first: magic, format line, known keywords, an end_header within 64 KiB, and (binary) a
 // file long enough for its vertex records.
+// A count read from a header, however large (no conversion to an integer type that could overflow).
+std::string countText(double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.0f", v);
+  return buf;
+}
+
 std::string checkPlyHeader(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   std::string line;
@@ -116,6 +123,13 @@ std::string checkPlyHeader(const std::string& path) {
   // The least bytes the body can take, from every element's count and properties: a header that
   // promises more than the file holds would make OpenMesh allocate or loop on what it says.
   double body_min = 0, element_min = 0, element_count = 0;
+  struct Element {
+    std::string name;
+    double count = 0;
+    bool starts_with_list = false;
+    int properties = 0;
+  };
+  std::vector<Element> elements;  // in order, for the text body's check
   auto closeElement = [&] { body_min += element_count * element_min; };
   auto type_size = [](const std::string& t) -> std::size_t {
     if (t == "char" || t == "uchar" || t == "int8" || t == "uint8") return 1;
@@ -152,16 +166,22 @@ std::string checkPlyHeader(const std::string& path) {
       closeElement();
       element_count = static_cast<double>(n);
       element_min = 0;
+      elements.push_back({element, static_cast<double>(n), false, 0});
     } else if (kw == "property") {
       std::string t;
       ss >> t;
       if (element.empty()) return "a property before any element: '" + line + "'";
       if (t == "list") {
         std::string a, b, name;
-        if (!(ss >> a >> b >> name) || !type_size(a) || !type_size(b)) return "malformed property line '" + line + "'";
+        if (!(ss >> a >> b >> name) || !type_size(a) || !type_size(b) || (ss >> extra)) return "malformed property line '" + line + "'";
+        if (elements.back().properties == 0) elements.back().starts_with_list = true;
+        ++elements.back().properties;
         element_min += binary ? static_cast<double>(type_size(a)) : 2.0;  // at least the count
       } else {
+        std::string name;
         if (!type_size(t)) return "unknown property type in '" + line + "'";
+        if (!(ss >> name) || (ss >> extra)) return "malformed property line '" + line + "' (expected 'property TYPE NAME')";
+        ++elements.back().properties;
         element_min += binary ? static_cast<double>(type_size(t)) : 2.0;  // a digit and a separator
         if (element == "vertex") vertex_bytes += type_size(t);
       }
@@ -174,8 +194,31 @@ std::string checkPlyHeader(const std::string& path) {
   const auto size = std::filesystem::file_size(path);
   if (binary && size < read + vertices * vertex_bytes) return "file is truncated (shorter than its vertex records)";
   if (static_cast<double>(size) < static_cast<double>(read) + body_min)
-    return "its header promises at least " + std::to_string(static_cast<std::uint64_t>(body_min)) + " bytes of elements, the file holds " +
+    return "its header promises at least " + countText(body_min) + " bytes of elements, the file holds " +
            std::to_string(size - std::min<std::uintmax_t>(size, read));
+  if (!binary) {
+    // Text bodies: a line per element, and every face a corner count of 3 to 1000 with that many
+    // vertex indices (OpenMesh's text reader loops on a count it cannot satisfy).
+    double vertex_count = 0;
+    for (const auto& e : elements) {
+      if (e.name == "vertex") vertex_count = e.count;
+      for (double i = 0; i < e.count; ++i) {
+        if (!std::getline(in, line)) return "the body ends inside element '" + e.name + "'";
+        std::istringstream ls(line);
+        std::vector<std::string> t;
+        for (std::string w; ls >> w;) t.push_back(w);
+        if (static_cast<int>(t.size()) < e.properties) return "element '" + e.name + "': a line of " + std::to_string(t.size()) + " values";
+        if (e.name != "face" || !e.starts_with_list) continue;
+        char* stop = nullptr;
+        const long k = std::strtol(t[0].c_str(), &stop, 10);
+        if (*stop != '\0' || k < 3 || k > 1000 || static_cast<long>(t.size()) < 1 + k) return "a face line '" + line.substr(0, 60) + "'";
+        for (long c = 1; c <= k; ++c) {
+          const double id = std::strtod(t[static_cast<std::size_t>(c)].c_str(), &stop);
+          if (*stop != '\0' || id < 0 || id >= vertex_count || id != std::floor(id)) return "a face corner '" + t[static_cast<std::size_t>(c)].substr(0, 30) + "' that is no vertex index";
+        }
+      }
+    }
+  }
   return "";
 }
 
@@ -206,8 +249,8 @@ std::string checkOffHeader(const std::string& path) {
   const double need = binary ? 12 * counts[0] + 16 * counts[1] : 6 * counts[0] + 8 * counts[1];
   const auto size = std::filesystem::file_size(path);
   if (need > static_cast<double>(size))
-    return "its header counts " + std::to_string(static_cast<std::uint64_t>(counts[0])) + " vertices and " +
-           std::to_string(static_cast<std::uint64_t>(counts[1])) + " faces, more than its " + std::to_string(size) + " bytes can hold";
+    return "its header counts " + countText(counts[0]) + " vertices and " + countText(counts[1]) + " faces, more than its " +
+           std::to_string(size) + " bytes can hold";
   return "";
 }
 
@@ -238,6 +281,61 @@ std::string checkObjFaces(const std::string& path) {
   }
   return "";
 }
+TriangleMesh readOff(const std::string& path) {
+  // Text OFF read here rather than by OpenMesh, whose reader loops on some corrupt bodies.
+  const std::string why = checkOffHeader(path);
+  if (!why.empty()) throw IoError(path + ": corrupt OFF (" + why + ")");
+  std::ifstream in(path, std::ios::binary);
+  std::string line;
+  std::vector<std::vector<std::string>> rows;  // non-empty, non-comment lines, as tokens
+  while (std::getline(in, line)) {
+    const auto hash = line.find('#');
+    if (hash != std::string::npos) line.resize(hash);
+    std::istringstream ss(line);
+    std::vector<std::string> tokens;
+    for (std::string t; ss >> t;) tokens.push_back(t);
+    if (!tokens.empty()) rows.push_back(std::move(tokens));
+  }
+  auto fail = [&](const std::string& what) -> TriangleMesh { throw IoError(path + ": corrupt OFF (" + what + ")"); };
+  if (rows.empty() || rows[0][0] != "OFF") return fail("expected the keyword OFF (text OFF only)");
+  std::vector<std::string> header(rows[0].begin() + 1, rows[0].end());
+  std::size_t r = 1;
+  if (header.empty()) {
+    if (rows.size() < 2) return fail("no counts");
+    header = rows[r++];
+  }
+  auto number = [&](const std::string& t, double& v) {
+    char* end = nullptr;
+    v = std::strtod(t.c_str(), &end);
+    return end != t.c_str() && *end == '\0' && std::isfinite(v);
+  };
+  double nv = 0, nf = 0;
+  if (header.size() < 2 || !number(header[0], nv) || !number(header[1], nf) || nv < 0 || nf < 0 || nv != std::floor(nv) || nf != std::floor(nf))
+    return fail("malformed counts (expected 'vertices faces edges')");
+  if (static_cast<double>(rows.size()) < static_cast<double>(r) + nv + nf) return fail("fewer lines than its counts");  // before any cast
+  TriangleMesh out;
+  for (std::size_t i = 0; i < static_cast<std::size_t>(nv); ++i, ++r) {
+    double x, y, z;
+    if (rows[r].size() < 3 || !number(rows[r][0], x) || !number(rows[r][1], y) || !number(rows[r][2], z))
+      return fail("vertex " + std::to_string(i) + ": expected three numbers");
+    out.vertices_W.emplace_back(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
+  }
+  for (std::size_t f = 0; f < static_cast<std::size_t>(nf); ++f, ++r) {
+    double k = 0;
+    if (!number(rows[r][0], k) || k < 3 || k != std::floor(k) || static_cast<double>(rows[r].size()) < 1 + k)
+      return fail("face " + std::to_string(f) + ": expected a corner count of at least 3 and that many indices");
+    std::vector<std::uint32_t> ids;
+    for (std::size_t c = 1; c <= static_cast<std::size_t>(k); ++c) {
+      double id = 0;
+      if (!number(rows[r][c], id) || id < 0 || id >= nv || id != std::floor(id))
+        return fail("face " + std::to_string(f) + ": corner '" + rows[r][c] + "' is not a vertex index below " + countText(nv));
+      ids.push_back(static_cast<std::uint32_t>(id));
+    }
+    for (std::size_t c = 1; c + 1 < ids.size(); ++c) out.triangles.push_back({ids[0], ids[c], ids[c + 1]});
+  }
+  if (out.triangles.empty()) return fail("no faces (expected a triangle mesh)");
+  return out;
+}
 }  // namespace detail
 
 TriangleMesh readMeshFile(const std::string& path) {
@@ -255,8 +353,7 @@ TriangleMesh readMeshFile(const std::string& path) {
     const std::string why = detail::checkPlyHeader(path);
     if (!why.empty()) throw IoError(path + ": corrupt PLY (" + why + "); expected a valid PLY, OBJ, STL or OFF file");
   } else if (ext == ".off") {
-    const std::string why = detail::checkOffHeader(path);
-    if (!why.empty()) throw IoError(path + ": corrupt OFF (" + why + ")");
+    return detail::readOff(path);
   } else if (ext == ".obj") {
     const std::string why = detail::checkObjFaces(path);
     if (!why.empty()) throw IoError(path + ": corrupt OBJ (" + why + ")");
