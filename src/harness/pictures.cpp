@@ -52,12 +52,19 @@ const View& RunPictures::overview() {
   return *overview_;
 }
 
-std::string RunPictures::write(const std::string& file, const std::vector<std::uint8_t>& rgb, int w, int h) {
+namespace {
+// One panel: <run>/renders/<file>; returns its path relative to the run folder (as reported).
+std::string writePanel(const fs::path& run_dir, const std::string& file, const std::vector<std::uint8_t>& rgb, int w, int h) {
   std::error_code ec;
-  fs::create_directories(run_dir_ / "renders", ec);
+  fs::create_directories(run_dir / "renders", ec);
   const std::string rel = "renders/" + file;
-  writePngRgb8((run_dir_ / rel).string(), w, h, rgb);
+  writePngRgb8((run_dir / rel).string(), w, h, rgb);
   return rel;
+}
+}  // namespace
+
+std::string RunPictures::write(const std::string& file, const std::vector<std::uint8_t>& rgb, int w, int h) {
+  return writePanel(run_dir_, file, rgb, w, h);
 }
 
 namespace {
@@ -144,12 +151,11 @@ Isometry3d poseFromJson(const json& j) {
 }  // namespace
 
 json RunPictures::report() const {
-  const auto& pose = poseJson;
   std::vector<double> v = view_s_;
   std::sort(v.begin(), v.end());
   json views = json::object();
-  if (overview_) views["overview"] = pose(overview_->T_W_C);
-  if (!path_.empty()) views["last"] = pose(path_.back());
+  if (overview_) views["overview"] = poseJson(overview_->T_W_C);
+  if (!path_.empty()) views["last"] = poseJson(path_.back());
   return {{"enabled", p_.enabled},
           {"width_px", p_.width_px},
           {"height_px", p_.height_px},
@@ -244,11 +250,7 @@ int redrawRun(const fs::path& run_dir, const RedrawOptions& o) {
       const auto t0 = Clock::now();
       const Picture pic = renderMesh(rays, mesh, v, truth.get(), static_cast<float>(2.0 * o.render.error_scale_m));
       auto put = [&](const std::string& key, const std::string& file, const std::vector<std::uint8_t>& rgb) {
-        const std::string rel = "renders/" + file;
-        std::error_code ec;
-        fs::create_directories(run_dir / "renders", ec);
-        writePngRgb8((run_dir / rel).string(), pic.width_px, pic.height_px, rgb);
-        pictures["panels"][label][key] = rel;
+        pictures["panels"][label][key] = writePanel(run_dir, file, rgb, pic.width_px, pic.height_px);
         ++drawn;
       };
       put(v.name, label + "_" + v.name + ".png", shadedRgb(pic));
