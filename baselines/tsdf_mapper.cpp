@@ -14,6 +14,7 @@
 #include <cstring>
 #include <limits>
 #include <mutex>
+#include <unordered_map>
 
 #include "core/errors.hpp"
 #include "core/timing.hpp"
@@ -37,6 +38,92 @@ void initOpenVdb() {
   std::call_once(once, [] { openvdb::initialize(); });
 }
 
+// A leaf node's key: its origin's leaf coordinates, 21 bits each.
+std::uint64_t leafKeyOfVoxel(int x, int y, int z) {
+  return (static_cast<std::uint64_t>(static_cast<std::uint32_t>(x >> kLeafLog2) & 0x1FFFFFu) << 42) |
+         (static_cast<std::uint64_t>(static_cast<std::uint32_t>(y >> kLeafLog2) & 0x1FFFFFu) << 21) |
+         (static_cast<std::uint64_t>(static_cast<std::uint32_t>(z >> kLeafLog2) & 0x1FFFFFu));
+}
+Coord leafOrigin(std::uint64_t k) {
+  auto sext = [](std::uint64_t v) { return static_cast<int>(static_cast<std::int32_t>(static_cast<std::uint32_t>(v << 11)) >> 11); };
+  return Coord(sext((k >> 42) & 0x1FFFFFu) * kLeafDim, sext((k >> 21) & 0x1FFFFFu) * kLeafDim, sext(k & 0x1FFFFFu) * kLeafDim);
+}
+
+using VoxelMask = openvdb::util::NodeMask<kLeafLog2>;
+
+// The surface mask of one weight leaf: voxels whose whole marching-cubes cell (v .. v + (1,1,1))
+// has been observed with at least min_w, so nothing is meshed between observed and never-observed
+// voxels.
+template <class Accessor>
+VoxelMask surfaceMaskOfLeaf(const FloatLeaf& wl, Accessor& acc, float min_w) {
+  VoxelMask m;
+  const Coord o = wl.origin();
+  for (auto it = wl.cbeginValueOn(); it; ++it) {
+    if (*it < min_w) continue;
+    const Coord c = it.getCoord();
+    bool ok = true;
+    for (int n = 1; n < 8 && ok; ++n) {
+      const Coord q(c.x() + (n & 1), c.y() + ((n >> 1) & 1), c.z() + ((n >> 2) & 1));
+      const bool inside = (q.x() - o.x()) < kLeafDim && (q.y() - o.y()) < kLeafDim && (q.z() - o.z()) < kLeafDim;
+      const float w = inside ? wl.getValue(q) : acc.getValue(q);
+      ok = w >= min_w && w > 0.f;
+    }
+    if (ok) m.setOn(it.pos());
+  }
+  return m;
+}
+
+// volumeToMesh (isovalue 0, no adaptivity) of `grid` under `mask`; quads are split into two
+// triangles (a0 a1 a2, a0 a2 a3). `emit(corners, n)` gets each polygon's n = 3 or 4 corner indices
+// into `points`, in the mesher's order.
+template <class Emit>
+void meshUnderMask(const FloatGrid& grid, const BoolGrid::Ptr& mask, std::vector<Vec3f>& points, Emit&& emit) {
+  points.clear();
+  if (mask->tree().empty()) return;
+  openvdb::tools::VolumeToMesh mesher(0.0, 0.0);
+  mesher.setSurfaceMask(mask);
+  mesher(grid);
+  points.resize(mesher.pointListSize());
+  const auto& pts = mesher.pointList();
+  for (std::size_t i = 0; i < mesher.pointListSize(); ++i) points[i] = Vec3f(pts[i].x(), pts[i].y(), pts[i].z());
+  auto& pools = mesher.polygonPoolList();
+  for (std::size_t n = 0; n < mesher.polygonPoolListSize(); ++n) {
+    const auto& pool = pools[n];
+    for (std::size_t q = 0; q < pool.numQuads(); ++q) {
+      const auto& a = pool.quad(q);
+      const std::uint32_t c[4] = {a[0], a[1], a[2], a[3]};
+      emit(c, 4);
+    }
+    for (std::size_t t = 0; t < pool.numTriangles(); ++t) {
+      const auto& a = pool.triangle(t);
+      const std::uint32_t c[4] = {a[0], a[1], a[2], 0};
+      emit(c, 3);
+    }
+  }
+}
+
+// A vertex position, bit for bit: the same cell meshed in two extractions gives the same point.
+struct PointKey {
+  std::uint32_t x, y, z;
+  bool operator==(const PointKey& o) const { return x == o.x && y == o.y && z == o.z; }
+};
+struct PointKeyHash {
+  std::size_t operator()(const PointKey& k) const {
+    std::uint64_t h = (static_cast<std::uint64_t>(k.x) << 32) ^ (static_cast<std::uint64_t>(k.y) << 16) ^ k.z;
+    h ^= h >> 33;
+    h *= 0xff51afd7ed558ccdull;
+    h ^= h >> 33;
+    return static_cast<std::size_t>(h);
+  }
+};
+PointKey pointKey(const Vec3f& p) {
+  PointKey k;
+  std::memcpy(&k.x, &p.x(), 4);
+  std::memcpy(&k.y, &p.y(), 4);
+  std::memcpy(&k.z, &p.z(), 4);
+  return k;
+}
+
 
 }  // namespace
 
@@ -52,6 +139,13 @@ struct TsdfMapper::Impl {
   int frames = 0;
   std::vector<float> ray_len;
   Intrinsics ray_len_K;  // the camera ray_len was computed for
+  // Incremental meshing (mesh_update "incremental"): the triangles of each leaf node, as the
+  // corners the mesher gave them (three per triangle), the leaves changed since they were last
+  // meshed, and how many triangle corners use each distinct vertex (for the vertex count).
+  std::unordered_map<std::uint64_t, std::vector<Vec3f>> leaf_tris;
+  std::vector<std::uint64_t> dirty;
+  std::unordered_map<PointKey, std::uint32_t, PointKeyHash> corner_uses;
+  std::size_t leaf_faces = 0;
 
   void reset(const TsdfParams& p) {
     const double trunc_m = p.truncation_vox * p.voxel_size_m;
@@ -70,6 +164,10 @@ struct TsdfMapper::Impl {
     ++mesh_version;
     mesh_rays.reset();
     frames = 0;
+    leaf_tris.clear();
+    dirty.clear();
+    corner_uses.clear();
+    leaf_faces = 0;
   }
 };
 
@@ -86,6 +184,8 @@ void TsdfParams::validate() const {
   if (!(max_weight > 0)) bad("max_weight", std::to_string(max_weight), "a positive weight");
   if (!(min_weight >= 0)) bad("min_weight", std::to_string(min_weight), "a weight >= 0");
   if (extract_every < 0) bad("extract_every", std::to_string(extract_every), "a frame count >= 0 (0: only at the end)");
+  if (mesh_update != "incremental" && mesh_update != "full")
+    bad("mesh_update", "\"" + mesh_update + "\"", "one of: incremental, full");
   if (alloc_stride_px < 1 || alloc_stride_px > 16) bad("alloc_stride_px", std::to_string(alloc_stride_px), "an integer in [1, 16]");
 }
 
@@ -116,15 +216,6 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   const int stride = params_.alloc_stride_px;
   // Samples along [d - trunc, d + trunc] no farther apart than half a block.
   const int n_samples = std::max(2, static_cast<int>(std::ceil(2.0 * trunc / (0.5 * kLeafDim * vs))) + 1);
-  auto packKey = [](int x, int y, int z) {
-    return (static_cast<std::uint64_t>(static_cast<std::uint32_t>(x >> kLeafLog2) & 0x1FFFFFu) << 42) |
-           (static_cast<std::uint64_t>(static_cast<std::uint32_t>(y >> kLeafLog2) & 0x1FFFFFu) << 21) |
-           (static_cast<std::uint64_t>(static_cast<std::uint32_t>(z >> kLeafLog2) & 0x1FFFFFu));
-  };
-  auto unpackKey = [](std::uint64_t k) {
-    auto sext = [](std::uint64_t v) { return static_cast<int>(static_cast<std::int32_t>(static_cast<std::uint32_t>(v << 11)) >> 11); };
-    return Coord(sext((k >> 42) & 0x1FFFFFu) * kLeafDim, sext((k >> 21) & 0x1FFFFFu) * kLeafDim, sext(k & 0x1FFFFFu) * kLeafDim);
-  };
   tbb::enumerable_thread_specific<std::vector<std::uint64_t>> tl_keys;
   tbb::parallel_for(tbb::blocked_range<int>(0, (H + stride - 1) / stride, 8), [&](const tbb::blocked_range<int>& rr) {
     auto& keys = tl_keys.local();
@@ -143,8 +234,8 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
           const double dist = s_surf - trunc + (2.0 * trunc) * s / (n_samples - 1);
           if (dist <= 0) continue;
           const Vec3d p = (o_W + u_W * dist) * inv_vs;
-          const std::uint64_t key = packKey(static_cast<int>(std::floor(p.x() + 0.5)), static_cast<int>(std::floor(p.y() + 0.5)),
-                                            static_cast<int>(std::floor(p.z() + 0.5)));
+          const std::uint64_t key = leafKeyOfVoxel(static_cast<int>(std::floor(p.x() + 0.5)), static_cast<int>(std::floor(p.y() + 0.5)),
+                                                   static_cast<int>(std::floor(p.z() + 0.5)));
           if (key == recent[0] || key == recent[1] || key == recent[2] || key == recent[3]) continue;
           recent[slot] = key;
           slot = (slot + 1) & 3;
@@ -158,7 +249,7 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   tbb::parallel_sort(keys.begin(), keys.end());
   keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
   std::vector<Coord> blocks(keys.size());
-  for (std::size_t i = 0; i < keys.size(); ++i) blocks[i] = unpackKey(keys[i]);
+  for (std::size_t i = 0; i < keys.size(); ++i) blocks[i] = leafOrigin(keys[i]);
 
   // Space carving also visits the existing blocks in front of the band.
   const std::size_t n_band_blocks = blocks.size();
@@ -168,7 +259,7 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
     std::vector<Coord> extra;
     for (auto it = impl_->tsdf->tree().cbeginLeaf(); it; ++it) {
       const Coord o = it->origin();
-      if (std::binary_search(keys.begin(), keys.end(), packKey(o.x(), o.y(), o.z()))) continue;
+      if (std::binary_search(keys.begin(), keys.end(), leafKeyOfVoxel(o.x(), o.y(), o.z()))) continue;
       const Vec3d c_W = (Vec3d(o.x(), o.y(), o.z()) + Vec3d::Constant(0.5 * (kLeafDim - 1))) * vs;
       const Vec3d c_C = T_C_W * c_W;
       if (c_C.z() <= K.min_depth_m * 0.5) continue;
@@ -312,10 +403,24 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
   r.stage("integrate", msSince(t0));
   impl_->mesh_current = false;
   ++impl_->frames;
+  if (params_.mesh_update == "incremental")
+    for (const Coord& o : blocks) impl_->dirty.push_back(leafKeyOfVoxel(o.x(), o.y(), o.z()));
 
   if (params_.extract_every > 0 && impl_->frames % params_.extract_every == 0) {
     t0 = Clock::now();
-    extractMesh();
+    if (params_.mesh_update == "incremental") {
+      const LeafUpdate u = updateLeafMeshes();
+      r.counter("leaves_remeshed", static_cast<double>(u.leaves));
+      r.counter("faces_replaced", static_cast<double>(u.faces_replaced));
+      r.counter("faces_remeshed", static_cast<double>(u.faces_remeshed));
+      if (u.unassigned) r.counter("polygons_unassigned", static_cast<double>(u.unassigned));
+      r.counter("remesh_select_ms", u.select_ms);
+      r.counter("remesh_copy_ms", u.copy_ms);
+      r.counter("remesh_mesher_ms", u.mesher_ms);
+      r.counter("remesh_store_ms", u.store_ms);
+    } else {
+      extractMesh();
+    }
     r.stage("extract", msSince(t0));
   }
   r.counter("band_blocks", static_cast<double>(n_band_blocks));
@@ -345,7 +450,13 @@ bool TsdfMapper::renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, De
 
 TriangleMesh TsdfMapper::extractMesh() {
   if (impl_->mesh_current) return impl_->last_mesh;
-  TriangleMesh out = meshOfGrid();
+  TriangleMesh out;
+  if (params_.mesh_update == "incremental") {
+    updateLeafMeshes();
+    out = assembleLeafMeshes();
+  } else {
+    out = meshOfGrid();
+  }
   impl_->last_mesh = out;
   ++impl_->mesh_version;
   impl_->mesh_vertices = out.numVertices();
@@ -354,79 +465,211 @@ TriangleMesh TsdfMapper::extractMesh() {
   return out;
 }
 
-TriangleMesh TsdfMapper::snapshotMesh() { return impl_->mesh_current ? impl_->last_mesh : meshOfGrid(); }
+TriangleMesh TsdfMapper::snapshotMesh() {
+  if (impl_->mesh_current) return impl_->last_mesh;
+  if (params_.mesh_update == "incremental" && impl_->dirty.empty()) return assembleLeafMeshes();
+  return meshOfGrid();
+}
 
 TriangleMesh TsdfMapper::meshOfGrid() const {
   const float min_w = static_cast<float>(params_.min_weight);
-  // Surface mask: voxels whose whole marching-cubes cell (v .. v + (1,1,1)) has been observed
-  // with at least min_weight, so nothing is meshed between observed and never-observed voxels.
   std::vector<const FloatLeaf*> wleaves;
   impl_->weight->tree().getNodes(wleaves);
-  std::vector<openvdb::util::NodeMask<kLeafLog2>> masks(wleaves.size());
+  std::vector<VoxelMask> masks(wleaves.size());
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, wleaves.size(), 8), [&](const tbb::blocked_range<std::size_t>& br) {
     auto acc = impl_->weight->getConstUnsafeAccessor();
-    for (std::size_t b = br.begin(); b < br.end(); ++b) {
-      const FloatLeaf& wl = *wleaves[b];
-      const Coord o = wl.origin();
-      for (auto it = wl.cbeginValueOn(); it; ++it) {
-        if (*it < min_w) continue;
-        const Coord c = it.getCoord();
-        bool ok = true;
-        for (int n = 1; n < 8 && ok; ++n) {
-          const Coord q(c.x() + (n & 1), c.y() + ((n >> 1) & 1), c.z() + ((n >> 2) & 1));
-          const bool inside = (q.x() - o.x()) < kLeafDim && (q.y() - o.y()) < kLeafDim && (q.z() - o.z()) < kLeafDim;
-          const float w = inside ? wl.getValue(q) : acc.getValue(q);
-          ok = w >= min_w && w > 0.f;
-        }
-        if (ok) masks[b].setOn(it.pos());
-      }
-    }
+    for (std::size_t b = br.begin(); b < br.end(); ++b) masks[b] = surfaceMaskOfLeaf(*wleaves[b], acc, min_w);
   });
   BoolGrid::Ptr mask = BoolGrid::create(false);
   mask->setTransform(impl_->tsdf->transform().copy());
   {
     auto ma = mask->getAccessor();
-    for (std::size_t b = 0; b < wleaves.size(); ++b) {
-      if (masks[b].isOff()) continue;
-      auto* leaf = ma.touchLeaf(wleaves[b]->origin());
-      leaf->setValueMask(masks[b]);
-    }
+    for (std::size_t b = 0; b < wleaves.size(); ++b)
+      if (!masks[b].isOff()) ma.touchLeaf(wleaves[b]->origin())->setValueMask(masks[b]);
   }
   TriangleMesh out;
-  if (!mask->tree().empty()) {
-    openvdb::tools::VolumeToMesh mesher(0.0, 0.0);
-    mesher.setSurfaceMask(mask);
-    mesher(*impl_->tsdf);
-    out.vertices_W.resize(mesher.pointListSize());
-    const auto& pts = mesher.pointList();
-    for (std::size_t i = 0; i < mesher.pointListSize(); ++i)
-      out.vertices_W[i] = Vec3f(pts[i].x(), pts[i].y(), pts[i].z());
-    auto& pools = mesher.polygonPoolList();
-    for (std::size_t n = 0; n < mesher.polygonPoolListSize(); ++n) {
-      const auto& pool = pools[n];
-      for (std::size_t q = 0; q < pool.numQuads(); ++q) {
-        const auto& a = pool.quad(q);
-        out.triangles.push_back({a[0], a[1], a[2]});
-        out.triangles.push_back({a[0], a[2], a[3]});
+  meshUnderMask(*impl_->tsdf, mask, out.vertices_W, [&](const std::uint32_t* c, int n) {
+    out.triangles.push_back({c[0], c[1], c[2]});
+    if (n == 4) out.triangles.push_back({c[0], c[2], c[3]});
+  });
+  // volumeToMesh may leave points that no polygon uses; drop them.
+  std::vector<std::uint32_t> remap(out.vertices_W.size(), 0);
+  for (const auto& t : out.triangles)
+    for (auto id : t) remap[id] = 1;
+  std::vector<Vec3f> kept;
+  for (std::size_t i = 0; i < remap.size(); ++i)
+    if (remap[i]) {
+      remap[i] = static_cast<std::uint32_t>(kept.size());
+      kept.push_back(out.vertices_W[i]);
+    }
+  for (auto& t : out.triangles)
+    for (auto& id : t) id = remap[id];
+  out.vertices_W = std::move(kept);
+  return out;
+}
+
+namespace {
+
+// The leaf whose voxel made a polygon. The mesher makes a polygon for a voxel edge with a sign
+// change, from the points of the four cells around that edge (a cell spans voxels v .. v + 1, and
+// its points lie inside it): along the edge's axis the four cells share their coordinate, across it
+// they take two neighbouring values, and the edge's voxel has the larger of each. Returns false if
+// the corners' cells do not show that pattern (a point on a cell face).
+bool polygonVoxel(const Vec3f* corners, int n, double inv_vs, Coord& voxel) {
+  if (n != 4) return false;
+  int cell[4][3];
+  for (int i = 0; i < 4; ++i)
+    for (int a = 0; a < 3; ++a) cell[i][a] = static_cast<int>(std::floor(static_cast<double>(corners[i][a]) * inv_vs));
+  int v[3];
+  int along = -1;
+  for (int a = 0; a < 3; ++a) {
+    int lo = cell[0][a], hi = cell[0][a];
+    for (int i = 1; i < 4; ++i) {
+      lo = std::min(lo, cell[i][a]);
+      hi = std::max(hi, cell[i][a]);
+    }
+    if (hi - lo > 1) return false;
+    if (hi == lo) {
+      if (along >= 0) return false;
+      along = a;
+    }
+    v[a] = hi;
+  }
+  if (along < 0) return false;
+  voxel = Coord(v[0], v[1], v[2]);
+  return true;
+}
+
+}  // namespace
+
+TsdfMapper::LeafUpdate TsdfMapper::updateLeafMeshes() {
+  LeafUpdate u;
+  Impl& m = *impl_;
+  if (m.dirty.empty()) return u;
+  auto t0 = Clock::now();
+  auto lap = [&t0](double& ms) {
+    ms = msSince(t0);
+    t0 = Clock::now();
+  };
+  // Leaves to re-mesh: the changed ones and their 26 neighbours (a polygon reads the voxels one
+  // step around its own, and a voxel's mask the weights one step up), where a leaf exists or had
+  // triangles.
+  std::sort(m.dirty.begin(), m.dirty.end());
+  m.dirty.erase(std::unique(m.dirty.begin(), m.dirty.end()), m.dirty.end());
+  std::vector<std::uint64_t> todo;
+  todo.reserve(m.dirty.size() * 2);
+  const auto& wtree = m.weight->tree();
+  for (std::uint64_t k : m.dirty) {
+    const Coord o = leafOrigin(k);
+    for (int n = 0; n < 27; ++n) {
+      const Coord q(o.x() + (n % 3 - 1) * kLeafDim, o.y() + (n / 3 % 3 - 1) * kLeafDim, o.z() + (n / 9 - 1) * kLeafDim);
+      const std::uint64_t qk = leafKeyOfVoxel(q.x(), q.y(), q.z());
+      if (wtree.probeConstLeaf(q) || m.leaf_tris.count(qk)) todo.push_back(qk);
+    }
+  }
+  std::sort(todo.begin(), todo.end());
+  todo.erase(std::unique(todo.begin(), todo.end()), todo.end());
+  m.dirty.clear();
+  u.leaves = todo.size();
+  lap(u.select_ms);
+
+  // A grid of those leaves and their neighbours (copies: the values that their polygons read),
+  // and the surface mask of those leaves only, so that the mesher makes their polygons alone.
+  const float min_w = static_cast<float>(params_.min_weight);
+  FloatGrid::Ptr part = FloatGrid::create(m.tsdf->background());
+  part->setTransform(m.tsdf->transform().copy());
+  part->setGridClass(m.tsdf->getGridClass());  // its class sets the polygons' orientation
+  BoolGrid::Ptr mask = BoolGrid::create(false);
+  mask->setTransform(m.tsdf->transform().copy());
+  {
+    const auto& ttree = m.tsdf->tree();
+    auto pa = part->getAccessor();
+    auto ma = mask->getAccessor();
+    auto wa = m.weight->getConstAccessor();
+    for (std::uint64_t k : todo) {
+      const Coord o = leafOrigin(k);
+      for (int n = 0; n < 27; ++n) {
+        const Coord q(o.x() + (n % 3 - 1) * kLeafDim, o.y() + (n / 3 % 3 - 1) * kLeafDim, o.z() + (n / 9 - 1) * kLeafDim);
+        if (pa.probeLeaf(q)) continue;
+        if (const FloatLeaf* src = ttree.probeConstLeaf(q)) pa.addLeaf(new FloatLeaf(*src));
       }
-      for (std::size_t t = 0; t < pool.numTriangles(); ++t) {
-        const auto& a = pool.triangle(t);
-        out.triangles.push_back({a[0], a[1], a[2]});
+      if (const FloatLeaf* wl = wtree.probeConstLeaf(o)) {
+        const VoxelMask vm = surfaceMaskOfLeaf(*wl, wa, min_w);
+        if (!vm.isOff()) ma.touchLeaf(o)->setValueMask(vm);
       }
     }
-    // volumeToMesh may leave points that no polygon uses; drop them.
-    std::vector<std::uint32_t> remap(out.vertices_W.size(), 0);
-    for (const auto& t : out.triangles)
-      for (auto id : t) remap[id] = 1;
-    std::vector<Vec3f> kept;
-    for (std::size_t i = 0; i < remap.size(); ++i)
-      if (remap[i]) {
-        remap[i] = static_cast<std::uint32_t>(kept.size());
-        kept.push_back(out.vertices_W[i]);
+  }
+  lap(u.copy_ms);
+  // The polygons, each to the leaf of its voxel.
+  std::unordered_map<std::uint64_t, std::vector<Vec3f>> fresh;
+  std::vector<Vec3f> points;
+  const double inv_vs = 1.0 / params_.voxel_size_m;
+  meshUnderMask(*part, mask, points, [&](const std::uint32_t* c, int n) {
+    const Vec3f corners[4] = {points[c[0]], points[c[1]], points[c[2]], points[n == 4 ? c[3] : c[0]]};
+    Coord v;
+    if (!polygonVoxel(corners, n, inv_vs, v)) {
+      // A point on a cell face: the leaf of the corners' mean, rounded (an approximation that
+      // the count reports; none has been seen on the suites).
+      const Vec3f mean = (corners[0] + corners[1] + corners[2] + corners[3]) * 0.25f;
+      v = Coord(static_cast<int>(std::lround(mean.x() * inv_vs)), static_cast<int>(std::lround(mean.y() * inv_vs)),
+                static_cast<int>(std::lround(mean.z() * inv_vs)));
+      ++u.unassigned;
+    }
+    auto& tris = fresh[leafKeyOfVoxel(v.x(), v.y(), v.z())];
+    tris.insert(tris.end(), {corners[0], corners[1], corners[2]});
+    if (n == 4) tris.insert(tris.end(), {corners[0], corners[2], corners[3]});
+  });
+  lap(u.mesher_ms);
+  // Replace the triangles of every re-meshed leaf.
+  for (std::uint64_t k : todo) {
+    auto it = m.leaf_tris.find(k);
+    if (it != m.leaf_tris.end()) {
+      for (const Vec3f& p : it->second) {
+        auto c = m.corner_uses.find(pointKey(p));
+        if (--c->second == 0) m.corner_uses.erase(c);
       }
-    for (auto& t : out.triangles)
-      for (auto& id : t) id = remap[id];
-    out.vertices_W = std::move(kept);
+      u.faces_replaced += it->second.size() / 3;
+      m.leaf_faces -= it->second.size() / 3;
+      m.leaf_tris.erase(it);
+    }
+    auto f = fresh.find(k);
+    if (f == fresh.end()) continue;
+    for (const Vec3f& p : f->second) ++m.corner_uses[pointKey(p)];
+    u.faces_remeshed += f->second.size() / 3;
+    m.leaf_faces += f->second.size() / 3;
+    m.leaf_tris.emplace(k, std::move(f->second));
+    fresh.erase(f);
+  }
+  if (!fresh.empty())
+    throw Error("tsdf: incremental meshing made " + std::to_string(fresh.size()) +
+                " leaves' polygons outside the leaves it re-meshed; hint: set mesh_update to \"full\"");
+  m.mesh_faces = m.leaf_faces;
+  m.mesh_vertices = m.corner_uses.size();
+  lap(u.store_ms);
+  return u;
+}
+
+TriangleMesh TsdfMapper::assembleLeafMeshes() const {
+  std::vector<std::uint64_t> keys;
+  keys.reserve(impl_->leaf_tris.size());
+  for (const auto& kv : impl_->leaf_tris) keys.push_back(kv.first);
+  std::sort(keys.begin(), keys.end());
+  TriangleMesh out;
+  out.triangles.reserve(impl_->leaf_faces);
+  out.vertices_W.reserve(impl_->corner_uses.size());
+  std::unordered_map<PointKey, std::uint32_t, PointKeyHash> index;
+  index.reserve(impl_->corner_uses.size());
+  for (std::uint64_t k : keys) {
+    const std::vector<Vec3f>& corners = impl_->leaf_tris.at(k);
+    for (std::size_t i = 0; i < corners.size(); i += 3) {
+      std::array<std::uint32_t, 3> t;
+      for (int j = 0; j < 3; ++j) {
+        const auto ins = index.emplace(pointKey(corners[i + j]), static_cast<std::uint32_t>(out.vertices_W.size()));
+        if (ins.second) out.vertices_W.push_back(corners[i + j]);
+        t[j] = ins.first->second;
+      }
+      out.triangles.push_back(t);
+    }
   }
   return out;
 }
@@ -439,6 +682,7 @@ MapStats TsdfMapper::stats() const {
   s.faces = impl_->mesh_faces;
   s.voxels = static_cast<std::size_t>(impl_->tsdf->activeVoxelCount());
   s.map_bytes = static_cast<std::size_t>(impl_->tsdf->memUsage() + impl_->weight->memUsage());
+  s.index_bytes = impl_->last_mesh.bytes() + (impl_->mesh_rays ? impl_->mesh_rays->embreeBytes() : 0);
   return s;
 }
 

@@ -22,6 +22,11 @@ struct TsdfParams {
   bool space_carving = false;       // clear free space in front of the band in existing blocks
   bool carve_misses = false;        // carving: a pixel with no measurement is free space to the far limit
   int extract_every = 10;           // extract the mesh every K frames (0: only at the end)
+  // full: a volumeToMesh of the whole grid at each extraction. incremental: only the leaf nodes
+  // changed since the last extraction and their neighbours are meshed, and each leaf keeps its
+  // triangles (voxblox's way); the mesh and its counts equal full's. Not the default: where a
+  // frame's band touches a third of the map (bunnies_noise) it costs more than full (README).
+  std::string mesh_update = "full";
   int alloc_stride_px = 2;          // pixel stride when finding the blocks the band touches
   bool interpolate_depth = false;   // bilinear depth between pixel centres on smooth surfaces
 
@@ -36,6 +41,7 @@ struct TsdfParams {
     v("space_carving", space_carving);
     v("carve_misses", carve_misses);
     v("extract_every", extract_every);
+    v("mesh_update", mesh_update);
     v("alloc_stride_px", alloc_stride_px);
     v("interpolate_depth", interpolate_depth);
   }
@@ -62,9 +68,19 @@ class TsdfMapper : public Mapper {
   bool voxel(int i, int j, int k, float* tsdf_m, float* weight) const;
   /// Hash of every active voxel's (coordinate, tsdf, weight), for determinism tests.
   std::uint64_t gridDigest() const;
+  /// volumeToMesh of the whole grid now (the reference that incremental meshing must equal).
+  TriangleMesh meshFromScratch() const { return meshOfGrid(); }
 
  private:
   TriangleMesh meshOfGrid() const;  // volumeToMesh of the grid under the min_weight mask
+  struct LeafUpdate {
+    std::size_t leaves = 0, faces_replaced = 0, faces_remeshed = 0, unassigned = 0;
+    double select_ms = 0, copy_ms = 0, mesher_ms = 0, store_ms = 0;  // its steps' times
+  };
+  /// Incremental meshing: re-meshes the leaves changed since the last update and their neighbours.
+  LeafUpdate updateLeafMeshes();
+  /// The leaves' triangles as one mesh (vertices shared by position, leaves in key order).
+  TriangleMesh assembleLeafMeshes() const;
   struct Impl;
   TsdfParams params_;
   std::unique_ptr<Impl> impl_;

@@ -119,7 +119,8 @@ TEST(Harness, OneAndTwoThreadsGiveIdenticalCountersAndPlyBytesForEveryMethod) {
     reports[threads - 1] = readJsonFile(opt.out_dir + "/r/report.json");
   }
   auto isTiming = [](const std::string& k) {
-    return k == "rss_bytes" || k == "stages_ms" || (k.size() > 3 && k.compare(k.size() - 3, 3, "_ms") == 0);
+    // index_bytes too: Embree's build blocks are allocated per worker thread.
+    return k == "rss_bytes" || k == "index_bytes" || k == "stages_ms" || (k.size() > 3 && k.compare(k.size() - 3, 3, "_ms") == 0);
   };
   for (const char* m : {"mabdi", "mabdi_adaptive", "mabdi_sampled_qem", "append", "tsdf"}) {
     const json& a = reports[0]["methods"][m]["frames"];
@@ -169,9 +170,9 @@ TEST(Report, TheValidatorRejectsEachKindOfBadReport) {
     "context": {"git_sha": "x", "compiler": "x", "build_type": "x", "threads": 1, "cpu": "x"},
     "sensor": {"frame_ms_median": 1.0},
     "methods": {"m": {"params": {}, "status": "ok", "error": null,
-      "frames": [{"frame": 0, "map_bytes": 1, "rss_bytes": 1, "frame_ms": 1.0, "vertices": 3, "faces": 1,
+      "frames": [{"frame": 0, "map_bytes": 1, "index_bytes": 1, "rss_bytes": 1, "frame_ms": 1.0, "vertices": 3, "faces": 1,
                   "voxels": null, "stages_ms": {}}],
-      "summary": {"vertices": 3, "faces": 1, "voxels": null, "map_bytes": 1, "frame_ms_median": 1.0,
+      "summary": {"vertices": 3, "faces": 1, "voxels": null, "map_bytes": 1, "index_bytes": 1, "frame_ms_median": 1.0,
                   "frame_ms_p95": 1.0, "total_s": 0.001, "mesh_file": "m.ply"}}}})");
   ASSERT_EQ(validateReport(good), "");
   const std::vector<std::pair<std::string, std::function<void(json&)>>> bad = {
@@ -225,16 +226,20 @@ TEST(Harness, MapBudgetStopsOneMethodAndKeepsItsFrames) {
   o.methods = {"mabdi", "append"};
   applyOverrides(suite, o);
   RunOptions opt = options(test::tempDir("budget"));
-  opt.max_map_bytes = 35 * 1000;  // append's map passes this at frame 2, MABDI's at frame 3
+  // Map plus index bytes: MABDI's pass this at frame 1 (about 24 + 43 kB: Embree's copy of the map
+  // and its BVHs count), append's stay below it (63 kB at frame 3, no index).
+  opt.max_map_bytes = 64 * 1000;
   EXPECT_NE(runSuite(suite, opt), 0);
   const json rep = readJsonFile(opt.out_dir + "/static/report.json");
   EXPECT_EQ(validateReport(rep), "");
-  const json& app = rep["methods"]["append"];
-  EXPECT_EQ(app["status"], "budget");
-  EXPECT_NE(app["error"].get<std::string>().find("--max-map-mb"), std::string::npos);
-  EXPECT_EQ(app["frames"].size(), 3u);  // the frames so far are kept, the last one over budget
-  EXPECT_TRUE(app["summary"]["mesh_file"].is_null());
-  EXPECT_EQ(rep["methods"]["mabdi"]["frames"].size(), 4u);  // the other method went on
+  const json& mabdi = rep["methods"]["mabdi"];
+  EXPECT_EQ(mabdi["status"], "budget");
+  EXPECT_NE(mabdi["error"].get<std::string>().find("--max-map-mb"), std::string::npos);
+  EXPECT_EQ(mabdi["frames"].size(), 2u);  // the frames so far are kept, the last one over budget
+  EXPECT_GT(mabdi["frames"][1]["index_bytes"].get<double>(), 0.0);
+  EXPECT_TRUE(mabdi["summary"]["mesh_file"].is_null());
+  EXPECT_EQ(rep["methods"]["append"]["status"], "ok");  // the other method went on
+  EXPECT_EQ(rep["methods"]["append"]["frames"].size(), 4u);
 }
 
 TEST(Suite, SweepsExpandToOneRunPerValue) {

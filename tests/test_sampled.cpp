@@ -298,6 +298,35 @@ TEST(Sampled, UnknownTriangulationAndImpossibleParametersAreErrors) {
   EXPECT_NE(message(p).find("outlines only"), std::string::npos) << message(p);
 }
 
+TEST(MeshMap, MorePatchesThanMaxPatchesAreMergedWhateverTheRatio) {
+  const Intrinsics K = test::smallCamera(96, 72);
+  SlantedWall wall;
+  MeshMapParams mp;
+  mp.patch_px = 16;  // 6 x 5 image patches per frame
+  mp.max_patches = 40;
+  MeshMap capped(mp);
+  mp.max_patches = 0;
+  MeshMap free(mp);
+  std::size_t most = 0;
+  for (int k = 0; k < 4; ++k) {
+    const Frame f = renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d(0.04 * k, 0, 0)), k);
+    const PixelMask all(f.depth.size(), 1);
+    std::vector<std::uint32_t> tri_pixel;
+    const TriangleMesh S = triangulateGrid(f.depth, all, K, f.T_W_C, &tri_pixel);
+    for (MeshMap* m : {&capped, &free}) {
+      m->add(S, tri_pixel, K.width_px);
+      m->mergeIfDue(true);
+    }
+    most = std::max(most, capped.rays().numLiveObjects());
+  }
+  EXPECT_GT(free.rays().numLiveObjects(), 40u);  // without the bound: every patch of every frame
+  EXPECT_LE(most, 40u);
+  EXPECT_GE(capped.numMerges(), 1u);
+  EXPECT_EQ(free.numMerges(), 0u);
+  EXPECT_EQ(capped.rays().numTriangles(), free.rays().numTriangles());
+  EXPECT_EQ(capped.numFaces(), free.numFaces());
+}
+
 TEST(MeshMap, MergingKeepsEveryHitAndRemovalsStillWork) {
   const Intrinsics K = test::smallCamera(96, 72);
   SlantedWall wall;

@@ -341,3 +341,27 @@ TEST(Sensor, CaptureReturnsNoiseFreeHitPoints) {
   EXPECT_EQ(f.index, 4);
   EXPECT_NE(f.depth.at(3, 3), 2.0f);  // noisy
 }
+
+TEST(RayScene, EmbreeBytesFollowTheObjectsAddedAndCleared) {
+  RayScene scene(RayScene::Layout::kInstanced);
+  scene.commit();
+  const std::size_t empty = scene.embreeBytes();
+  TriangleMesh plane;  // a 101 x 101 vertex grid at z = -2: 20,000 triangles
+  const std::uint32_t n = 101;
+  for (std::uint32_t r = 0; r < n; ++r)
+    for (std::uint32_t c = 0; c < n; ++c) plane.vertices_W.emplace_back(0.01f * c, 0.01f * r, -2.0f);
+  for (std::uint32_t r = 0; r + 1 < n; ++r)
+    for (std::uint32_t c = 0; c + 1 < n; ++c) {
+      const std::uint32_t i = r * n + c;
+      plane.triangles.push_back({i, i + 1, i + n});
+      plane.triangles.push_back({i + 1, i + n + 1, i + n});
+    }
+  const std::uint32_t id = scene.addMesh(plane);
+  scene.commit();
+  const std::size_t full = scene.embreeBytes();
+  // At least the object's vertex and index buffers, both Embree's own (addMesh copies into them).
+  EXPECT_GE(full - empty, plane.numVertices() * 12 + plane.numFaces() * 12);
+  scene.clearObject(id);
+  scene.commit();
+  EXPECT_LT(scene.embreeBytes(), empty + (full - empty) / 10);  // the object's buffers and BVH are released
+}

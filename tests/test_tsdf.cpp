@@ -200,6 +200,9 @@ TEST(Tsdf, BadParametersAreClearErrors) {
   p = TsdfParams();
   p.weighting = "fancy";
   expectError(p, "weighting");
+  p = TsdfParams();
+  p.mesh_update = "sometimes";
+  expectError(p, "mesh_update");
 }
 
 TEST(Tsdf, StatsReportVoxelsMemoryAndLastMesh) {
@@ -344,4 +347,95 @@ TEST(TsdfFusion, CarvingUpdatesObservedVoxelsOnlyAndMissesOnlyWithCarveMisses) {
       EXPECT_FLOAT_EQ(a.w, 1.0f) << variant;
     }
   }
+}
+
+// ---- Incremental meshing -----------------------------------------------------------------------
+namespace {
+// Each triangle as its three corners in lexicographic order, the list sorted: two meshes with the
+// same triangles give the same list whatever their vertex and face order.
+std::vector<std::array<float, 9>> canonicalTriangles(const TriangleMesh& m) {
+  std::vector<std::array<float, 9>> out;
+  for (const auto& t : m.triangles) {
+    std::array<Vec3f, 3> c = {m.vertices_W[t[0]], m.vertices_W[t[1]], m.vertices_W[t[2]]};
+    std::sort(c.begin(), c.end(), [](const Vec3f& a, const Vec3f& b) {
+      return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
+    });
+    out.push_back({c[0].x(), c[0].y(), c[0].z(), c[1].x(), c[1].y(), c[1].z(), c[2].x(), c[2].y(), c[2].z()});
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+void expectSameMesh(const TriangleMesh& a, const TriangleMesh& b, const std::string& where) {
+  ASSERT_EQ(a.numFaces(), b.numFaces()) << where;
+  ASSERT_EQ(a.numVertices(), b.numVertices()) << where;
+  const auto ca = canonicalTriangles(a), cb = canonicalTriangles(b);
+  for (std::size_t i = 0; i < ca.size(); ++i)
+    for (int j = 0; j < 9; ++j) ASSERT_NEAR(ca[i][j], cb[i][j], 1e-6) << where << ", triangle " << i;
+}
+double counter(const FrameResult& r, const std::string& name) {
+  for (const auto& c : r.counters)
+    if (c.first == name) return c.second;
+  return -1;
+}
+}  // namespace
+
+TEST(TsdfIncremental, ExtractingEveryFrameGivesTheFullExtractionsMesh) {
+  const Intrinsics K = test::smallCamera(64, 48);
+  RayScene world;
+  const auto box = world.addMesh(makeBox(Vec3d(0.4, 0.4, 0.4), Vec3d(0.1, 0, -1.8)));
+  world.addMesh(makePlane(Vec3d(0, 0, -2.8), Vec3d::UnitZ(), 10, 10));
+  world.commit();
+  const auto T = poses(Vec3d(0, 0, -2.3), 1.6, 6);
+  for (const bool carve : {false, true}) {
+    world.setEnabled(box, true);
+    world.commit();
+    TsdfParams p = params(0.04);
+    p.extract_every = 1;
+    p.mesh_update = "incremental";
+    p.space_carving = carve;
+    TsdfMapper m(p);
+    std::size_t remeshed_last = 0;
+    for (int k = 0; k < 10; ++k) {
+      if (k == 6) {  // the box vanishes: carving clears it, leaves far from the band change
+        world.setEnabled(box, false);
+        world.commit();
+      }
+      const FrameResult r = m.integrate(render(world, K, T[k % 6], k));
+      EXPECT_GT(counter(r, "leaves_remeshed"), 0) << k;
+      EXPECT_GE(counter(r, "faces_remeshed"), 0) << k;
+      EXPECT_EQ(counter(r, "polygons_unassigned"), -1) << k;  // every polygon went to its voxel's leaf
+      remeshed_last = static_cast<std::size_t>(counter(r, "leaves_remeshed"));
+      // The counts after each frame are the full extraction's, and so are the triangles.
+      const TriangleMesh full = m.meshFromScratch();
+      ASSERT_EQ(*m.stats().faces, full.numFaces()) << "carve " << carve << ", frame " << k;
+      ASSERT_EQ(*m.stats().vertices, full.numVertices()) << "carve " << carve << ", frame " << k;
+      if (k % 3 == 2) expectSameMesh(m.extractMesh(), full, "carve " + std::to_string(carve) + ", frame " + std::to_string(k));
+    }
+    EXPECT_GT(remeshed_last, 0u);
+  }
+}
+
+TEST(TsdfIncremental, AFrameThatSeesOnePartReMeshesOnlyThatPart) {
+  const Intrinsics K = test::smallCamera(64, 48);
+  RayScene world;
+  world.addMesh(makePlane(Vec3d(0, 0, -2.0), Vec3d::UnitZ(), 10, 10));
+  world.commit();
+  TsdfParams p = params(0.02);
+  p.extract_every = 1;
+  p.mesh_update = "incremental";
+  TsdfMapper m(p);
+  m.integrate(render(world, K, test::lookingDownMinusZ(Vec3d(-2.5, 0, 0)), 0));
+  const std::size_t faces_left = *m.stats().faces;
+  const FrameResult r = m.integrate(render(world, K, test::lookingDownMinusZ(Vec3d(2.5, 0, 0)), 1));
+  // The second view does not overlap the first: none of the first view's faces is replaced.
+  EXPECT_EQ(counter(r, "faces_replaced"), 0);
+  EXPECT_GT(counter(r, "faces_remeshed"), 100);
+  EXPECT_EQ(*m.stats().faces, faces_left + static_cast<std::size_t>(counter(r, "faces_remeshed")));
+  expectSameMesh(m.extractMesh(), m.meshFromScratch(), "two views");
+  TsdfParams full = p;
+  full.mesh_update = "full";
+  TsdfMapper f(full);
+  f.integrate(render(world, K, test::lookingDownMinusZ(Vec3d(-2.5, 0, 0)), 0));
+  f.integrate(render(world, K, test::lookingDownMinusZ(Vec3d(2.5, 0, 0)), 1));
+  EXPECT_EQ(*f.stats().faces, *m.stats().faces);
 }

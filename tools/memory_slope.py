@@ -2,7 +2,8 @@
 """The long-run memory slope of every method (suite long_run).
 
 usage: memory_slope.py DIR   -- DIR holds one run folder per method (report.json each)
-For each method: the per-frame process RSS minus the method's map bytes, fitted by least squares
+For each method: the per-frame process RSS minus the method's map and index bytes (the index: what
+it keeps beside the map to update or show it, such as Embree's copy of a mesh and its BVHs), fitted by least squares
 over the frames after the first 100 (warm-up: first allocations, the first BVHs), as MB per 1,000
 frames, and the fitted value at the last frame against the fitted value at frame 100: 'flat' when
 it has grown by at most 5%.
@@ -25,8 +26,8 @@ def main():
         print(__doc__)
         return 2
     root = sys.argv[1]
-    print("| run | method | frames | RSS - map at 100 (MB) | at end (MB) | slope (MB / 1,000 frames) | growth | flat |")
-    print("|---|---|---:|---:|---:|---:|---:|---|")
+    print("| run | method | frames | map + index at end (MB) | RSS - map - index at 100 (MB) | at end (MB) | slope (MB / 1,000 frames) | growth | flat |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
     worst = 0.0
     for name in sorted(os.listdir(root)):
         path = os.path.join(root, name, "report.json")
@@ -38,12 +39,14 @@ def main():
             if len(fr) < 10:
                 continue
             xs = [f["frame"] for f in fr]
-            ys = [(f["rss_bytes"] - f["map_bytes"]) / 2**20 for f in fr]
+            ys = [(f["rss_bytes"] - f["map_bytes"] - f.get("index_bytes", 0)) / 2**20 for f in fr]
             a, b = fit(xs, ys)
             start, end = a + b * xs[0], a + b * xs[-1]
             growth = (end - start) / start if start else 0.0
             worst = max(worst, growth)
-            print("| %s | %s | %d | %.1f | %.1f | %+.2f | %+.1f%% | %s |" % (name, label, len(m["frames"]), start, end, 1000 * b,
+            last = m["frames"][-1]
+            held = (last["map_bytes"] + last.get("index_bytes", 0)) / 2**20
+            print("| %s | %s | %d | %.1f | %.1f | %.1f | %+.2f | %+.1f%% | %s |" % (name, label, len(m["frames"]), held, start, end, 1000 * b,
                                                                            100 * growth, "yes" if growth <= 0.05 else "no"))
     return 0 if worst <= 0.05 else 1
 

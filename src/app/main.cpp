@@ -3,6 +3,7 @@
 //   simulate SCENE ...       export a simulated sequence in the TUM RGB-D layout
 //   plot DIR                 redraw the plots from the reports under DIR
 //   render DIR ...           draw the pictures of the meshes again from the PLY files under DIR
+#include <malloc.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
@@ -65,6 +66,13 @@ int simulate(const std::string& scene_name, int frames, const std::string& noise
 }  // namespace
 
 int main(int argc, char** argv) {
+  // glibc raises its mmap threshold whenever a large block is freed, after which big buffers (frame
+  // images, meshes in the making) come from the heap, where the space they leave stays resident.
+  // A fixed threshold (glibc's initial 128 KiB) keeps them mapped, so that a freed one goes back to
+  // the system and the resident set that the reports log follows the memory in use (long_run:
+  // MABDI's RSS beyond its map and index grew 8.3 MB per 1,000 frames with the moving threshold,
+  // 3.8 MB with the fixed one).
+  mallopt(M_MMAP_THRESHOLD, 128 * 1024);
   CLI::App app{"mabdi-bench: map size, memory, time and quality of MABDI, append-everything and a TSDF"};
   app.require_subcommand(1);
 

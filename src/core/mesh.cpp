@@ -272,7 +272,7 @@ std::string checkObjFaces(const std::string& path) {
     while (ss >> corner) {
       char* end = nullptr;
       const long long i = std::strtoll(corner.c_str(), &end, 10);
-      if (end == corner.c_str() || (*end != '\0' && *end != '/') || i == 0 || i > vertices || -i > vertices)
+      if (end == corner.c_str() || (*end != '\0' && *end != '/') || i == 0 || i > vertices || i < -vertices)
         return "line " + std::to_string(row) + ": face corner '" + corner + "' is not a vertex index in [1, " + std::to_string(vertices) +
                "] (or a negative one back to it)";
       ++n;

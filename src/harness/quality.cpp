@@ -8,6 +8,7 @@
 #include <memory>
 #include <numeric>
 
+#include "core/timing.hpp"
 #include "harness/report.hpp"
 #include "sensor/noise.hpp"
 #include "sensor/ray_scene.hpp"
@@ -119,9 +120,18 @@ json meshQuality(const TriangleMesh& recon, const TriangleMesh& truth, const std
 
 json meshQuality(const TriangleMesh& recon, const RayScene& recon_rays, const RayScene& truth_rays,
                  const std::vector<Vec3f>& reference, const QualityParams& p) {
+  auto t0 = Clock::now();
+  json stage_s = json::object();
+  auto lap = [&](const char* name) {
+    stage_s[name] = msSince(t0) / 1000.0;
+    t0 = Clock::now();
+  };
   const std::vector<Vec3f> samples = sampleSurface(recon, p.spacing_m(), p.max_samples, p.seed);
+  lap("sample");
   const std::vector<double> acc = distancesToMesh(samples, truth_rays);
+  lap("accuracy");
   const std::vector<double> comp = distancesToMesh(reference, recon_rays);
+  lap("completeness");
   json per_tau = json::array();
   for (double tau : p.taus_m) {
     const double precision = fractionBelow(acc, tau), recall = fractionBelow(comp, tau);
@@ -134,7 +144,9 @@ json meshQuality(const TriangleMesh& recon, const RayScene& recon_rays, const Ra
   const std::size_t stride = std::max<std::size_t>(1, (recon.vertices_W.size() + p.max_samples - 1) / p.max_samples);
   for (std::size_t i = 0; i < recon.vertices_W.size(); i += stride) verts.push_back(recon.vertices_W[i]);
   const std::vector<double> vd = distancesToMesh(verts, truth_rays);
+  lap("vertex_accuracy");
   return {{"reference_points", reference.size()},
+          {"stage_s", stage_s},
           {"vertex_accuracy", {{"median_m", percentile(vd, 0.5)}, {"p95_m", percentile(vd, 0.95)}, {"tested", verts.size()}}},
           {"samples", samples.size()},
           {"sample_spacing_m", p.spacing_m()},

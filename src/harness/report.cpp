@@ -123,7 +123,7 @@ std::string validateReport(const json& r) {
     for (const auto& f : m["frames"]) {
       if (!f.is_object() || !f.contains("frame") || f["frame"] != index++)
         return w + ".frames: record " + std::to_string(index - 1) + " is not frame " + std::to_string(index - 1);
-      for (const char* k : {"frame", "map_bytes", "rss_bytes", "frame_ms"})
+      for (const char* k : {"frame", "map_bytes", "index_bytes", "rss_bytes", "frame_ms"})
         if (!f.contains(k) || !f[k].is_number()) return w + ".frames: '" + k + "' missing or not a number";
       for (const char* k : {"vertices", "faces", "voxels"})
         if (!f.contains(k) || !(f[k].is_null() || f[k].is_number())) return w + ".frames: '" + k + "' must be a number or null";
@@ -131,7 +131,7 @@ std::string validateReport(const json& r) {
     }
     if (!(e = need(m, "summary", &json::is_object, w)).empty()) return e;
     if (st != "ok" && status == "ok") return w + ": status '" + st + "' in a run whose status is ok";
-    for (const char* k : {"vertices", "faces", "voxels", "map_bytes", "frame_ms_median", "frame_ms_p95", "total_s", "mesh_file"})
+    for (const char* k : {"vertices", "faces", "voxels", "map_bytes", "index_bytes", "frame_ms_median", "frame_ms_p95", "total_s", "mesh_file"})
       if (!m["summary"].contains(k)) return w + ".summary: missing '" + k + "'";
   }
   return "";

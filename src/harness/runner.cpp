@@ -38,12 +38,37 @@ namespace {
 
 json optionalCount(const std::optional<std::size_t>& v) { return v ? json(*v) : json(nullptr); }
 
+// One method's frame records. All but the last are kept packed (MessagePack, about 300 bytes
+// against 2 kB as JSON objects), so that a long run's log does not grow its process by 2 MB per
+// 1,000 frames; the last stays a JSON object that the frame's later measurements add to.
+class FrameLog {
+ public:
+  void push_back(json rec) {
+    if (has_last_) packed_.push_back(json::to_msgpack(last_));
+    last_ = std::move(rec);
+    has_last_ = true;
+  }
+  json& back() { return last_; }
+  bool empty() const { return !has_last_; }
+  json toJson() const {
+    json all = json::array();
+    for (const auto& p : packed_) all.push_back(json::from_msgpack(p));
+    if (has_last_) all.push_back(last_);
+    return all;
+  }
+
+ private:
+  std::vector<std::vector<std::uint8_t>> packed_;
+  json last_;
+  bool has_last_ = false;
+};
+
 struct MethodRun {
   MethodSpec spec;
   std::unique_ptr<Mapper> mapper;
   std::string status = "ok";
   std::string error;
-  json frames = json::array();
+  FrameLog frames;
   std::vector<double> frame_ms;
   double total_ms = 0;
   double finish_ms = 0;
@@ -282,6 +307,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                     {"faces", optionalCount(st.faces)},
                     {"voxels", optionalCount(st.voxels)},
                     {"map_bytes", st.map_bytes},
+                    {"index_bytes", st.index_bytes},
                     {"rss_bytes", currentRssBytes()},
                     {"frame_ms", ms}};
         if (fr.untimed_ms > 0) rec["measure_ms"] = fr.untimed_ms;
@@ -289,13 +315,14 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
         for (const auto& s : fr.stages_ms) stages[s.first] = s.second;
         rec["stages_ms"] = stages;
         for (const auto& c : fr.counters) rec[c.first] = c.second;
-        mr.frames.push_back(rec);
+        mr.frames.push_back(std::move(rec));
         mr.frame_ms.push_back(ms);
         mr.total_ms += ms;
         mr.last = st;
-        if (st.map_bytes > budget) {
+        if (st.map_bytes + st.index_bytes > budget) {
           mr.status = "budget";
-          mr.error = "map reached " + std::to_string(st.map_bytes / (1024 * 1024)) + " MB at frame " +
+          mr.error = "map and index reached " + std::to_string((st.map_bytes + st.index_bytes) / (1024 * 1024)) +
+                     " MB at frame " +
                      std::to_string(k) + ", over the budget of " + std::to_string(budget / (1024 * 1024)) +
                      " MB (--max-map-mb)";
           mr.mapper.reset();  // free the map; its frames so far are kept
@@ -382,12 +409,15 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
       // One BVH of the final mesh for the quality's queries and the pictures (which come last:
       // they hide triangles in it).
       std::unique_ptr<RayScene> mesh_rays;
+      double bvh_ms = 0;
       auto meshRays = [&]() -> RayScene& {
         if (!mesh_rays) {
+          const auto tb = Clock::now();
           mesh_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium, /*hideable=*/true);
           const std::uint32_t id = mesh_rays->addMesh(mesh);
           if (pictures.enabled()) mesh_rays->installHideFilter(id);  // the progression hides triangles later
           mesh_rays->commit();
+          bvh_ms = msSince(tb);
         }
         return *mesh_rays;
       };
@@ -398,6 +428,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                                  : depthConsistency(meshRays(), *source, n_read, qp.taus_m);
         mr.quality["kind"] = sim_quality ? "ground_truth" : "depth_consistency";
         mr.quality["time_s"] = msSince(t0) / 1000.0;
+        if (sim_quality) mr.quality["stage_s"]["bvh"] = bvh_ms / 1000.0;
       }
       if (pictures.enabled()) picturesSafely([&] { pictures.drawFinal(mr.spec.label, mesh, meshRays(), n_read - 1); });
     } catch (const std::exception& e) {
@@ -440,13 +471,15 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   json mj = json::object();
   for (auto& mr : methods) {
     // The median crack pixels per frame, for methods that count them (MABDI).
+    const json frames = mr.frames.toJson();
     std::vector<double> cracks;
-    for (const auto& f : mr.frames)
+    for (const auto& f : frames)
       if (f.contains("crack_pixels")) cracks.push_back(f["crack_pixels"].get<double>());
     json summary = {{"vertices", optionalCount(mr.last.vertices)},
                     {"faces", optionalCount(mr.last.faces)},
                     {"voxels", optionalCount(mr.last.voxels)},
                     {"map_bytes", mr.last.map_bytes},
+                    {"index_bytes", mr.last.index_bytes},
                     {"frame_ms_median", mr.frame_ms.empty() ? json(nullptr) : json(percentile(mr.frame_ms, 0.5))},
                     {"frame_ms_p95", mr.frame_ms.empty() ? json(nullptr) : json(percentile(mr.frame_ms, 0.95))},
                     {"total_s", (mr.total_ms + mr.finish_ms) / 1000.0},
@@ -454,14 +487,14 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                     {"frames_done", mr.frame_ms.size()},
                     {"crack_pixels_median", cracks.empty() ? json(nullptr) : json(percentile(cracks, 0.5))},
                     {"mesh_file", mr.mesh_file.empty() ? json(nullptr) : json(mr.mesh_file)},
-                    {"dynamics", dynamicsSummary(mr.frames, run_block.value("motions", json::array()))},
+                    {"dynamics", dynamicsSummary(frames, run_block.value("motions", json::array()))},
                     {"quality", mr.quality}};
     json params = mr.mapper ? mr.mapper->params() : mr.spec.params;
     mj[mr.spec.label] = {{"method", mr.spec.method},
                          {"params", params},
                          {"status", mr.status},
                          {"error", mr.error.empty() ? json(nullptr) : json(mr.error)},
-                         {"frames", mr.frames},
+                         {"frames", frames},
                          {"summary", summary}};
     mr.mapper.reset();
   }

@@ -57,6 +57,7 @@ void MabdiParams::validate() const {
   if (!(qem_min_sigma_n >= 0 && qem_min_sigma_n <= 1)) bad("qem_min_sigma_n", qem_min_sigma_n, "a normal sigma in [0, 1] rad");
   if (!(merge_ratio == -1 || (merge_ratio >= 0 && merge_ratio <= 100)))
     bad("merge_ratio", merge_ratio, "-1 (automatic), 0 (never) or a ratio in (0, 100]");
+  if (max_patches < 0 || max_patches > 1000000) bad("max_patches", max_patches, "a patch count in [0, 1000000] (0: no bound)");
   if (min_region_px < 1 || min_region_px > 100000) bad("min_region_px", min_region_px, "a region size in [1, 100000] pixels");
   if (triangulation == "sampled" && max_error_sigmas == 0 && sample_floor == 0 && sample_gain == 0)
     throw ConfigError("mabdi params", "sample_floor", "0 (with sample_gain 0 and max_error_sigmas 0)",
@@ -148,6 +149,7 @@ void MabdiMapper::reset() {
   mp.gc_fraction = params_.gc_fraction;
   mp.vertex_state = params_.vertex_update == "qem";
   mp.merge_ratio = params_.merge_ratio >= 0 ? params_.merge_ratio : (params_.triangulation == "sampled" ? 0.25 : 0.0);
+  mp.max_patches = static_cast<std::size_t>(params_.max_patches);
   map_ = std::make_unique<MeshMap>(mp);
   frame_counter_ = 0;
 }
@@ -318,6 +320,7 @@ MapStats MabdiMapper::stats() const {
   s.vertices = map_->numVertices();
   s.faces = map_->numFaces();
   s.map_bytes = map_->bytes();
+  s.index_bytes = map_->rays().embreeBytes();
   return s;
 }
 

@@ -62,6 +62,9 @@ struct MabdiParams {
   /// share of its triangles (MeshMapParams::merge_ratio); 0: never; -1: 0.25 for sampled, never
   /// for grid (whose millions of pixel triangles cost more to merge than the merge saves).
   double merge_ratio = -1;
+  /// ... and whenever more than this many patches are live (a bound on the Embree objects, whose
+  /// per-object memory the long runs show); 0: no bound.
+  int max_patches = 1024;
   /// none | qem. qem: every supporting measurement refines the vertices of the face its ray hits
   /// (probabilistic quadrics, mabdi/vertex_update.hpp), in OpenMesh and in the rays alike.
   std::string vertex_update = "none";
@@ -104,6 +107,7 @@ struct MabdiParams {
     v("join_borders", join_borders);
     v("seed", seed);
     v("merge_ratio", merge_ratio);
+    v("max_patches", max_patches);
     v("vertex_update", vertex_update);
     v("qem_normal_px", qem_normal_px);
     v("qem_stride_px", qem_stride_px);

@@ -301,9 +301,11 @@ std::size_t MeshMap::moveVertices(const std::vector<Move>& moves, int frame_inde
 }
 
 bool MeshMap::mergeIfDue(bool allowed) {
-  if (!allowed || !(params_.merge_ratio > 0) || recent_tris_ == 0 ||
-      static_cast<double>(recent_tris_) <= params_.merge_ratio * static_cast<double>(merged_tris_))
-    return false;
+  if (!allowed || recent_tris_ == 0) return false;
+  const bool by_ratio = params_.merge_ratio > 0 &&
+                        static_cast<double>(recent_tris_) > params_.merge_ratio * static_cast<double>(merged_tris_);
+  const bool by_count = params_.max_patches > 0 && rays_->numLiveObjects() > params_.max_patches;
+  if (!by_ratio && !by_count) return false;
   // Every live object's vertices and remaining triangles (removed ones are left out) into one
   // mesh, with its faces' handles and its vertices' in the same order.
   TriangleMesh all;

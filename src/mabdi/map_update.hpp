@@ -88,6 +88,10 @@ struct MeshMapParams {
   /// large triangles cost a third of rays through its overlapping per-frame patches; over the
   /// grid's millions of pixel triangles a merge costs more to build than it saves. 0: never.
   double merge_ratio = 0;
+  /// ... and once more than this many patches are live, whatever merge_ratio says: each Embree
+  /// object costs about 5 kB of heap beyond what Embree's memory monitor counts (1.4 kB), and the
+  /// process grows faster than that as their number rises (tools/memory_slope.py). 0: no bound.
+  std::size_t max_patches = 0;
   /// Vertex adaptation: each vertex keeps a VertexState, and each patch the vertices of its
   /// Embree copy, so that a vertex can be moved in both copies at once.
   bool vertex_state = false;

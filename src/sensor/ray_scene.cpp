@@ -9,6 +9,7 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -185,6 +186,14 @@ struct RayScene::Impl {
   mutable std::mutex error_mutex;
   mutable RTCError error_code = RTC_ERROR_NONE;
   mutable std::string error_message;
+  // Bytes Embree holds for this scene (its buffers, BVHs and build blocks), summed by the device's
+  // memory monitor: positive on an allocation, negative on a release.
+  std::atomic<std::int64_t> embree_bytes{0};
+
+  static bool onMemory(void* user, ssize_t bytes, bool /*post*/) {
+    static_cast<Impl*>(user)->embree_bytes.fetch_add(static_cast<std::int64_t>(bytes), std::memory_order_relaxed);
+    return true;
+  }
 
   static void onError(void* user, RTCError code, const char* str) {
     auto* self = static_cast<Impl*>(user);
@@ -339,6 +348,7 @@ RayScene::RayScene(Layout layout, BuildQuality quality, bool hideable) : impl_(s
     throw EmbreeError(std::string("rtcNewDevice failed: ") + errorName(rtcGetDeviceError(nullptr)) +
                       "; hint: the CPU may lack SSE2 or Embree may be misinstalled");
   rtcSetDeviceErrorFunction(impl_->device, &Impl::onError, impl_.get());
+  rtcSetDeviceMemoryMonitorFunction(impl_->device, &Impl::onMemory, impl_.get());
   impl_->scene = rtcNewScene(impl_->device);
   impl_->check("rtcNewScene");
   // Watertight traversal where rays may pass through the scene's own vertices (MABDI's map).
@@ -357,6 +367,11 @@ RayScene::~RayScene() {
   }
   if (impl_->scene) rtcReleaseScene(impl_->scene);
   if (impl_->device) rtcReleaseDevice(impl_->device);
+}
+
+std::size_t RayScene::embreeBytes() const {
+  const std::int64_t b = impl_->embree_bytes.load(std::memory_order_relaxed);
+  return b > 0 ? static_cast<std::size_t>(b) : 0;
 }
 
 std::uint32_t RayScene::addMesh(const TriangleMesh& mesh) {

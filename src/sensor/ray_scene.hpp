@@ -101,6 +101,9 @@ class RayScene {
   std::size_t numObjects() const;  // ids handed out, cleared ones included
   std::size_t numLiveObjects() const;  // objects with triangles
   std::size_t numTriangles() const;
+  /// Memory Embree holds for this scene now (vertex and index buffers, BVHs, build blocks), as its
+  /// device's memory monitor counts it.
+  std::size_t embreeBytes() const;
 
   /// Ray-cast a depth image with exactly the camera (K, T_W_C): one ray per pixel centre.
   /// Depth is the ray parameter of the closest hit (= z along the optical axis). With
