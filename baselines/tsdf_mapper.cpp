@@ -124,6 +124,89 @@ PointKey pointKey(const Vec3f& p) {
   return k;
 }
 
+// Distinct points and how many leaves use each: open addressing with linear probing, deletion by
+// backward shift (no tombstones). A frame re-meshing a third of bunnies_noise's map updates some
+// 300,000 of them, which a node-based map paid for with as many allocations.
+class PointCounts {
+ public:
+  void add(const PointKey& k) {
+    if ((size_ + 1) * 2 > slots_.size()) grow();
+    std::size_t i = home(k);
+    while (slots_[i].count && !(slots_[i].key == k)) i = (i + 1) & mask();
+    if (!slots_[i].count) {
+      slots_[i].key = k;
+      ++size_;
+    }
+    ++slots_[i].count;
+  }
+  void remove(const PointKey& k) {
+    if (slots_.empty()) return;
+    std::size_t i = home(k);
+    while (slots_[i].count && !(slots_[i].key == k)) i = (i + 1) & mask();
+    if (!slots_[i].count || --slots_[i].count) return;
+    --size_;
+    for (std::size_t j = (i + 1) & mask(); slots_[j].count; j = (j + 1) & mask()) {
+      const std::size_t h = home(slots_[j].key);
+      // Slot j may fill the hole at i unless its home lies cyclically in (i, j].
+      const bool stays = i <= j ? (h > i && h <= j) : (h > i || h <= j);
+      if (stays) continue;
+      slots_[i] = slots_[j];
+      i = j;
+    }
+    slots_[i].count = 0;
+  }
+  /// The count of k if k is present; else k enters with `value` (non-zero), which is returned.
+  std::uint32_t getOrSet(const PointKey& k, std::uint32_t value) {
+    if ((size_ + 1) * 2 > slots_.size()) grow();
+    std::size_t i = home(k);
+    while (slots_[i].count && !(slots_[i].key == k)) i = (i + 1) & mask();
+    if (slots_[i].count) return slots_[i].count;
+    slots_[i].key = k;
+    slots_[i].count = value;
+    ++size_;
+    return value;
+  }
+  void reserve(std::size_t n) {
+    while (slots_.size() < 2 * n) grow();
+  }
+  std::size_t size() const { return size_; }
+  std::size_t bytes() const { return slots_.capacity() * sizeof(Slot); }
+  void clear() {
+    slots_.clear();
+    size_ = 0;
+  }
+
+ private:
+  struct Slot {
+    PointKey key{0, 0, 0};
+    std::uint32_t count = 0;  // 0: empty
+  };
+  std::vector<Slot> slots_;
+  std::size_t size_ = 0;
+  std::size_t mask() const { return slots_.size() - 1; }
+  std::size_t home(const PointKey& k) const { return PointKeyHash()(k) & mask(); }
+  void grow() {
+    std::vector<Slot> old = std::move(slots_);
+    slots_.assign(std::max<std::size_t>(1024, old.size() * 2), Slot());
+    size_ = 0;
+    for (const Slot& s : old)
+      if (s.count) {
+        std::size_t i = home(s.key);
+        while (slots_[i].count) i = (i + 1) & mask();
+        slots_[i] = s;
+        ++size_;
+      }
+  }
+};
+
+// One leaf's share of the mesh: its polygons' triangles over the points they use (each point once
+// per leaf, in the mesher's order).
+struct LeafMesh {
+  std::vector<Vec3f> points;
+  std::vector<std::array<std::uint32_t, 3>> tris;
+  std::size_t bytes() const { return points.capacity() * sizeof(Vec3f) + tris.capacity() * sizeof(tris[0]); }
+};
+
 
 }  // namespace
 
@@ -139,13 +222,13 @@ struct TsdfMapper::Impl {
   int frames = 0;
   std::vector<float> ray_len;
   Intrinsics ray_len_K;  // the camera ray_len was computed for
-  // Incremental meshing (mesh_update "incremental"): the triangles of each leaf node, as the
-  // corners the mesher gave them (three per triangle), the leaves changed since they were last
-  // meshed, and how many triangle corners use each distinct vertex (for the vertex count).
-  std::unordered_map<std::uint64_t, std::vector<Vec3f>> leaf_tris;
+  // Incremental meshing (mesh_update "incremental"): each leaf node's triangles, the leaves
+  // changed since they were last meshed, and how many leaves use each distinct point (the vertex
+  // count).
+  std::unordered_map<std::uint64_t, LeafMesh> leaf_meshes;
   std::vector<std::uint64_t> dirty;
-  std::unordered_map<PointKey, std::uint32_t, PointKeyHash> corner_uses;
-  std::size_t leaf_faces = 0;
+  PointCounts point_uses;
+  std::size_t leaf_faces = 0, leaf_bytes = 0;
 
   void reset(const TsdfParams& p) {
     const double trunc_m = p.truncation_vox * p.voxel_size_m;
@@ -164,10 +247,10 @@ struct TsdfMapper::Impl {
     ++mesh_version;
     mesh_rays.reset();
     frames = 0;
-    leaf_tris.clear();
+    leaf_meshes.clear();
     dirty.clear();
-    corner_uses.clear();
-    leaf_faces = 0;
+    point_uses.clear();
+    leaf_faces = leaf_bytes = 0;
   }
 };
 
@@ -564,7 +647,7 @@ TsdfMapper::LeafUpdate TsdfMapper::updateLeafMeshes() {
     for (int n = 0; n < 27; ++n) {
       const Coord q(o.x() + (n % 3 - 1) * kLeafDim, o.y() + (n / 3 % 3 - 1) * kLeafDim, o.z() + (n / 9 - 1) * kLeafDim);
       const std::uint64_t qk = leafKeyOfVoxel(q.x(), q.y(), q.z());
-      if (wtree.probeConstLeaf(q) || m.leaf_tris.count(qk)) todo.push_back(qk);
+      if (wtree.probeConstLeaf(q) || m.leaf_meshes.count(qk)) todo.push_back(qk);
     }
   }
   std::sort(todo.begin(), todo.end());
@@ -600,76 +683,98 @@ TsdfMapper::LeafUpdate TsdfMapper::updateLeafMeshes() {
     }
   }
   lap(u.copy_ms);
-  // The polygons, each to the leaf of its voxel.
-  std::unordered_map<std::uint64_t, std::vector<Vec3f>> fresh;
+  // The polygons, each to the leaf of its voxel, over that leaf's own copies of their points.
+  std::unordered_map<std::uint64_t, LeafMesh> fresh;
+  fresh.reserve(todo.size());
   std::vector<Vec3f> points;
+  std::vector<std::uint32_t> local_index;  // per mesher point: its index in local_leaf's points
+  std::vector<std::uint64_t> local_leaf;
+  std::uint64_t cur_key = ~0ull;
+  LeafMesh* cur = nullptr;
   const double inv_vs = 1.0 / params_.voxel_size_m;
   meshUnderMask(*part, mask, points, [&](const std::uint32_t* c, int n) {
+    if (local_index.size() != points.size()) {
+      local_index.assign(points.size(), 0);
+      local_leaf.assign(points.size(), ~0ull);
+    }
     const Vec3f corners[4] = {points[c[0]], points[c[1]], points[c[2]], points[n == 4 ? c[3] : c[0]]};
     Coord v;
     if (!polygonVoxel(corners, n, inv_vs, v)) {
-      // A point on a cell face: the leaf of the corners' mean, rounded (an approximation that
-      // the count reports; none has been seen on the suites).
+      // A point on a cell face: the leaf of the corners' mean, rounded (counted: an approximation
+      // that has put no polygon outside the re-meshed leaves on the suites).
       const Vec3f mean = (corners[0] + corners[1] + corners[2] + corners[3]) * 0.25f;
       v = Coord(static_cast<int>(std::lround(mean.x() * inv_vs)), static_cast<int>(std::lround(mean.y() * inv_vs)),
                 static_cast<int>(std::lround(mean.z() * inv_vs)));
       ++u.unassigned;
     }
-    auto& tris = fresh[leafKeyOfVoxel(v.x(), v.y(), v.z())];
-    tris.insert(tris.end(), {corners[0], corners[1], corners[2]});
-    if (n == 4) tris.insert(tris.end(), {corners[0], corners[2], corners[3]});
+    const std::uint64_t key = leafKeyOfVoxel(v.x(), v.y(), v.z());
+    if (key != cur_key) {
+      cur_key = key;
+      cur = &fresh[key];
+    }
+    std::uint32_t id[4];
+    for (int i = 0; i < n; ++i) {
+      if (local_leaf[c[i]] != key) {
+        local_leaf[c[i]] = key;
+        local_index[c[i]] = static_cast<std::uint32_t>(cur->points.size());
+        cur->points.push_back(points[c[i]]);
+      }
+      id[i] = local_index[c[i]];
+    }
+    cur->tris.push_back({id[0], id[1], id[2]});
+    if (n == 4) cur->tris.push_back({id[0], id[2], id[3]});
   });
   lap(u.mesher_ms);
   // Replace the triangles of every re-meshed leaf.
   for (std::uint64_t k : todo) {
-    auto it = m.leaf_tris.find(k);
-    if (it != m.leaf_tris.end()) {
-      for (const Vec3f& p : it->second) {
-        auto c = m.corner_uses.find(pointKey(p));
-        if (--c->second == 0) m.corner_uses.erase(c);
-      }
-      u.faces_replaced += it->second.size() / 3;
-      m.leaf_faces -= it->second.size() / 3;
-      m.leaf_tris.erase(it);
+    auto it = m.leaf_meshes.find(k);
+    if (it != m.leaf_meshes.end()) {
+      for (const Vec3f& p : it->second.points) m.point_uses.remove(pointKey(p));
+      u.faces_replaced += it->second.tris.size();
+      m.leaf_faces -= it->second.tris.size();
+      m.leaf_bytes -= it->second.bytes();
+      m.leaf_meshes.erase(it);
     }
     auto f = fresh.find(k);
     if (f == fresh.end()) continue;
-    for (const Vec3f& p : f->second) ++m.corner_uses[pointKey(p)];
-    u.faces_remeshed += f->second.size() / 3;
-    m.leaf_faces += f->second.size() / 3;
-    m.leaf_tris.emplace(k, std::move(f->second));
+    // A point that one leaf's polygons met twice, with another leaf's in between, entered twice.
+    for (const Vec3f& p : f->second.points) m.point_uses.add(pointKey(p));
+    u.faces_remeshed += f->second.tris.size();
+    m.leaf_faces += f->second.tris.size();
+    m.leaf_bytes += f->second.bytes();
+    m.leaf_meshes.emplace(k, std::move(f->second));
     fresh.erase(f);
   }
   if (!fresh.empty())
     throw Error("tsdf: incremental meshing made " + std::to_string(fresh.size()) +
                 " leaves' polygons outside the leaves it re-meshed; hint: set mesh_update to \"full\"");
   m.mesh_faces = m.leaf_faces;
-  m.mesh_vertices = m.corner_uses.size();
+  m.mesh_vertices = m.point_uses.size();
   lap(u.store_ms);
   return u;
 }
 
 TriangleMesh TsdfMapper::assembleLeafMeshes() const {
   std::vector<std::uint64_t> keys;
-  keys.reserve(impl_->leaf_tris.size());
-  for (const auto& kv : impl_->leaf_tris) keys.push_back(kv.first);
+  keys.reserve(impl_->leaf_meshes.size());
+  for (const auto& kv : impl_->leaf_meshes) keys.push_back(kv.first);
   std::sort(keys.begin(), keys.end());
   TriangleMesh out;
   out.triangles.reserve(impl_->leaf_faces);
-  out.vertices_W.reserve(impl_->corner_uses.size());
-  std::unordered_map<PointKey, std::uint32_t, PointKeyHash> index;
-  index.reserve(impl_->corner_uses.size());
+  out.vertices_W.reserve(impl_->point_uses.size());
+  PointCounts index;  // here: 1 + the point's vertex index
+  index.reserve(impl_->point_uses.size());
+  std::vector<std::uint32_t> global;
   for (std::uint64_t k : keys) {
-    const std::vector<Vec3f>& corners = impl_->leaf_tris.at(k);
-    for (std::size_t i = 0; i < corners.size(); i += 3) {
-      std::array<std::uint32_t, 3> t;
-      for (int j = 0; j < 3; ++j) {
-        const auto ins = index.emplace(pointKey(corners[i + j]), static_cast<std::uint32_t>(out.vertices_W.size()));
-        if (ins.second) out.vertices_W.push_back(corners[i + j]);
-        t[j] = ins.first->second;
-      }
-      out.triangles.push_back(t);
+    const LeafMesh& lm = impl_->leaf_meshes.at(k);
+    global.resize(lm.points.size());
+    for (std::size_t i = 0; i < lm.points.size(); ++i) {
+      const std::uint32_t next = static_cast<std::uint32_t>(out.vertices_W.size()) + 1;
+      const std::uint32_t got = index.getOrSet(pointKey(lm.points[i]), next);
+      if (got == next) out.vertices_W.push_back(lm.points[i]);
+      global[i] = got - 1;
     }
+    for (const auto& t : lm.tris) out.triangles.push_back({global[t[0]], global[t[1]], global[t[2]]});
   }
   return out;
 }
@@ -682,7 +787,8 @@ MapStats TsdfMapper::stats() const {
   s.faces = impl_->mesh_faces;
   s.voxels = static_cast<std::size_t>(impl_->tsdf->activeVoxelCount());
   s.map_bytes = static_cast<std::size_t>(impl_->tsdf->memUsage() + impl_->weight->memUsage());
-  s.index_bytes = impl_->last_mesh.bytes() + (impl_->mesh_rays ? impl_->mesh_rays->embreeBytes() : 0);
+  s.index_bytes = impl_->last_mesh.bytes() + (impl_->mesh_rays ? impl_->mesh_rays->embreeBytes() : 0) + impl_->leaf_bytes +
+                  impl_->point_uses.bytes() + impl_->leaf_meshes.size() * (sizeof(LeafMesh) + 32);
   return s;
 }
 
