@@ -174,3 +174,37 @@ TEST(Quality, DepthConsistencyOfAPerfectAndAShiftedMap) {
   EXPECT_DOUBLE_EQ(off.result()["per_tau"][0]["explained_ratio"].get<double>(), 0.0);
   EXPECT_DOUBLE_EQ(off.result()["per_tau"][1]["explained_ratio"].get<double>(), 1.0);
 }
+
+TEST(Quality, UniformSubsetIsExactInSizeSeededAndUnbiased) {
+  std::vector<Vec3f> pts;
+  for (int i = 0; i < 20000; ++i) pts.emplace_back(static_cast<float>(i), 0.f, 0.f);
+  EXPECT_EQ(uniformSubset(pts, 30000, 1).size(), pts.size());  // under the cap: all, as they are
+  const auto a = uniformSubset(pts, 2000, 1), b = uniformSubset(pts, 2000, 1), c = uniformSubset(pts, 2000, 2);
+  ASSERT_EQ(a.size(), 2000u);
+  double mean = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i], b[i]);
+    if (i) {
+      EXPECT_LT(a[i - 1].x(), a[i].x());  // distinct, in the points' order
+    }
+    mean += a[i].x() / a.size();
+  }
+  EXPECT_NEAR(mean, 9999.5, 3 * 5773.5 / std::sqrt(2000.0));  // uniform: the mean index within 3 sigma
+  EXPECT_NE(a, c);
+}
+
+TEST(Quality, CompletenessFromASubsetOfTheReferenceStaysWithinItsBound) {
+  QualityParams p = params();
+  const TriangleMesh truth = square(-0.25, 0.25);
+  const std::vector<Vec3f> ref = referenceOf(truth, p);
+  const TriangleMesh half = square(-0.25, 0.0);
+  const json all = meshQuality(half, truth, ref, p);
+  p.max_reference = 1000;
+  ASSERT_GT(ref.size(), 4000u);
+  const json some = meshQuality(half, truth, ref, p);
+  EXPECT_EQ(some["reference_tested"], 1000);
+  EXPECT_EQ(all["reference_tested"], ref.size());
+  // Recall near 1/2 from 1,000 points: binomial sigma 0.016; four sigmas.
+  EXPECT_NEAR(some["per_tau"][0]["recall"].get<double>(), all["per_tau"][0]["recall"].get<double>(), 0.064);
+  EXPECT_NE(some["per_tau"][0]["recall"].get<double>(), all["per_tau"][0]["recall"].get<double>());
+}

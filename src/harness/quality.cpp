@@ -70,6 +70,25 @@ std::vector<Vec3f> sampleSurface(const TriangleMesh& mesh, double spacing_m, std
   return out;
 }
 
+std::vector<Vec3f> uniformSubset(const std::vector<Vec3f>& points, std::size_t max, std::uint64_t seed) {
+  if (points.size() <= max) return points;
+  // A partial Fisher-Yates shuffle of the indices picks `max` of them, each subset alike likely;
+  // sorted again, the queries keep the points' spatial coherence.
+  std::vector<std::uint32_t> idx(points.size());
+  std::iota(idx.begin(), idx.end(), 0u);
+  std::uint64_t state = seed * 0x9E3779B97F4A7C15ull + 7;
+  for (std::size_t i = 0; i < max; ++i) {
+    const std::size_t j = i + static_cast<std::size_t>(uniform(state) * static_cast<double>(points.size() - i));
+    std::swap(idx[i], idx[std::min(j, points.size() - 1)]);
+  }
+  idx.resize(max);
+  std::sort(idx.begin(), idx.end());
+  std::vector<Vec3f> out;
+  out.reserve(max);
+  for (std::uint32_t i : idx) out.push_back(points[i]);
+  return out;
+}
+
 std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const TriangleMesh& mesh, float cap_m) {
   if (mesh.empty() || points.empty()) return std::vector<double>(points.size(), cap_m);
   RayScene scene(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
@@ -130,7 +149,8 @@ json meshQuality(const TriangleMesh& recon, const RayScene& recon_rays, const Ra
   lap("sample");
   const std::vector<double> acc = distancesToMesh(samples, truth_rays);
   lap("accuracy");
-  const std::vector<double> comp = distancesToMesh(reference, recon_rays);
+  const std::vector<Vec3f> tested = uniformSubset(reference, p.max_reference, p.seed);
+  const std::vector<double> comp = distancesToMesh(tested, recon_rays);
   lap("completeness");
   json per_tau = json::array();
   for (double tau : p.taus_m) {
@@ -146,6 +166,7 @@ json meshQuality(const TriangleMesh& recon, const RayScene& recon_rays, const Ra
   const std::vector<double> vd = distancesToMesh(verts, truth_rays);
   lap("vertex_accuracy");
   return {{"reference_points", reference.size()},
+          {"reference_tested", tested.size()},
           {"stage_s", stage_s},
           {"vertex_accuracy", {{"median_m", percentile(vd, 0.5)}, {"p95_m", percentile(vd, 0.95)}, {"tested", verts.size()}}},
           {"samples", samples.size()},

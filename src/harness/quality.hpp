@@ -24,6 +24,9 @@ struct QualityParams {
   std::vector<double> taus_m = {0.01, 0.05};
   int every = 0;                   // also sample quality every K frames (0: final mesh only)
   std::size_t max_samples = 1000000;  // cap on reconstruction samples (uniformly thinned beyond)
+  /// Completeness is measured from at most this many reference points: a uniform subset, drawn
+  /// with `seed` (results/README.md gives the bound on the figures).
+  std::size_t max_reference = 400000;
   std::uint64_t seed = 1;
   bool enabled = true;
   double spacing_m() const;        // tau_min / 2
@@ -50,12 +53,15 @@ class ReferenceCloud {
 std::vector<Vec3f> sampleSurface(const TriangleMesh& mesh, double spacing_m, std::size_t max_samples,
                                  std::uint64_t seed);
 
+/// At most `max` of `points`: a uniform random subset for the seed, in the points' own order.
+std::vector<Vec3f> uniformSubset(const std::vector<Vec3f>& points, std::size_t max, std::uint64_t seed);
+
 /// Distance from each point to the nearest triangle of `mesh` (capped at cap_m), in parallel.
 std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const TriangleMesh& mesh, float cap_m = 10.0f);
 /// The same against a BVH already built (`rays`: a kFlat RayScene of the mesh; empty: all cap_m).
 std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const RayScene& rays, float cap_m = 10.0f);
 
-/// {"reference_points", "samples", "accuracy": {"mean_m","median_m","p90_m","rms_m"},
+/// {"reference_points", "reference_tested", "samples", "accuracy": {"mean_m","median_m","p90_m","rms_m"},
 ///  "completeness": {"mean_m","median_m","p90_m"}, "chamfer_l1_m",
 ///  "per_tau": [{"tau_m","precision","recall","fscore","completion_ratio"}]}
 json meshQuality(const TriangleMesh& recon, const TriangleMesh& truth, const std::vector<Vec3f>& reference,

@@ -28,6 +28,7 @@ json reportContext(int threads) {
 
 json summarizeReport(const json& rep) {
   json out = {{"name", rep["run"]["name"]}, {"status", rep.value("status", "ok")}, {"methods", json::object()}};
+  if (rep.contains("wall_s")) out["wall_s"] = rep["wall_s"];
   for (auto it = rep["methods"].begin(); it != rep["methods"].end(); ++it) {
     json s = it.value()["summary"];
     s["status"] = it.value()["status"];

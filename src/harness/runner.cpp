@@ -264,6 +264,9 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     pictures.setSceneBounds(b);
   }
   int interrupted_at = -1;  // the first frame not integrated after an interrupt
+  // Where the run's wall time goes (report "wall_s").
+  const double setup_s = msSince(wall0) / 1000.0;
+  const auto loop0 = Clock::now();
   for (int k = 0; k < n; ++k) {
     if (k > 0 && interruptRequested()) {  // the frame before has been integrated by every method
       interrupted_at = k;
@@ -379,6 +382,9 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
         mr.error = interrupt_note;
       }
 
+  const double frames_s = msSince(loop0) / 1000.0;
+  const auto end0 = Clock::now();
+  double finish_s = 0, export_s = 0, quality_s = 0, final_pictures_s = 0;
   // Finish (the TSDF extracts its final mesh), export meshes, measure quality.
   TriangleMesh truth_end;
   std::vector<Vec3f> ref_end;
@@ -401,10 +407,13 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
       auto t0 = Clock::now();
       mr.mapper->finish();
       mr.finish_ms = msSince(t0);
+      finish_s += mr.finish_ms / 1000.0;
       mr.last = mr.mapper->stats();
+      t0 = Clock::now();
       const TriangleMesh mesh = mr.mapper->extractMesh();
       const std::string ply = mr.spec.label + ".ply";
       writePlyBinary(mesh, (run_dir / ply).string());
+      export_s += msSince(t0) / 1000.0;
       mr.mesh_file = ply;
       // One BVH of the final mesh for the quality's queries and the pictures (which come last:
       // they hide triangles in it).
@@ -413,7 +422,9 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
       auto meshRays = [&]() -> RayScene& {
         if (!mesh_rays) {
           const auto tb = Clock::now();
-          mesh_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium, /*hideable=*/true);
+          // Low build quality: the queries are exact whatever the tree, and the build of append's 18 M faces
+          // is most of its quality time.
+          mesh_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow, /*hideable=*/true);
           const std::uint32_t id = mesh_rays->addMesh(mesh);
           if (pictures.enabled()) mesh_rays->installHideFilter(id);  // the progression hides triangles later
           mesh_rays->commit();
@@ -428,9 +439,12 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                                  : depthConsistency(meshRays(), *source, n_read, qp.taus_m);
         mr.quality["kind"] = sim_quality ? "ground_truth" : "depth_consistency";
         mr.quality["time_s"] = msSince(t0) / 1000.0;
+        quality_s += mr.quality["time_s"].get<double>();
         if (sim_quality) mr.quality["stage_s"]["bvh"] = bvh_ms / 1000.0;
       }
+      t0 = Clock::now();
       if (pictures.enabled()) picturesSafely([&] { pictures.drawFinal(mr.spec.label, mesh, meshRays(), n_read - 1); });
+      final_pictures_s += msSince(t0) / 1000.0;
     } catch (const std::exception& e) {
       mr.status = "failed";
       mr.error = std::string("finish: ") + e.what();
@@ -460,7 +474,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                                   {"surface_samples", scene_truth && missing ? json(scene_truth->numSamples()) : json(nullptr)},
                                   {"observe_s", truth_observe_ms / 1000.0}};
   run_block["quality"] = {{"enabled", qp.enabled}, {"taus_m", qp.taus_m}, {"every", qp.every},
-                          {"reference_points", ref_end.size()}};
+                          {"reference_points", ref_end.size()}, {"max_samples", qp.max_samples}, {"max_reference", qp.max_reference}};
   report["run"] = run_block;
   report["pictures"] = pictures.report();
   report["context"] = reportContext(opt.threads);
@@ -507,8 +521,27 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     report["status"] = "interrupted";
     report["error"] = interrupt_note;
   }
+  const double end_s = msSince(end0) / 1000.0;
+  double sensor_s = 0, methods_s = 0;
+  for (double ms : sensor_ms) sensor_s += ms / 1000.0;
+  for (const auto& mr : methods) methods_s += mr.total_ms / 1000.0;
+  // The frame loop: the sensor, the methods' integrate(), and what is measured between frames (scene
+  // truth, quality every K frames, the progression's pictures, records); then the end of the run.
+  report["wall_s"] = {{"setup", setup_s},
+                      {"frames", frames_s},
+                      {"frames_sensor", sensor_s},
+                      {"frames_methods", methods_s},
+                      {"frames_other", std::max(0.0, frames_s - sensor_s - methods_s)},
+                      {"finish", finish_s},
+                      {"export", export_s},
+                      {"quality", quality_s},
+                      {"pictures_final", final_pictures_s},
+                      {"end_other", std::max(0.0, end_s - finish_s - export_s - quality_s - final_pictures_s)},
+                      {"total", msSince(wall0) / 1000.0}};
   writeJsonFileAtomic((run_dir / "report.json").string(), report);
+  const auto plots0 = Clock::now();
   if (opt.plots) drawPlots(run_dir.string(), true);
+  report["wall_s"]["plots"] = msSince(plots0) / 1000.0;  // in summary.json (the report is written)
   return report;
 }
 

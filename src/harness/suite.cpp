@@ -97,7 +97,7 @@ std::vector<Variant> expandSweeps(const std::vector<MethodSpec>& methods) {
 }
 
 QualityParams parseQuality(const JsonObject& q, QualityParams p) {
-  q.allowOnly({"taus_m", "every", "max_samples", "seed", "enabled"});
+  q.allowOnly({"taus_m", "every", "max_samples", "max_reference", "seed", "enabled"});
   if (q.has("taus_m")) {
     const json& t = q.raw("taus_m");
     if (!t.is_array() || t.empty()) q.fail("taus_m", "a non-empty array of positive distances in metres");
@@ -112,6 +112,9 @@ QualityParams parseQuality(const JsonObject& q, QualityParams p) {
   const int ms = q.integer("max_samples", static_cast<int>(p.max_samples));
   if (ms < 1000) q.fail("max_samples", "an integer >= 1000");
   p.max_samples = static_cast<std::size_t>(ms);
+  const int mr = q.integer("max_reference", static_cast<int>(p.max_reference));
+  if (mr < 1000) q.fail("max_reference", "an integer >= 1000");
+  p.max_reference = static_cast<std::size_t>(mr);
   p.enabled = q.boolean("enabled", p.enabled);
   return p;
 }
