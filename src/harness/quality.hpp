@@ -9,7 +9,6 @@
 //   Real runs: depth consistency (the final mesh rendered at every input pose against the measured
 //   depth).
 #include <cstdint>
-#include <unordered_set>
 #include <vector>
 
 #include "core/json_util.hpp"
@@ -43,8 +42,13 @@ class ReferenceCloud {
   std::vector<Vec3f> onSurface(const TriangleMesh& surface, float tol_m = 1e-3f) const;
 
  private:
+  bool insertCell(std::uint64_t key);  // false if the cell is taken
   double spacing_m_;
-  std::unordered_set<std::uint64_t> cells_;
+  // The occupied cells: open addressing with linear probing (key + 1; 0 marks a free slot). Every
+  // frame offers each of its hit points (300,000 at 640 x 480), which a node-based set paid for
+  // with an allocation each.
+  std::vector<std::uint64_t> cells_;
+  std::size_t num_cells_ = 0;
   std::vector<Vec3f> points_;
 };
 

@@ -204,6 +204,64 @@ std::string fmtSeconds(double s) {
   return buf;
 }
 
+// What the end of every method of a run shares.
+struct RunEnd {
+  const fs::path& run_dir;
+  const QualityParams& qp;
+  bool sim_quality;
+  int n_read;
+  const RayScene* truth_rays;  // simulated runs with quality or pictures
+  const std::vector<Vec3f>& reference;
+  FrameSource& source;
+  RunPictures& pictures;
+};
+struct EndTimes {
+  double finish_s = 0, export_s = 0, quality_s = 0, pictures_s = 0;
+};
+
+// One method's end: finish(), its PLY, its quality and its final pictures, timed into `t`.
+void finishMethod(MethodRun& mr, const RunEnd& e, EndTimes& t) {
+  auto t0 = Clock::now();
+  mr.mapper->finish();
+  mr.finish_ms = msSince(t0);
+  t.finish_s += mr.finish_ms / 1000.0;
+  mr.last = mr.mapper->stats();
+  t0 = Clock::now();
+  const TriangleMesh mesh = mr.mapper->extractMesh();
+  const std::string ply = mr.spec.label + ".ply";
+  writePlyBinary(mesh, (e.run_dir / ply).string());
+  t.export_s += msSince(t0) / 1000.0;
+  mr.mesh_file = ply;
+  // One BVH of the final mesh for the quality's queries and the pictures (which come last: they
+  // hide triangles in it). Low build quality: the queries are exact whatever the tree, and the
+  // build of append's 18 M faces is most of its quality time.
+  std::unique_ptr<RayScene> mesh_rays;
+  double bvh_ms = 0;
+  auto meshRays = [&]() -> RayScene& {
+    if (!mesh_rays) {
+      const auto tb = Clock::now();
+      mesh_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow, /*hideable=*/true);
+      const std::uint32_t id = mesh_rays->addMesh(mesh);
+      if (e.pictures.enabled()) mesh_rays->installHideFilter(id);  // the progression hides triangles later
+      mesh_rays->commit();
+      bvh_ms = msSince(tb);
+    }
+    return *mesh_rays;
+  };
+  if (e.qp.enabled && e.n_read > 0) {
+    t0 = Clock::now();
+    mr.quality = e.sim_quality ? meshQuality(mesh, meshRays(), *e.truth_rays, e.reference, e.qp)
+                               : depthConsistency(meshRays(), e.source, e.n_read, e.qp.taus_m);
+    mr.quality["kind"] = e.sim_quality ? "ground_truth" : "depth_consistency";
+    mr.quality["time_s"] = msSince(t0) / 1000.0;
+    t.quality_s += mr.quality["time_s"].get<double>();
+    if (e.sim_quality) mr.quality["stage_s"]["bvh"] = bvh_ms / 1000.0;
+  }
+  t0 = Clock::now();
+  if (e.pictures.enabled()) picturesSafely([&] { e.pictures.drawFinal(mr.spec.label, mesh, meshRays(), e.n_read - 1); });
+  t.pictures_s += msSince(t0) / 1000.0;
+}
+
 }  // namespace
 
 json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_count) {
@@ -384,7 +442,6 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
 
   const double frames_s = msSince(loop0) / 1000.0;
   const auto end0 = Clock::now();
-  double finish_s = 0, export_s = 0, quality_s = 0, final_pictures_s = 0;
   // Finish (the TSDF extracts its final mesh), export meshes, measure quality.
   TriangleMesh truth_end;
   std::vector<Vec3f> ref_end;
@@ -401,50 +458,14 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     truth_rays->commit();
     pictures.setTruth(truth_rays.get());
   }
+  const RunEnd end{run_dir, qp, sim_quality, n_read, truth_rays.get(), ref_end, *source, pictures};
+  EndTimes end_t;
   for (auto& mr : methods) {
     if (mr.status != "ok") continue;
+    if (tty && qp.enabled && n_read > 0)
+      std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s quality", run_index + 1, run_count, run.name.c_str(), mr.spec.label.c_str());
     try {
-      auto t0 = Clock::now();
-      mr.mapper->finish();
-      mr.finish_ms = msSince(t0);
-      finish_s += mr.finish_ms / 1000.0;
-      mr.last = mr.mapper->stats();
-      t0 = Clock::now();
-      const TriangleMesh mesh = mr.mapper->extractMesh();
-      const std::string ply = mr.spec.label + ".ply";
-      writePlyBinary(mesh, (run_dir / ply).string());
-      export_s += msSince(t0) / 1000.0;
-      mr.mesh_file = ply;
-      // One BVH of the final mesh for the quality's queries and the pictures (which come last:
-      // they hide triangles in it).
-      std::unique_ptr<RayScene> mesh_rays;
-      double bvh_ms = 0;
-      auto meshRays = [&]() -> RayScene& {
-        if (!mesh_rays) {
-          const auto tb = Clock::now();
-          // Low build quality: the queries are exact whatever the tree, and the build of append's 18 M faces
-          // is most of its quality time.
-          mesh_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow, /*hideable=*/true);
-          const std::uint32_t id = mesh_rays->addMesh(mesh);
-          if (pictures.enabled()) mesh_rays->installHideFilter(id);  // the progression hides triangles later
-          mesh_rays->commit();
-          bvh_ms = msSince(tb);
-        }
-        return *mesh_rays;
-      };
-      if (qp.enabled && n_read > 0) {
-        if (tty) std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s quality", run_index + 1, run_count, run.name.c_str(), mr.spec.label.c_str());
-        t0 = Clock::now();
-        mr.quality = sim_quality ? meshQuality(mesh, meshRays(), *truth_rays, ref_end, qp)
-                                 : depthConsistency(meshRays(), *source, n_read, qp.taus_m);
-        mr.quality["kind"] = sim_quality ? "ground_truth" : "depth_consistency";
-        mr.quality["time_s"] = msSince(t0) / 1000.0;
-        quality_s += mr.quality["time_s"].get<double>();
-        if (sim_quality) mr.quality["stage_s"]["bvh"] = bvh_ms / 1000.0;
-      }
-      t0 = Clock::now();
-      if (pictures.enabled()) picturesSafely([&] { pictures.drawFinal(mr.spec.label, mesh, meshRays(), n_read - 1); });
-      final_pictures_s += msSince(t0) / 1000.0;
+      finishMethod(mr, end, end_t);
     } catch (const std::exception& e) {
       mr.status = "failed";
       mr.error = std::string("finish: ") + e.what();
@@ -532,11 +553,11 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                       {"frames_sensor", sensor_s},
                       {"frames_methods", methods_s},
                       {"frames_other", std::max(0.0, frames_s - sensor_s - methods_s)},
-                      {"finish", finish_s},
-                      {"export", export_s},
-                      {"quality", quality_s},
-                      {"pictures_final", final_pictures_s},
-                      {"end_other", std::max(0.0, end_s - finish_s - export_s - quality_s - final_pictures_s)},
+                      {"finish", end_t.finish_s},
+                      {"export", end_t.export_s},
+                      {"quality", end_t.quality_s},
+                      {"pictures_final", end_t.pictures_s},
+                      {"end_other", std::max(0.0, end_s - end_t.finish_s - end_t.export_s - end_t.quality_s - end_t.pictures_s)},
                       {"total", msSince(wall0) / 1000.0}};
   writeJsonFileAtomic((run_dir / "report.json").string(), report);
   const auto plots0 = Clock::now();
