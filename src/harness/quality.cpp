@@ -50,7 +50,15 @@ bool ReferenceCloud::insertCell(std::uint64_t key) {
 }
 
 std::vector<Vec3f> ReferenceCloud::onSurface(const TriangleMesh& surface, float tol_m) const {
-  const std::vector<double> d = distancesToMesh(points_, surface, 1.0f);
+  RayScene rays(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
+  rays.addMesh(surface);
+  rays.commit();
+  return onSurface(rays, tol_m);
+}
+
+std::vector<Vec3f> ReferenceCloud::onSurface(const RayScene& surface, float tol_m) const {
+  // Capped at the tolerance: a point farther away is dropped, however far.
+  const std::vector<double> d = distancesToMesh(points_, surface, std::max(tol_m * 2.0f, 1e-3f));
   std::vector<Vec3f> out;
   for (std::size_t i = 0; i < points_.size(); ++i)
     if (d[i] <= tol_m) out.push_back(points_[i]);

@@ -40,6 +40,8 @@ class ReferenceCloud {
   const std::vector<Vec3f>& points() const { return points_; }
   /// Only the points within `tol_m` of `surface` (the scene as it is at the end).
   std::vector<Vec3f> onSurface(const TriangleMesh& surface, float tol_m = 1e-3f) const;
+  /// The same against a BVH of that surface already built (a kFlat RayScene).
+  std::vector<Vec3f> onSurface(const RayScene& surface, float tol_m = 1e-3f) const;
 
  private:
   bool insertCell(std::uint64_t key);  // false if the cell is taken

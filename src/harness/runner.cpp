@@ -443,20 +443,16 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   const double frames_s = msSince(loop0) / 1000.0;
   const auto end0 = Clock::now();
   // Finish (the TSDF extracts its final mesh), export meshes, measure quality.
-  TriangleMesh truth_end;
+  // One BVH of the true surface at the end for the reference cloud, every method's quality and
+  // the pictures.
   std::vector<Vec3f> ref_end;
-  if (sim_quality && n_read > 0) {
-    truth_end = source->surfaceAt(n_read - 1);
-    ref_end = cloud.onSurface(truth_end);
-  }
-  // One BVH of the true surface for every method's quality and pictures.
   std::unique_ptr<RayScene> truth_rays;
   if ((sim_quality || (pictures.enabled() && source->simulated())) && n_read > 0) {
-    if (truth_end.empty()) truth_end = source->surfaceAt(n_read - 1);
     truth_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
-    truth_rays->addMesh(truth_end);
+    truth_rays->addMesh(source->surfaceAt(n_read - 1));
     truth_rays->commit();
     pictures.setTruth(truth_rays.get());
+    if (sim_quality) ref_end = cloud.onSurface(*truth_rays);
   }
   const RunEnd end{run_dir, qp, sim_quality, n_read, truth_rays.get(), ref_end, *source, pictures};
   EndTimes end_t;
