@@ -19,6 +19,7 @@ expect_exit() {
 
 "$BIN" run "$DATA/tiny_suite.json" --out "$OUT/tiny" --runs static > "$OUT/log" 2>&1 || fail "tiny suite exited non-zero: $(cat "$OUT/log")"
 grep -q "median ms" "$OUT/log" || fail "no table on stdout"
+grep -q "^\[run 1/1\] static mabdi: ok, [0-9]* faces, F-score 0\.[0-9]*, method [0-9.]* s, run [0-9.]* s$" "$OUT/log" || fail "no line per finished run and method on a pipe: $(cat "$OUT/log")"
 for f in report.json mabdi.ply append.ply tsdf.ply mesh_progression.png map_memory.png frame_time.png meshes.png error.png progression.png; do
   [ -s "$OUT/tiny/static/$f" ] || fail "missing $f"
 done

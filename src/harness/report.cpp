@@ -48,6 +48,26 @@ std::string num(const json& v, const char* fmt) {
 }
 }  // namespace
 
+std::string formatRunLines(const json& run, int i, int n) {
+  std::ostringstream os;
+  const json wall = run.contains("wall_s") ? run["wall_s"].value("total", json(nullptr)) : json(nullptr);
+  if (run["methods"].empty())
+    os << "[run " << i << "/" << n << "] " << run["name"].get<std::string>() << ": " << run.value("status", "failed") << "\n";
+  for (auto it = run["methods"].begin(); it != run["methods"].end(); ++it) {
+    const json& m = it.value();
+    json fscore = nullptr;
+    const json q = m.value("quality", json(nullptr));
+    if (q.is_object() && q.contains("per_tau") && !q["per_tau"].empty()) fscore = q["per_tau"][0].value("fscore", json(nullptr));
+    char line[512];
+    std::snprintf(line, sizeof line, "[run %d/%d] %s %s: %s, %s faces, F-score %s, method %s s, run %s s\n", i, n,
+                  run["name"].get<std::string>().c_str(), it.key().c_str(), m["status"].get<std::string>().c_str(),
+                  num(m["faces"], "%.0f").c_str(), num(fscore, "%.3f").c_str(), num(m.value("total_s", json(nullptr)), "%.2f").c_str(),
+                  num(wall, "%.1f").c_str());
+    os << line;
+  }
+  return os.str();
+}
+
 std::string formatTable(const json& summary) {
   std::ostringstream os;
   char line[512];

@@ -18,6 +18,10 @@ json reportContext(int threads);
 json summarizeReport(const json& report);
 /// Fixed-width table of a summary.json: final faces, map MB, median and p95 ms per method and run.
 std::string formatTable(const json& summary);
+/// One line per method of a finished run (its summary as summarizeReport gives it): run i of n,
+/// run and method, status, faces, F-score at the first tau, and the run's wall time. Printed where
+/// there is no terminal for the live progress line (a pipe, a Slurm log).
+std::string formatRunLines(const json& run_summary, int i, int n);
 /// Checks a report against the schema; returns an empty string or what is wrong.
 std::string validateReport(const json& report);
 

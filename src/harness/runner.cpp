@@ -610,6 +610,7 @@ int runSuite(const SuiteSpec& suite, const RunOptions& opt_in) {
       json rep = runOne(run, opt, static_cast<int>(i), static_cast<int>(suite.runs.size()));
       if (rep["status"] != "ok") any_failed = true;
       runs.push_back(summarizeReport(rep));
+      if (!opt.progress) std::cout << formatRunLines(runs.back(), static_cast<int>(i) + 1, static_cast<int>(suite.runs.size())) << std::flush;
     } catch (const std::exception& e) {
       any_failed = true;
       std::cerr << "run " << run.name << " failed: " << e.what() << "\n";
