@@ -44,6 +44,14 @@ std::vector<Isometry3d> poses(const Vec3d& target, double dist, int n) {
   return out;
 }
 
+// A 0.4 m box centred at (box_x, 0, -1.8) before a wall at z = -2.8; returns the box's object id.
+std::uint32_t boxBeforeWall(RayScene& world, double box_x) {
+  const std::uint32_t box = world.addMesh(makeBox(Vec3d(0.4, 0.4, 0.4), Vec3d(box_x, 0, -1.8)));
+  world.addMesh(makePlane(Vec3d(0, 0, -2.8), Vec3d::UnitZ(), 10, 10));
+  world.commit();
+  return box;
+}
+
 }  // namespace
 
 TEST(Tsdf, PlaneVerticesWithinHalfAVoxelAndOnlyWhereRaysWent) {
@@ -121,9 +129,7 @@ TEST(Tsdf, OneAndTwoThreadsGiveTheSameGrid) {
 TEST(Tsdf, SpaceCarvingRemovesAVanishedObjectWithoutItItStays) {
   const Intrinsics K = test::smallCamera(64, 48);
   RayScene world;
-  const auto box = world.addMesh(makeBox(Vec3d(0.4, 0.4, 0.4), Vec3d(0, 0, -1.8)));
-  world.addMesh(makePlane(Vec3d(0, 0, -2.8), Vec3d::UnitZ(), 10, 10));
-  world.commit();
+  const auto box = boxBeforeWall(world, 0.0);
   const auto T = poses(Vec3d(0, 0, -2.3), 1.6, 3);
   // Mesh vertices on the box's front face (z = -1.6), away from the wall at z = -2.8.
   auto boxVertices = [](const TriangleMesh& mesh) {
@@ -382,9 +388,7 @@ double counter(const FrameResult& r, const std::string& name) {
 TEST(TsdfIncremental, ExtractingEveryFrameGivesTheFullExtractionsMesh) {
   const Intrinsics K = test::smallCamera(64, 48);
   RayScene world;
-  const auto box = world.addMesh(makeBox(Vec3d(0.4, 0.4, 0.4), Vec3d(0.1, 0, -1.8)));
-  world.addMesh(makePlane(Vec3d(0, 0, -2.8), Vec3d::UnitZ(), 10, 10));
-  world.commit();
+  const auto box = boxBeforeWall(world, 0.1);
   const auto T = poses(Vec3d(0, 0, -2.3), 1.6, 6);
   for (const bool carve : {false, true}) {
     world.setEnabled(box, true);
