@@ -11,6 +11,7 @@
 #include <iterator>
 #include <tuple>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/json_util.hpp"
 #include "core/mesh.hpp"
@@ -282,4 +283,23 @@ TEST(TestUtil, TempDirsAreRemovedWhenTheTestProcessExits) {
   const std::string dir((std::istreambuf_iterator<char>(in)), {});
   EXPECT_NE(dir.find("mabdi_test_cleanup_probe_"), std::string::npos) << dir;
   EXPECT_FALSE(std::filesystem::exists(dir)) << dir;
+}
+
+TEST(Readers, APathThatCannotBeExaminedIsAnIoErrorNotAFilesystemError) {
+  // A name longer than NAME_MAX (found by fuzzing a TUM depth.txt): exists() would throw.
+  const std::string long_name = "/tmp/" + std::string(5000, 'I') + ".png";
+  auto message = [](const std::function<void()>& f) {
+    try {
+      f();
+    } catch (const IoError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no IoError");
+  };
+  EXPECT_NE(message([&] { readPng16(long_name); }).find("cannot be examined"), std::string::npos);
+  EXPECT_NE(message([&] { readMeshFile(long_name + ".ply"); }).find("cannot be examined"), std::string::npos);
+  EXPECT_NE(message([&] { readJsonFile(long_name + ".json"); }).find("cannot be examined"), std::string::npos);
+  EXPECT_NE(message([] { readPng16("/nonexistent/depth.png"); }).find("depth image not found"), std::string::npos);
+  EXPECT_FALSE(pathExists(long_name));
+  EXPECT_FALSE(isDirectory(long_name));
 }

@@ -45,4 +45,22 @@ void writeFileAtomic(const std::string& path, const std::function<void(std::ostr
   renameIntoPlace(tmp, path);
 }
 
+bool pathExists(const std::filesystem::path& p) noexcept {
+  std::error_code ec;
+  return std::filesystem::exists(p, ec) && !ec;
+}
+
+bool isDirectory(const std::filesystem::path& p) noexcept {
+  std::error_code ec;
+  return std::filesystem::is_directory(p, ec) && !ec;
+}
+
+void requireRegularFile(const std::string& path, const std::string& noun, const std::string& expected) {
+  std::error_code ec;
+  const std::filesystem::file_status st = std::filesystem::status(path, ec);
+  if (st.type() == std::filesystem::file_type::not_found) throw IoError(path + ": " + noun + " not found");
+  if (ec) throw IoError(path + ": cannot be examined (" + ec.message() + "; expected " + expected + ")");
+  if (st.type() != std::filesystem::file_type::regular) throw IoError(path + ": not a regular file (expected " + expected + ")");
+}
+
 }  // namespace mabdi

@@ -1,6 +1,7 @@
 #pragma once
 // Atomic file writes: every result file goes to "<path>.tmp" first and is renamed into place, so
 // that a file that exists is complete, and a failed write leaves the old file as it was.
+#include <filesystem>
 #include <functional>
 #include <ostream>
 #include <string>
@@ -14,5 +15,16 @@ void writeFileAtomic(const std::string& path, const std::function<void(std::ostr
 
 /// Renames a finished temporary onto `path`; IoError (and the temporary removed) on failure.
 void renameIntoPlace(const std::string& tmp, const std::string& path);
+
+/// std::filesystem::exists that never throws: a path that cannot be examined (a name too long, a
+/// component that is not a folder, no permission) counts as missing.
+bool pathExists(const std::filesystem::path& p) noexcept;
+/// std::filesystem::is_directory that never throws (false where the path cannot be examined).
+bool isDirectory(const std::filesystem::path& p) noexcept;
+
+/// Throws IoError unless `path` names a regular file: "<path>: <noun> not found", "<path>: not a
+/// regular file (expected <expected>)" or "<path>: cannot be examined (<reason>; expected
+/// <expected>)". Readers call it first: a device or a fifo could be read forever.
+void requireRegularFile(const std::string& path, const std::string& noun, const std::string& expected);
 
 }  // namespace mabdi

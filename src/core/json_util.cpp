@@ -13,13 +13,9 @@ namespace mabdi {
 
 json readJsonFile(const std::string& path) {
   // A device or a fifo could be read forever: only regular files are JSON files here.
-  if (std::filesystem::exists(path) && !std::filesystem::is_regular_file(path))
-    throw IoError(path + ": not a regular file (expected a JSON file)");
+  requireRegularFile(path, "file", "a JSON file");
   std::ifstream in(path);
-  if (!in) {
-    if (!std::filesystem::exists(path)) throw IoError(path + ": file not found");
-    throw IoError(path + ": cannot be read");
-  }
+  if (!in) throw IoError(path + ": cannot be read");
   std::stringstream ss;
   ss << in.rdbuf();
   try {

@@ -340,8 +340,7 @@ TriangleMesh readOff(const std::string& path) {
 
 TriangleMesh readMeshFile(const std::string& path) {
   namespace fs = std::filesystem;
-  if (!fs::exists(path)) throw IoError(path + ": mesh file not found");
-  if (!fs::is_regular_file(path)) throw IoError(path + ": not a regular file");
+  requireRegularFile(path, "mesh file", "a PLY, OBJ, STL or OFF mesh");
   {
     std::ifstream probe(path, std::ios::binary);
     if (!probe) throw IoError(path + ": mesh file cannot be read");

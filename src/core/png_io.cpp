@@ -80,8 +80,7 @@ void writePngRgb8(const std::string& path, int width_px, int height_px,
 }
 
 Gray16Image readPng16(const std::string& path) {
-  if (!std::filesystem::exists(path)) throw IoError(path + ": depth image not found");
-  if (!std::filesystem::is_regular_file(path)) throw IoError(path + ": not a regular file (expected a 16-bit PNG depth image)");
+  requireRegularFile(path, "depth image", "a 16-bit PNG depth image");
   FilePtr f(std::fopen(path.c_str(), "rb"));
   if (!f) throw IoError(path + ": depth image cannot be read");
   unsigned char sig[8] = {0};

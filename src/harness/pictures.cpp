@@ -6,6 +6,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/png_io.hpp"
 #include "core/timing.hpp"
@@ -200,7 +201,7 @@ int redrawRun(const fs::path& run_dir, const RedrawOptions& o) {
   const json methods = report.value("methods", json::object());
   for (auto it = methods.begin(); it != methods.end(); ++it) {
     const json f = it.value().value("summary", json::object()).value("mesh_file", json(nullptr));
-    if (f.is_string() && fs::exists(run_dir / f.get<std::string>())) meshes.push_back({it.key(), (run_dir / f.get<std::string>()).string()});
+    if (f.is_string() && pathExists(run_dir / f.get<std::string>())) meshes.push_back({it.key(), (run_dir / f.get<std::string>()).string()});
   }
   if (meshes.empty()) return -1;
   const json& run = report.at("run");
@@ -266,13 +267,13 @@ int redrawRun(const fs::path& run_dir, const RedrawOptions& o) {
 
 int redrawPictures(const std::string& dir, const RedrawOptions& o) {
   o.render.validate("render");
-  if (!fs::is_directory(dir)) throw IoError(dir + ": results folder not found");
+  if (!isDirectory(dir)) throw IoError(dir + ": results folder not found");
   std::vector<fs::path> runs;
-  if (fs::exists(fs::path(dir) / "report.json")) {
+  if (pathExists(fs::path(dir) / "report.json")) {
     runs.push_back(dir);
   } else {
     for (const auto& e : fs::directory_iterator(dir))
-      if (e.is_directory() && fs::exists(e.path() / "report.json")) runs.push_back(e.path());
+      if (e.is_directory() && pathExists(e.path() / "report.json")) runs.push_back(e.path());
     std::sort(runs.begin(), runs.end());
   }
   if (runs.empty()) throw IoError(dir + ": no report.json here or in its run folders (expected a results folder of `mabdi-bench run`)");

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <set>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "harness/registry.hpp"
 
@@ -154,7 +155,7 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
     auto besideSuite = [&](const std::string& p) {
       if (p.empty() || fs::path(p).is_absolute()) return p;
       const fs::path beside = fs::path(file).parent_path() / p;
-      return fs::exists(beside) ? beside.string() : p;
+      return pathExists(beside) ? beside.string() : p;
     };
     if (run.scene.find('/') != std::string::npos || fs::path(run.scene).extension() == ".json") run.scene = besideSuite(run.scene);
     run.dataset = besideSuite(run.dataset);
@@ -260,9 +261,9 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
 
 SuiteSpec loadSuite(const std::string& name_or_path) {
   std::string path = name_or_path;
-  if (!fs::exists(path)) {
+  if (!pathExists(path)) {
     const fs::path builtin = fs::path(suiteDir()) / (name_or_path + ".json");
-    if (name_or_path.find('/') == std::string::npos && fs::exists(builtin))
+    if (name_or_path.find('/') == std::string::npos && pathExists(builtin))
       path = builtin.string();
     else
       throw IoError(name_or_path + ": suite not found; expected a suite JSON path or a built-in suite (" +

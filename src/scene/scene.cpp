@@ -4,6 +4,7 @@
 #include <cmath>
 #include <filesystem>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/json_util.hpp"
 #include "scene/primitives.hpp"
@@ -411,7 +412,7 @@ SceneSpec parseScene(const json& j, const std::string& file) {
       fs::path p = t.string("file");
       if (p.is_relative()) p = fs::path(file).parent_path() / p;
       s.trajectory.file = p.string();
-      if (!fs::exists(p)) t.fail("file", "an existing TUM trajectory file (not found: " + p.string() + ")");
+      if (!pathExists(p)) t.fail("file", "an existing TUM trajectory file (not found: " + p.string() + ")");
     } else {
       t.fail("type", "one of: helix, line, static, tum");
     }
@@ -421,9 +422,9 @@ SceneSpec parseScene(const json& j, const std::string& file) {
 
 SceneSpec loadScene(const std::string& name_or_path) {
   std::string path = name_or_path;
-  if (!fs::exists(path)) {
+  if (!pathExists(path)) {
     const fs::path builtin = fs::path(sceneDir()) / (name_or_path + ".json");
-    if (name_or_path.find('/') == std::string::npos && fs::exists(builtin)) {
+    if (name_or_path.find('/') == std::string::npos && pathExists(builtin)) {
       path = builtin.string();
     } else {
       throw IoError(name_or_path + ": scene file not found; expected a scene JSON path or a built-in scene (" +

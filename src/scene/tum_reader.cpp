@@ -6,6 +6,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/json_util.hpp"
 #include "core/png_io.hpp"
@@ -71,21 +72,21 @@ Intrinsics loadCameraFile(const std::string& path, double* scale) {
 }
 
 TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(dir), scale_(opt.depth_scale) {
-  if (!fs::is_directory(dir)) throw IoError(dir + ": dataset folder not found (expected a TUM RGB-D sequence folder)");
+  if (!isDirectory(dir)) throw IoError(dir + ": dataset folder not found (expected a TUM RGB-D sequence folder)");
   if (!(opt.max_time_diff_s > 0)) throw ConfigError(dir, "max_time_diff_s", std::to_string(opt.max_time_diff_s), "a positive tolerance in seconds");
   // Intrinsics.
   if (opt.camera == "fr1" || opt.camera == "fr2" || opt.camera == "fr3") {
     K_ = tumSensorIntrinsics(opt.camera);
   } else {
     const std::string cam = opt.camera.empty() ? (fs::path(dir) / "camera.json").string() : opt.camera;
-    if (!fs::exists(cam))
+    if (!pathExists(cam))
       throw IoError(cam + ": camera file not found; expected camera.json in the sequence (as `simulate` writes it) or --camera FILE|fr1|fr2|fr3");
     K_ = loadCameraFile(cam, &scale_);
   }
   // Depth listing.
   std::vector<std::pair<double, std::string>> listing;
   const fs::path list = fs::path(dir) / "depth.txt";
-  if (fs::exists(list)) {
+  if (pathExists(list)) {
     std::ifstream in(list);
     std::string line;
     int lineno = 0;
@@ -100,7 +101,7 @@ TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(d
         throw ConfigError(list.string(), "line " + std::to_string(lineno), "\"" + line + "\"", "'timestamp depth/<file>.png'");
       listing.emplace_back(t, (fs::path(dir) / file).string());
     }
-  } else if (fs::is_directory(fs::path(dir) / "depth")) {
+  } else if (isDirectory(fs::path(dir) / "depth")) {
     for (const auto& e : fs::directory_iterator(fs::path(dir) / "depth")) {
       if (e.path().extension() != ".png") continue;
       try {
@@ -116,7 +117,7 @@ TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(d
   if (listing.empty()) throw IoError(list.string() + ": no depth frames listed");
   // Poses.
   const fs::path gt = fs::path(dir) / "groundtruth.txt";
-  if (!fs::exists(gt)) throw IoError(gt.string() + ": ground-truth trajectory not found (expected camera-to-world poses)");
+  if (!pathExists(gt)) throw IoError(gt.string() + ": ground-truth trajectory not found (expected camera-to-world poses)");
   // Rows with a NaN or non-unit quaternion are left out (counted); frames near them use another
   // pose within the tolerance or are skipped.
   std::vector<StampedPose> poses = readTumTrajectory(gt.string(), &rejected_poses_);

@@ -88,7 +88,7 @@ bool parseNumbers(const std::string& line, double* out, int n) {
 
 std::vector<StampedPose> readTumTrajectory(const std::string& path, std::vector<std::string>* rejected) {
   std::ifstream in(path);
-  if (!in) throw IoError(path + (std::filesystem::exists(path) ? ": cannot be read" : ": trajectory file not found"));
+  if (!in) throw IoError(path + (pathExists(path) ? ": cannot be read" : ": trajectory file not found"));
   std::vector<StampedPose> out;
   std::string line;
   int lineno = 0;
