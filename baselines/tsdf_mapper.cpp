@@ -623,76 +623,68 @@ bool polygonVoxel(const Vec3f* corners, int n, double inv_vs, Coord& voxel) {
   return true;
 }
 
-}  // namespace
+// The n-th of the 27 leaves around (and including, n = 13) the leaf at origin o.
+Coord neighbourLeaf(const Coord& o, int n) {
+  return Coord(o.x() + (n % 3 - 1) * kLeafDim, o.y() + (n / 3 % 3 - 1) * kLeafDim, o.z() + (n / 9 - 1) * kLeafDim);
+}
 
-TsdfMapper::LeafUpdate TsdfMapper::updateLeafMeshes() {
-  LeafUpdate u;
-  Impl& m = *impl_;
-  if (m.dirty.empty()) return u;
-  auto t0 = Clock::now();
-  auto lap = [&t0](double& ms) {
-    ms = msSince(t0);
-    t0 = Clock::now();
-  };
-  // Leaves to re-mesh: the changed ones and their 26 neighbours (a polygon reads the voxels one
-  // step around its own, and a voxel's mask the weights one step up), where a leaf exists or had
-  // triangles.
-  std::sort(m.dirty.begin(), m.dirty.end());
-  m.dirty.erase(std::unique(m.dirty.begin(), m.dirty.end()), m.dirty.end());
+// The leaves to re-mesh: the changed ones and their 26 neighbours (a polygon reads the voxels one
+// step around its own, and a voxel's mask the weights one step up), where a leaf exists or had
+// triangles. Sorted.
+std::vector<std::uint64_t> leavesToRemesh(std::vector<std::uint64_t> dirty, const FloatTree& wtree,
+                                          const std::unordered_map<std::uint64_t, LeafMesh>& meshed) {
+  std::sort(dirty.begin(), dirty.end());
+  dirty.erase(std::unique(dirty.begin(), dirty.end()), dirty.end());
   std::vector<std::uint64_t> todo;
-  todo.reserve(m.dirty.size() * 2);
-  const auto& wtree = m.weight->tree();
-  for (std::uint64_t k : m.dirty) {
-    const Coord o = leafOrigin(k);
+  todo.reserve(dirty.size() * 2);
+  for (std::uint64_t k : dirty)
     for (int n = 0; n < 27; ++n) {
-      const Coord q(o.x() + (n % 3 - 1) * kLeafDim, o.y() + (n / 3 % 3 - 1) * kLeafDim, o.z() + (n / 9 - 1) * kLeafDim);
+      const Coord q = neighbourLeaf(leafOrigin(k), n);
       const std::uint64_t qk = leafKeyOfVoxel(q.x(), q.y(), q.z());
-      if (wtree.probeConstLeaf(q) || m.leaf_meshes.count(qk)) todo.push_back(qk);
+      if (wtree.probeConstLeaf(q) || meshed.count(qk)) todo.push_back(qk);
     }
-  }
   std::sort(todo.begin(), todo.end());
   todo.erase(std::unique(todo.begin(), todo.end()), todo.end());
-  m.dirty.clear();
-  u.leaves = todo.size();
-  lap(u.select_ms);
+  return todo;
+}
 
-  // A grid of those leaves and their neighbours (copies: the values that their polygons read),
-  // and the surface mask of those leaves only, so that the mesher makes their polygons alone.
-  const float min_w = static_cast<float>(params_.min_weight);
-  FloatGrid::Ptr part = FloatGrid::create(m.tsdf->background());
-  part->setTransform(m.tsdf->transform().copy());
-  part->setGridClass(m.tsdf->getGridClass());  // its class sets the polygons' orientation
+// A grid of the leaves to re-mesh and their neighbours (copies: the values that their polygons
+// read), and the surface mask of those leaves only, so that the mesher makes their polygons alone.
+std::pair<FloatGrid::Ptr, BoolGrid::Ptr> partToRemesh(const std::vector<std::uint64_t>& todo, const FloatGrid& tsdf,
+                                                      const FloatGrid& weight, float min_w) {
+  FloatGrid::Ptr part = FloatGrid::create(tsdf.background());
+  part->setTransform(tsdf.transform().copy());
+  part->setGridClass(tsdf.getGridClass());  // its class sets the polygons' orientation
   BoolGrid::Ptr mask = BoolGrid::create(false);
-  mask->setTransform(m.tsdf->transform().copy());
-  {
-    const auto& ttree = m.tsdf->tree();
-    auto pa = part->getAccessor();
-    auto ma = mask->getAccessor();
-    auto wa = m.weight->getConstAccessor();
-    for (std::uint64_t k : todo) {
-      const Coord o = leafOrigin(k);
-      for (int n = 0; n < 27; ++n) {
-        const Coord q(o.x() + (n % 3 - 1) * kLeafDim, o.y() + (n / 3 % 3 - 1) * kLeafDim, o.z() + (n / 9 - 1) * kLeafDim);
-        if (pa.probeLeaf(q)) continue;
-        if (const FloatLeaf* src = ttree.probeConstLeaf(q)) pa.addLeaf(new FloatLeaf(*src));
-      }
-      if (const FloatLeaf* wl = wtree.probeConstLeaf(o)) {
-        const VoxelMask vm = surfaceMaskOfLeaf(*wl, wa, min_w);
-        if (!vm.isOff()) ma.touchLeaf(o)->setValueMask(vm);
-      }
+  mask->setTransform(tsdf.transform().copy());
+  auto pa = part->getAccessor();
+  auto ma = mask->getAccessor();
+  auto wa = weight.getConstAccessor();
+  for (std::uint64_t k : todo) {
+    const Coord o = leafOrigin(k);
+    for (int n = 0; n < 27; ++n) {
+      const Coord q = neighbourLeaf(o, n);
+      if (pa.probeLeaf(q)) continue;
+      if (const FloatLeaf* src = tsdf.tree().probeConstLeaf(q)) pa.addLeaf(new FloatLeaf(*src));
+    }
+    if (const FloatLeaf* wl = weight.tree().probeConstLeaf(o)) {
+      const VoxelMask vm = surfaceMaskOfLeaf(*wl, wa, min_w);
+      if (!vm.isOff()) ma.touchLeaf(o)->setValueMask(vm);
     }
   }
-  lap(u.copy_ms);
-  // The polygons, each to the leaf of its voxel, over that leaf's own copies of their points.
+  return {part, mask};
+}
+
+// The part's polygons, each to the leaf of its voxel, over that leaf's own copies of their points.
+std::unordered_map<std::uint64_t, LeafMesh> meshByLeaf(const FloatGrid& part, const BoolGrid::Ptr& mask, double inv_vs,
+                                                       std::size_t& unassigned) {
   std::unordered_map<std::uint64_t, LeafMesh> fresh;
-  fresh.reserve(todo.size());
   std::vector<Vec3f> points;
   std::vector<std::uint32_t> local_index;  // per mesher point: its index in local_leaf's points
   std::vector<std::uint64_t> local_leaf;
   std::uint64_t cur_key = ~0ull;
   LeafMesh* cur = nullptr;
-  const double inv_vs = 1.0 / params_.voxel_size_m;
-  meshUnderMask(*part, mask, points, [&](const std::uint32_t* c, int n) {
+  meshUnderMask(part, mask, points, [&](const std::uint32_t* c, int n) {
     if (local_index.size() != points.size()) {
       local_index.assign(points.size(), 0);
       local_leaf.assign(points.size(), ~0ull);
@@ -705,7 +697,7 @@ TsdfMapper::LeafUpdate TsdfMapper::updateLeafMeshes() {
       const Vec3f mean = (corners[0] + corners[1] + corners[2] + corners[3]) * 0.25f;
       v = Coord(static_cast<int>(std::lround(mean.x() * inv_vs)), static_cast<int>(std::lround(mean.y() * inv_vs)),
                 static_cast<int>(std::lround(mean.z() * inv_vs)));
-      ++u.unassigned;
+      ++unassigned;
     }
     const std::uint64_t key = leafKeyOfVoxel(v.x(), v.y(), v.z());
     if (key != cur_key) {
@@ -724,6 +716,27 @@ TsdfMapper::LeafUpdate TsdfMapper::updateLeafMeshes() {
     cur->tris.push_back({id[0], id[1], id[2]});
     if (n == 4) cur->tris.push_back({id[0], id[2], id[3]});
   });
+  return fresh;
+}
+
+}  // namespace
+
+TsdfMapper::LeafUpdate TsdfMapper::updateLeafMeshes() {
+  LeafUpdate u;
+  Impl& m = *impl_;
+  if (m.dirty.empty()) return u;
+  auto t0 = Clock::now();
+  auto lap = [&t0](double& ms) {
+    ms = msSince(t0);
+    t0 = Clock::now();
+  };
+  const std::vector<std::uint64_t> todo = leavesToRemesh(std::move(m.dirty), m.weight->tree(), m.leaf_meshes);
+  m.dirty.clear();
+  u.leaves = todo.size();
+  lap(u.select_ms);
+  const auto part = partToRemesh(todo, *m.tsdf, *m.weight, static_cast<float>(params_.min_weight));
+  lap(u.copy_ms);
+  std::unordered_map<std::uint64_t, LeafMesh> fresh = meshByLeaf(*part.first, part.second, 1.0 / params_.voxel_size_m, u.unassigned);
   lap(u.mesher_ms);
   // Replace the triangles of every re-meshed leaf.
   for (std::uint64_t k : todo) {
