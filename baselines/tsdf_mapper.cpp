@@ -16,6 +16,7 @@
 #include <mutex>
 #include <unordered_map>
 
+#include "baselines/leaf_mesh_store.hpp"
 #include "core/errors.hpp"
 #include "core/timing.hpp"
 #include "sensor/ray_scene.hpp"
@@ -102,110 +103,6 @@ void meshUnderMask(const FloatGrid& grid, const BoolGrid::Ptr& mask, std::vector
   }
 }
 
-// A vertex position, bit for bit: the same cell meshed in two extractions gives the same point.
-struct PointKey {
-  std::uint32_t x, y, z;
-  bool operator==(const PointKey& o) const { return x == o.x && y == o.y && z == o.z; }
-};
-struct PointKeyHash {
-  std::size_t operator()(const PointKey& k) const {
-    std::uint64_t h = (static_cast<std::uint64_t>(k.x) << 32) ^ (static_cast<std::uint64_t>(k.y) << 16) ^ k.z;
-    h ^= h >> 33;
-    h *= 0xff51afd7ed558ccdull;
-    h ^= h >> 33;
-    return static_cast<std::size_t>(h);
-  }
-};
-PointKey pointKey(const Vec3f& p) {
-  PointKey k;
-  std::memcpy(&k.x, &p.x(), 4);
-  std::memcpy(&k.y, &p.y(), 4);
-  std::memcpy(&k.z, &p.z(), 4);
-  return k;
-}
-
-// Distinct points and how many leaves use each: open addressing with linear probing, deletion by
-// backward shift (no tombstones). A frame re-meshing a third of bunnies_noise's map updates some
-// 300,000 of them, which a node-based map paid for with as many allocations.
-class PointCounts {
- public:
-  void add(const PointKey& k) {
-    if ((size_ + 1) * 2 > slots_.size()) grow();
-    std::size_t i = home(k);
-    while (slots_[i].count && !(slots_[i].key == k)) i = (i + 1) & mask();
-    if (!slots_[i].count) {
-      slots_[i].key = k;
-      ++size_;
-    }
-    ++slots_[i].count;
-  }
-  void remove(const PointKey& k) {
-    if (slots_.empty()) return;
-    std::size_t i = home(k);
-    while (slots_[i].count && !(slots_[i].key == k)) i = (i + 1) & mask();
-    if (!slots_[i].count || --slots_[i].count) return;
-    --size_;
-    for (std::size_t j = (i + 1) & mask(); slots_[j].count; j = (j + 1) & mask()) {
-      const std::size_t h = home(slots_[j].key);
-      // Slot j may fill the hole at i unless its home lies cyclically in (i, j].
-      const bool stays = i <= j ? (h > i && h <= j) : (h > i || h <= j);
-      if (stays) continue;
-      slots_[i] = slots_[j];
-      i = j;
-    }
-    slots_[i].count = 0;
-  }
-  /// The count of k if k is present; else k enters with `value` (non-zero), which is returned.
-  std::uint32_t getOrSet(const PointKey& k, std::uint32_t value) {
-    if ((size_ + 1) * 2 > slots_.size()) grow();
-    std::size_t i = home(k);
-    while (slots_[i].count && !(slots_[i].key == k)) i = (i + 1) & mask();
-    if (slots_[i].count) return slots_[i].count;
-    slots_[i].key = k;
-    slots_[i].count = value;
-    ++size_;
-    return value;
-  }
-  void reserve(std::size_t n) {
-    while (slots_.size() < 2 * n) grow();
-  }
-  std::size_t size() const { return size_; }
-  std::size_t bytes() const { return slots_.capacity() * sizeof(Slot); }
-  void clear() {
-    slots_.clear();
-    size_ = 0;
-  }
-
- private:
-  struct Slot {
-    PointKey key{0, 0, 0};
-    std::uint32_t count = 0;  // 0: empty
-  };
-  std::vector<Slot> slots_;
-  std::size_t size_ = 0;
-  std::size_t mask() const { return slots_.size() - 1; }
-  std::size_t home(const PointKey& k) const { return PointKeyHash()(k) & mask(); }
-  void grow() {
-    std::vector<Slot> old = std::move(slots_);
-    slots_.assign(std::max<std::size_t>(1024, old.size() * 2), Slot());
-    size_ = 0;
-    for (const Slot& s : old)
-      if (s.count) {
-        std::size_t i = home(s.key);
-        while (slots_[i].count) i = (i + 1) & mask();
-        slots_[i] = s;
-        ++size_;
-      }
-  }
-};
-
-// One leaf's share of the mesh: its polygons' triangles over the points they use (each point once
-// per leaf, in the mesher's order).
-struct LeafMesh {
-  std::vector<Vec3f> points;
-  std::vector<std::array<std::uint32_t, 3>> tris;
-  std::size_t bytes() const { return points.capacity() * sizeof(Vec3f) + tris.capacity() * sizeof(tris[0]); }
-};
 
 
 }  // namespace
@@ -593,36 +490,6 @@ TriangleMesh TsdfMapper::meshOfGrid() const {
 
 namespace {
 
-// The leaf whose voxel made a polygon. The mesher makes a polygon for a voxel edge with a sign
-// change, from the points of the four cells around that edge (a cell spans voxels v .. v + 1, and
-// its points lie inside it): along the edge's axis the four cells share their coordinate, across it
-// they take two neighbouring values, and the edge's voxel has the larger of each. Returns false if
-// the corners' cells do not show that pattern (a point on a cell face).
-bool polygonVoxel(const Vec3f* corners, int n, double inv_vs, Coord& voxel) {
-  if (n != 4) return false;
-  int cell[4][3];
-  for (int i = 0; i < 4; ++i)
-    for (int a = 0; a < 3; ++a) cell[i][a] = static_cast<int>(std::floor(static_cast<double>(corners[i][a]) * inv_vs));
-  int v[3];
-  int along = -1;
-  for (int a = 0; a < 3; ++a) {
-    int lo = cell[0][a], hi = cell[0][a];
-    for (int i = 1; i < 4; ++i) {
-      lo = std::min(lo, cell[i][a]);
-      hi = std::max(hi, cell[i][a]);
-    }
-    if (hi - lo > 1) return false;
-    if (hi == lo) {
-      if (along >= 0) return false;
-      along = a;
-    }
-    v[a] = hi;
-  }
-  if (along < 0) return false;
-  voxel = Coord(v[0], v[1], v[2]);
-  return true;
-}
-
 // The n-th of the 27 leaves around (and including, n = 13) the leaf at origin o.
 Coord neighbourLeaf(const Coord& o, int n) {
   return Coord(o.x() + (n % 3 - 1) * kLeafDim, o.y() + (n / 3 % 3 - 1) * kLeafDim, o.z() + (n / 9 - 1) * kLeafDim);
@@ -690,8 +557,11 @@ std::unordered_map<std::uint64_t, LeafMesh> meshByLeaf(const FloatGrid& part, co
       local_leaf.assign(points.size(), ~0ull);
     }
     const Vec3f corners[4] = {points[c[0]], points[c[1]], points[c[2]], points[n == 4 ? c[3] : c[0]]};
+    int vi[3];
     Coord v;
-    if (!polygonVoxel(corners, n, inv_vs, v)) {
+    if (detail::polygonVoxel(corners, n, inv_vs, vi)) {
+      v = Coord(vi[0], vi[1], vi[2]);
+    } else {
       // A point on a cell face: the leaf of the corners' mean, rounded (counted: an approximation
       // that has put no polygon outside the re-meshed leaves on the suites).
       const Vec3f mean = (corners[0] + corners[1] + corners[2] + corners[3]) * 0.25f;
@@ -800,8 +670,13 @@ MapStats TsdfMapper::stats() const {
   s.faces = impl_->mesh_faces;
   s.voxels = static_cast<std::size_t>(impl_->tsdf->activeVoxelCount());
   s.map_bytes = static_cast<std::size_t>(impl_->tsdf->memUsage() + impl_->weight->memUsage());
+  // The leaves' hash map: a node per leaf (the pair, the next pointer and the cached hash) and the
+  // bucket array.
+  const auto& lm = impl_->leaf_meshes;
+  const std::size_t leaf_map_bytes = lm.size() * (sizeof(std::pair<const std::uint64_t, LeafMesh>) + 2 * sizeof(void*)) +
+                                     lm.bucket_count() * sizeof(void*);
   s.index_bytes = impl_->last_mesh.bytes() + (impl_->mesh_rays ? impl_->mesh_rays->embreeBytes() : 0) + impl_->leaf_bytes +
-                  impl_->point_uses.bytes() + impl_->leaf_meshes.size() * (sizeof(LeafMesh) + 32);
+                  impl_->point_uses.bytes() + leaf_map_bytes;
   return s;
 }
 

@@ -14,6 +14,7 @@
 #include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/json_util.hpp"
+#include "core/key_counts.hpp"
 #include "core/mesh.hpp"
 #include "core/png_io.hpp"
 #include "sensor/trajectory.hpp"
@@ -287,7 +288,8 @@ TEST(TestUtil, TempDirsAreRemovedWhenTheTestProcessExits) {
 
 TEST(Readers, APathThatCannotBeExaminedIsAnIoErrorNotAFilesystemError) {
   // A name longer than NAME_MAX (found by fuzzing a TUM depth.txt): exists() would throw.
-  const std::string long_name = "/tmp/" + std::string(5000, 'I') + ".png";
+  const std::string dir = test::tempDir("long_name");
+  const std::string long_name = dir + "/" + std::string(5000, 'I') + ".png";
   auto message = [](const std::function<void()>& f) {
     try {
       f();
@@ -299,7 +301,26 @@ TEST(Readers, APathThatCannotBeExaminedIsAnIoErrorNotAFilesystemError) {
   EXPECT_NE(message([&] { readPng16(long_name); }).find("cannot be examined"), std::string::npos);
   EXPECT_NE(message([&] { readMeshFile(long_name + ".ply"); }).find("cannot be examined"), std::string::npos);
   EXPECT_NE(message([&] { readJsonFile(long_name + ".json"); }).find("cannot be examined"), std::string::npos);
-  EXPECT_NE(message([] { readPng16("/nonexistent/depth.png"); }).find("depth image not found"), std::string::npos);
+  EXPECT_NE(message([&] { readPng16(dir + "/no_such_folder/depth.png"); }).find("depth image not found"), std::string::npos);
   EXPECT_FALSE(pathExists(long_name));
   EXPECT_FALSE(isDirectory(long_name));
+}
+
+TEST(KeyCounts, AddRemoveAndShiftBackAcrossCollisions) {
+  PointCounts pc;
+  std::vector<PointKey> keys;
+  for (int i = 0; i < 5000; ++i) keys.push_back(pointKey(Vec3f(0.001f * i, -0.002f * i, 1.0f)));
+  for (const PointKey& k : keys) pc.add(k);
+  for (int i = 0; i < 5000; i += 2) pc.add(keys[i]);  // the even ones twice
+  EXPECT_EQ(pc.size(), 5000u);
+  for (const PointKey& k : keys) pc.remove(k);  // the odd ones leave, the even ones stay at 1
+  EXPECT_EQ(pc.size(), 2500u);
+  for (int i = 0; i < 5000; ++i) EXPECT_EQ(pc.getOrSet(keys[i], 7), i % 2 ? 7u : 1u) << i;  // the odd ones enter with 7
+  EXPECT_EQ(pc.size(), 5000u);
+  pc.remove(pointKey(Vec3f(9, 9, 9)));  // absent: nothing
+  EXPECT_EQ(pc.size(), 5000u);
+  EXPECT_FALSE(pc.insert(keys[0]));  // present: unchanged
+  EXPECT_EQ(pc.getOrSet(keys[0], 9), 1u);
+  EXPECT_TRUE(pc.insert(PointKey{1, 2, 3}));
+  EXPECT_EQ(pc.size(), 5001u);
 }

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "baselines/leaf_mesh_store.hpp"
 #include "baselines/tsdf_mapper.hpp"
 #include "core/errors.hpp"
 #include "scene/primitives.hpp"
@@ -44,11 +45,16 @@ std::vector<Isometry3d> poses(const Vec3d& target, double dist, int n) {
   return out;
 }
 
+// A 10 m x 10 m wall facing +z at depth z (committed).
+void wallAt(RayScene& world, double z) {
+  world.addMesh(makePlane(Vec3d(0, 0, z), Vec3d::UnitZ(), 10, 10));
+  world.commit();
+}
+
 // A 0.4 m box centred at (box_x, 0, -1.8) before a wall at z = -2.8; returns the box's object id.
 std::uint32_t boxBeforeWall(RayScene& world, double box_x) {
   const std::uint32_t box = world.addMesh(makeBox(Vec3d(0.4, 0.4, 0.4), Vec3d(box_x, 0, -1.8)));
-  world.addMesh(makePlane(Vec3d(0, 0, -2.8), Vec3d::UnitZ(), 10, 10));
-  world.commit();
+  wallAt(world, -2.8);
   return box;
 }
 
@@ -164,8 +170,7 @@ TEST(Tsdf, SpaceCarvingRemovesAVanishedObjectWithoutItItStays) {
 TEST(Tsdf, PerRayWeightIsTheVoxelFootprintInPixels) {
   const Intrinsics K = test::smallCamera(640, 480);  // 17 rays per 2 cm voxel at 2 m
   RayScene world;
-  world.addMesh(makePlane(Vec3d(0, 0, -2.0), Vec3d::UnitZ(), 10, 10));
-  world.commit();
+  wallAt(world, -2.0);
   TsdfParams p = params(0.02);
   p.weighting = "per_ray";
   TsdfMapper m(p);
@@ -214,8 +219,7 @@ TEST(Tsdf, BadParametersAreClearErrors) {
 TEST(Tsdf, StatsReportVoxelsMemoryAndLastMesh) {
   const Intrinsics K = test::smallCamera(64, 48);
   RayScene world;
-  world.addMesh(makePlane(Vec3d(0, 0, -2.0), Vec3d::UnitZ(), 10, 10));
-  world.commit();
+  wallAt(world, -2.0);
   TsdfParams p = params(0.02);
   p.extract_every = 2;
   TsdfMapper m(p);
@@ -422,8 +426,7 @@ TEST(TsdfIncremental, ExtractingEveryFrameGivesTheFullExtractionsMesh) {
 TEST(TsdfIncremental, AFrameThatSeesOnePartReMeshesOnlyThatPart) {
   const Intrinsics K = test::smallCamera(64, 48);
   RayScene world;
-  world.addMesh(makePlane(Vec3d(0, 0, -2.0), Vec3d::UnitZ(), 10, 10));
-  world.commit();
+  wallAt(world, -2.0);
   TsdfParams p = params(0.02);
   p.extract_every = 1;
   p.mesh_update = "incremental";
@@ -442,4 +445,19 @@ TEST(TsdfIncremental, AFrameThatSeesOnePartReMeshesOnlyThatPart) {
   f.integrate(render(world, K, test::lookingDownMinusZ(Vec3d(-2.5, 0, 0)), 0));
   f.integrate(render(world, K, test::lookingDownMinusZ(Vec3d(2.5, 0, 0)), 1));
   EXPECT_EQ(*f.stats().faces, *m.stats().faces);
+}
+
+TEST(TsdfIncremental, AQuadGoesToTheVoxelOfItsEdge) {
+  // Voxel size 0.5 (inv 2): the edge from voxel (3, 5, 7) along +x; its four cells have the
+  // origins (3, 5, 7), (3, 4, 7), (3, 4, 6) and (3, 5, 6), and each point lies inside its cell.
+  const Vec3f corners[4] = {Vec3f(1.7f, 2.7f, 3.7f), Vec3f(1.6f, 2.3f, 3.6f), Vec3f(1.8f, 2.4f, 3.3f), Vec3f(1.7f, 2.8f, 3.2f)};
+  int v[3] = {0, 0, 0};
+  ASSERT_TRUE(detail::polygonVoxel(corners, 4, 2.0, v));
+  EXPECT_EQ(v[0], 3);
+  EXPECT_EQ(v[1], 5);
+  EXPECT_EQ(v[2], 7);
+  EXPECT_FALSE(detail::polygonVoxel(corners, 3, 2.0, v));  // a triangle: no edge pattern
+  // Cells that share no axis (a point moved across a cell face): not a quad of one edge.
+  const Vec3f off[4] = {corners[0], corners[1], corners[2], Vec3f(2.1f, 2.8f, 3.2f)};
+  EXPECT_FALSE(detail::polygonVoxel(off, 4, 2.0, v));
 }

@@ -95,7 +95,8 @@ TEST(Tum, MissingFilesAndWrongImagesAreClearErrors) {
     }
     return "";
   };
-  EXPECT_NE(message([] { TumSequence("/nonexistent/seq", fr1()); }).find("dataset folder not found"), std::string::npos);
+  const std::string missing = test::tempDir("tum_missing") + "/no_such_seq";
+  EXPECT_NE(message([&] { TumSequence(missing, fr1()); }).find("dataset folder not found"), std::string::npos);
   const std::string nocam = copyOfTum("tum_nocam");
   EXPECT_NE(message([&] { TumSequence s(nocam); }).find("camera.json"), std::string::npos);
   const std::string nogt = copyOfTum("tum_nogt");

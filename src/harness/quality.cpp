@@ -22,30 +22,8 @@ double QualityParams::spacing_m() const {
 void ReferenceCloud::add(const std::vector<Vec3f>& pts) {
   const double inv = 1.0 / spacing_m_;
   for (const Vec3f& p : pts) {
-    const auto cell = [&](int a) { return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(p[a] * inv)) & 0x1FFFFF); };
-    const std::uint64_t key = (cell(0) << 42) | (cell(1) << 21) | cell(2);
-    if (insertCell(key)) points_.push_back(p);
-  }
-}
-
-bool ReferenceCloud::insertCell(std::uint64_t key) {
-  if ((num_cells_ + 1) * 2 > cells_.size()) {
-    std::vector<std::uint64_t> old = std::move(cells_);
-    cells_.assign(std::max<std::size_t>(1 << 16, old.size() * 2), 0);
-    num_cells_ = 0;
-    for (std::uint64_t k : old)
-      if (k) insertCell(k - 1);
-  }
-  std::uint64_t h = key * 0x9E3779B97F4A7C15ull;
-  h ^= h >> 29;
-  const std::size_t mask = cells_.size() - 1;
-  for (std::size_t i = static_cast<std::size_t>(h) & mask;; i = (i + 1) & mask) {
-    if (cells_[i] == key + 1) return false;
-    if (cells_[i] == 0) {
-      cells_[i] = key + 1;
-      ++num_cells_;
-      return true;
-    }
+    const auto cell = [&](int a) { return static_cast<std::uint32_t>(static_cast<std::int64_t>(std::floor(p[a] * inv))); };
+    if (cells_.insert(PointKey{cell(0), cell(1), cell(2)})) points_.push_back(p);
   }
 }
 

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "core/json_util.hpp"
+#include "core/key_counts.hpp"
 #include "core/mesh.hpp"
 #include "core/types.hpp"
 
@@ -44,13 +45,8 @@ class ReferenceCloud {
   std::vector<Vec3f> onSurface(const RayScene& surface, float tol_m = 1e-3f) const;
 
  private:
-  bool insertCell(std::uint64_t key);  // false if the cell is taken
   double spacing_m_;
-  // The occupied cells: open addressing with linear probing (key + 1; 0 marks a free slot). Every
-  // frame offers each of its hit points (300,000 at 640 x 480), which a node-based set paid for
-  // with an allocation each.
-  std::vector<std::uint64_t> cells_;
-  std::size_t num_cells_ = 0;
+  PointCounts cells_;  // the occupied cells' indices
   std::vector<Vec3f> points_;
 };
 
