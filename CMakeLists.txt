@@ -58,6 +58,7 @@ endif()
 add_library(mabdi_core
   src/core/atomic_file.cpp
   src/core/errors.cpp
+  src/core/hash.cpp
   src/core/interrupt.cpp
   src/core/json_util.cpp
   src/core/key_counts.cpp
@@ -122,6 +123,10 @@ target_link_libraries(mabdi_baselines PUBLIC mabdi_method PRIVATE OpenVDB::openv
 add_library(mabdi_harness
   src/harness/registry.cpp
   src/harness/suite.cpp
+  src/harness/cells.cpp
+  src/harness/merge.cpp
+  src/harness/compare.cpp
+  src/harness/slurm.cpp
   src/harness/runner.cpp
   src/harness/report.cpp
   src/harness/sysinfo.cpp

@@ -12,7 +12,8 @@ set(MABDI_TEST_SOURCES
   test_vertex_update.cpp
   test_motion.cpp
   test_front_end.cpp
-  test_render.cpp)
+  test_render.cpp
+  test_cells.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})

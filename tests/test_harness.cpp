@@ -242,19 +242,58 @@ TEST(Harness, MapBudgetStopsOneMethodAndKeepsItsFrames) {
   EXPECT_EQ(rep["methods"]["append"]["frames"].size(), 4u);
 }
 
-TEST(Suite, SweepsExpandToOneRunPerValue) {
-  const std::string dir = test::tempDir("sweep");
-  test::writeText(dir + "/s.json", R"({"name": "sw", "methods": {"tsdf": {"voxel_size_m": [0.02, 0.04]}, "mabdi": {}},
-    "runs": [{"name": "r", "scene": "table", "frames": 2, "noise": ["none", "kinect"]}]})");
+TEST(Suite, GridsExpandMethodsIntoVariantsAndRunsIntoRuns) {
+  const std::string dir = test::tempDir("grid");
+  test::writeText(dir + "/s.json", R"({"name": "sw", "methods": {"tsdf": {"voxel_size_m": [0.02, 0.04], "truncation_vox": [3, 4]},
+    "mabdi": {}}, "runs": [{"name": "r", "scene": "table", "frames": 2, "noise": ["none", "kinect"], "seed": 7}]})");
   const SuiteSpec s = loadSuite(dir + "/s.json");
-  ASSERT_EQ(s.runs.size(), 4u);
-  EXPECT_EQ(s.runs[0].name, "r-noise=none-tsdf.voxel_size_m=0.02");
-  EXPECT_EQ(s.runs[3].name, "r-noise=kinect-tsdf.voxel_size_m=0.04");
+  // Run fields: one run per value; method parameters: one variant per combination, in one run.
+  ASSERT_EQ(s.runs.size(), 2u);
+  EXPECT_EQ(s.runs[0].name, "r+noise=none");
+  EXPECT_EQ(s.runs[1].name, "r+noise=kinect");
+  EXPECT_EQ(s.runs[1].noise, "kinect");
+  EXPECT_EQ(s.runs[1].swept, json({{"noise", "kinect"}}));
   const auto& ms = s.runs[1].methods;
-  const auto tsdf = std::find_if(ms.begin(), ms.end(), [](const MethodSpec& m) { return m.label == "tsdf"; });
-  ASSERT_NE(tsdf, ms.end());
-  EXPECT_EQ(tsdf->params["voxel_size_m"], 0.04);
-  EXPECT_EQ(s.runs[2].noise, "kinect");
+  ASSERT_EQ(ms.size(), 5u);  // 2 x 2 TSDF variants and MABDI
+  std::vector<std::string> labels;
+  for (const auto& m : ms) labels.push_back(m.label);
+  EXPECT_EQ(labels, (std::vector<std::string>{"mabdi", "tsdf+truncation_vox=3,voxel_size_m=0.02", "tsdf+truncation_vox=3,voxel_size_m=0.04",
+                                              "tsdf+truncation_vox=4,voxel_size_m=0.02", "tsdf+truncation_vox=4,voxel_size_m=0.04"}));
+  EXPECT_EQ(ms[2].params["voxel_size_m"], 0.04);
+  EXPECT_EQ(ms[2].params["truncation_vox"], 3);
+  EXPECT_EQ(ms[2].base_label, "tsdf");
+  EXPECT_EQ(ms[2].swept, json({{"truncation_vox", 3}, {"voxel_size_m", 0.04}}));
+  EXPECT_EQ(ms[0].label, "mabdi");
+  EXPECT_EQ(ms[0].base_label, "mabdi");
+  test::writeText(dir + "/empty.json", R"({"methods": {"tsdf": {"voxel_size_m": []}}, "runs": [{"name": "r", "scene": "table"}]})");
+  EXPECT_THROW(loadSuite(dir + "/empty.json"), ConfigError);
+}
+
+TEST(Suite, RepetitionsRepeatEveryRunWithTheNextSeeds) {
+  const std::string dir = test::tempDir("reps");
+  test::writeText(dir + "/s.json", R"({"name": "rp", "repetitions": 3, "methods": {"mabdi": {}},
+    "runs": [{"name": "r", "scene": "table", "frames": 2, "seed": 7}, {"name": "q", "scene": "table", "repetitions": 1}]})");
+  SuiteSpec s = loadSuite(dir + "/s.json");
+  ASSERT_EQ(s.runs.size(), 4u);
+  EXPECT_EQ(s.runs[0].name, "r+rep=0");
+  EXPECT_EQ(s.runs[2].name, "r+rep=2");
+  EXPECT_EQ(s.runs[2].seed, 9u);
+  EXPECT_EQ(s.runs[2].rep, 2);
+  EXPECT_EQ(s.runs[3].name, "q");
+  // --repetitions and --seed on the command line, and a list in --set: a grid too.
+  SuiteOverrides o;
+  o.repetitions = 2;
+  o.seed = 100;
+  o.sets = {"mabdi.classify_zbuf=[0.005,0.02]"};
+  applyOverrides(s, o);
+  ASSERT_EQ(s.runs.size(), 4u);
+  EXPECT_EQ(s.runs[1].name, "r+rep=1");
+  EXPECT_EQ(s.runs[1].seed, 101u);
+  ASSERT_EQ(s.runs[1].methods.size(), 2u);
+  EXPECT_EQ(s.runs[1].methods[1].label, "mabdi+classify_zbuf=0.02");
+  EXPECT_EQ(s.runs[1].methods[1].params["classify_zbuf"], 0.02);
+  test::writeText(dir + "/bad.json", R"({"repetitions": 0, "methods": {"mabdi": {}}, "runs": [{"name": "r", "scene": "table"}]})");
+  EXPECT_THROW(loadSuite(dir + "/bad.json"), ConfigError);
 }
 
 TEST(Suite, ARunCanRunOnlySomeMethods) {
@@ -343,14 +382,16 @@ TEST(Suite, RunNamesAndLabelsCannotLeaveTheOutputFolder) {
       {R"({"methods": {"../../x": {"method": "mabdi"}}, "runs": [{"name": "a", "scene": "table"}]})", "methods.../../x"},
       {R"({"methods": {"": {"method": "mabdi"}}, "runs": [{"name": "a", "scene": "table"}]})", "it is empty"},
       {R"({"methods": {"mabdi": {"mode": ["reference", "x;y"]}}, "runs": [{"name": "a", "scene": "table"}]})",
-       "the swept run name"},
+       "the grid's label \"mabdi+mode=x;y\""},
+      {R"({"methods": {"mabdi": {}}, "runs": [{"name": "a", "scene": ["table", "x;y"]}]})", "the grid's run name \"a+scene=x;y\""},
   };
   for (const auto& [text, needle] : bad) {
     const std::string e = suiteError(text);
     EXPECT_NE(e.find(needle), std::string::npos) << text << " -> " << e;
     EXPECT_NE(e.find("letters, digits"), std::string::npos) << e;
   }
-  EXPECT_EQ(fileNameProblem("bunnies_noise-tsdf.voxel_size_m=0.01"), "");  // what sweeps make
+  EXPECT_EQ(fileNameProblem("bunnies_noise+noise=kinect,rep=2"), "");  // what grids make
+  EXPECT_EQ(fileNameProblem("tsdf+truncation_vox=3,voxel_size_m=0.01"), "");
   EXPECT_EQ(suiteError(R"({"methods": {"mabdi-2": {"method": "mabdi"}}, "runs": [{"name": "a.b=c+d,e", "scene": "table"}]})"), "");
 }
 

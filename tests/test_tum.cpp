@@ -155,7 +155,7 @@ TEST(Tum, SimulateExportRoundTripsPosesDepthAndCounts) {
   r.frames = n;
   r.noise = "kinect";
   r.seed = 5;
-  for (const char* m : {"mabdi", "append", "tsdf"}) r.methods.push_back({m, m, json{{"voxel_size_m", 0.04}}});
+  for (const char* m : {"mabdi", "append", "tsdf"}) r.methods.push_back({m, m, json{{"voxel_size_m", 0.04}}, m, json::object()});
   r.methods[0].params = json::object();
   r.methods[1].params = json::object();
   r.render.enabled = false;

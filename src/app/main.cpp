@@ -3,6 +3,10 @@
 //   simulate SCENE ...       export a simulated sequence in the TUM RGB-D layout
 //   plot DIR                 redraw the plots from the reports under DIR
 //   render DIR ...           draw the pictures of the meshes again from the PLY files under DIR
+//   cells [SUITE] ...        list the suite's cells (id, run, method; their state with --out)
+//   merge DIR... [--out O]   reports, summary.json, results.csv, plots and index.html from cells
+//   compare A B              two result folders, cell by cell (counts exactly, timings by U test)
+//   slurm [SUITE] --out DIR  the cells not finished as one Slurm job array, and a merge job
 #include <malloc.h>
 #include <unistd.h>
 
@@ -12,13 +16,17 @@
 #include <iostream>
 #include <sstream>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/interrupt.hpp"
 #include "core/png_io.hpp"
+#include "harness/compare.hpp"
 #include "harness/export.hpp"
+#include "harness/merge.hpp"
 #include "harness/pictures.hpp"
 #include "harness/registry.hpp"
 #include "harness/runner.hpp"
+#include "harness/slurm.hpp"
 #include "harness/suite.hpp"
 #include "scene/scene.hpp"
 #include "scene/tum_reader.hpp"
@@ -63,6 +71,105 @@ int simulate(const std::string& scene_name, int frames, const std::string& noise
   return 0;
 }
 
+// The options that give a suite and how it runs: shared by run, cells and slurm.
+struct RunArgs {
+  std::string suite_name = "thesis", out_dir, runs_csv, methods_csv, dataset, format = "tum", camera, shard;
+  int frames = -1, threads = 0, quality_every = -1, repetitions = 0;
+  long long seed = -1;
+  double max_map_mb = 0;
+  std::vector<std::string> sets, cells;
+  bool no_plots = false, no_quality = false, no_render = false, force = false;
+  bool suite_given = false;
+
+  void add(CLI::App* c, bool running) {
+    c->add_option("suite", suite_name, "Suite JSON file or built-in suite name")->capture_default_str();
+    c->add_option("--out", out_dir, "Output folder (default results/<suite>)");
+    c->add_option("--runs", runs_csv, "Only these runs, comma-separated");
+    c->add_option("--methods", methods_csv, "Only these methods, comma-separated (mabdi,append,tsdf)");
+    c->add_option("--frames", frames, "Frames per run (overrides the suite)")->check(CLI::Range(1, 1000000));
+    c->add_option("--seed", seed, "Noise seed (overrides the suite)")->check(CLI::Range(0LL, 9007199254740992LL));
+    c->add_option("--set", sets, "METHOD.PARAM=VALUE parameter override (repeatable; a JSON list is a grid)");
+    c->add_option("--repetitions", repetitions, "Repeat every run R times, with seeds seed, seed+1, ...")->check(CLI::Range(1, 1000));
+    c->add_option("--dataset", dataset, "A recorded sequence folder: run it without a suite, or use it for the suite's dataset runs");
+    c->add_option("--format", format, "Dataset format")->capture_default_str();
+    c->add_option("--camera", camera, "Dataset intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
+    c->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
+    c->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)")->check(CLI::Range(0, 1000000));
+    c->add_flag("--no-render", no_render, "Do not draw the pictures of the meshes (meshes.png, error.png, progression.png)");
+    if (!running) return;
+    c->add_option("--threads", threads, "Worker threads (default: all cores)")->check(CLI::Range(1, 1024));
+    c->add_option("--max-map-mb", max_map_mb, "Map budget per method in MB (default: a quarter of RAM)")->check(CLI::Range(0.001, 1e9));
+    c->add_flag("--no-plots", no_plots, "Do not draw plots");
+    c->add_flag("--force", force, "Run the cells that are finished with the same key again");
+  }
+
+  SuiteSpec suite() const {
+    if (format != "tum") throw ConfigError("--format", "--format", "\"" + format + "\"", "tum");
+    SuiteSpec suite;
+    if (!dataset.empty() && !suite_given) {
+      RunSpec r;
+      r.dataset = dataset;
+      r.camera = camera;
+      fs::path p(dataset);
+      if (p.filename().empty()) p = p.parent_path();
+      // The folder's name, made safe as a file name (it names the run's output folder).
+      std::string name = p.filename().string();
+      for (char& c : name)
+        if (!fileNameProblem(std::string(1, c)).empty()) c = '_';
+      if (!fileNameProblem(name).empty()) name = "dataset";
+      r.name = r.base_name = name;
+      for (const auto& m : baseMapperNames()) r.methods.push_back({m, m, json::object(), m, json::object()});
+      suite.name = r.name;
+      suite.runs.push_back(r);
+    } else {
+      suite = loadSuite(suite_name);
+      if (!dataset.empty() || !camera.empty()) {
+        bool any = false;
+        for (auto& r : suite.runs)
+          if (!r.dataset.empty()) {
+            if (!dataset.empty()) r.dataset = dataset;
+            if (!camera.empty()) r.camera = camera;
+            any = true;
+          }
+        if (!any) throw ConfigError("--dataset", "--dataset", "\"" + dataset + "\"", "a suite with dataset runs (this suite has only simulated ones)");
+      }
+    }
+    SuiteOverrides ov;
+    ov.runs = splitCsv(runs_csv);
+    ov.methods = splitCsv(methods_csv);
+    ov.frames = frames;
+    ov.seed = seed;
+    ov.sets = sets;
+    ov.repetitions = repetitions;
+    ov.quality_every = quality_every;
+    ov.no_quality = no_quality;
+    ov.no_render = no_render;
+    applyOverrides(suite, ov);
+    return suite;
+  }
+  std::string outDir(const SuiteSpec& s) const { return out_dir.empty() ? (fs::path("results") / s.name).string() : out_dir; }
+
+  /// The arguments of `run` that give the same suite (for Slurm's tasks): paths made absolute.
+  std::vector<std::string> forward() const {
+    std::vector<std::string> a;
+    auto abs = [](const std::string& p) { return pathExists(p) ? fs::absolute(p).string() : p; };
+    if (suite_given || dataset.empty()) a.push_back(abs(suite_name));
+    if (!runs_csv.empty()) a.insert(a.end(), {"--runs", runs_csv});
+    if (!methods_csv.empty()) a.insert(a.end(), {"--methods", methods_csv});
+    if (frames > 0) a.insert(a.end(), {"--frames", std::to_string(frames)});
+    if (seed >= 0) a.insert(a.end(), {"--seed", std::to_string(seed)});
+    for (const auto& x : sets) a.insert(a.end(), {"--set", x});
+    if (repetitions > 0) a.insert(a.end(), {"--repetitions", std::to_string(repetitions)});
+    if (!dataset.empty()) a.insert(a.end(), {std::string("--dataset"), abs(dataset)});
+    if (!camera.empty()) a.insert(a.end(), {std::string("--camera"), abs(camera)});
+    if (no_quality) a.push_back("--no-quality");
+    if (quality_every >= 0) a.insert(a.end(), {"--quality-every", std::to_string(quality_every)});
+    if (no_render) a.push_back("--no-render");
+    if (max_map_mb > 0) a.insert(a.end(), {"--max-map-mb", std::to_string(max_map_mb)});
+    return a;
+  }
+};
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -78,29 +185,39 @@ int main(int argc, char** argv) {
 
   // ---- run ----
   auto* run = app.add_subcommand("run", "Run a benchmark suite (default: thesis) or a recorded dataset");
-  std::string suite_name = "thesis", out_dir, runs_csv, methods_csv, dataset, format = "tum", camera;
-  int frames = -1, threads = 0;
-  long long seed = -1;
-  double max_map_mb = 0;
-  std::vector<std::string> sets;
-  bool no_plots = false, no_quality = false, no_render = false;
-  int quality_every = -1;
-  run->add_option("suite", suite_name, "Suite JSON file or built-in suite name")->capture_default_str();
-  run->add_option("--out", out_dir, "Output folder (default results/<suite>)");
-  run->add_option("--runs", runs_csv, "Only these runs, comma-separated");
-  run->add_option("--methods", methods_csv, "Only these methods, comma-separated (mabdi,append,tsdf)");
-  run->add_option("--frames", frames, "Frames per run (overrides the suite)")->check(CLI::Range(1, 1000000));
-  run->add_option("--threads", threads, "Worker threads (default: all cores)")->check(CLI::Range(1, 1024));
-  run->add_option("--seed", seed, "Noise seed (overrides the suite)")->check(CLI::Range(0LL, 9007199254740992LL));
-  run->add_option("--set", sets, "METHOD.PARAM=VALUE parameter override (repeatable)");
-  run->add_option("--max-map-mb", max_map_mb, "Map budget per method in MB (default: a quarter of RAM)")->check(CLI::Range(0.001, 1e9));
-  run->add_option("--dataset", dataset, "A recorded sequence folder: run it without a suite, or use it for the suite's dataset runs");
-  run->add_option("--format", format, "Dataset format")->capture_default_str();
-  run->add_option("--camera", camera, "Dataset intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
-  run->add_flag("--no-plots", no_plots, "Do not draw plots");
-  run->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
-  run->add_flag("--no-render", no_render, "Do not draw the pictures of the meshes (meshes.png, error.png, progression.png)");
-  run->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)")->check(CLI::Range(0, 1000000));
+  RunArgs ra;
+  ra.add(run, true);
+  run->add_option("--shard", ra.shard, "Run every N-th cell from the I-th (I/N, 0 <= I < N); merge the shards' folder afterwards");
+  run->add_option("--cell", ra.cells, "Run only this cell (its id from `cells`; repeatable)");
+
+  // ---- cells / merge / compare / slurm ----
+  auto* cells_cmd = app.add_subcommand("cells", "List the cells of a suite (with --out: whether each is finished there)");
+  RunArgs ca;
+  ca.add(cells_cmd, false);
+  auto* merge = app.add_subcommand("merge", "Merge the cells of result folders: reports, summary.json, results.csv, plots, index.html");
+  std::vector<std::string> merge_dirs;
+  std::string merge_out;
+  bool merge_no_plots = false;
+  merge->add_option("dirs", merge_dirs, "Result folders")->required();
+  merge->add_option("--out", merge_out, "Output folder (default: the first folder)");
+  merge->add_flag("--no-plots", merge_no_plots, "Do not draw plots, Pareto plots or index.html");
+  auto* cmp = app.add_subcommand("compare", "Compare two result folders cell by cell: counts exactly, timings by a Mann-Whitney U test");
+  std::string cmp_a, cmp_b;
+  CompareOptions co;
+  cmp->add_option("old", cmp_a, "The old result folder")->required();
+  cmp->add_option("new", cmp_b, "The new result folder")->required();
+  cmp->add_option("--threshold", co.threshold, "A significant slow-down beyond this fraction fails (default 0.05)")->check(CLI::Range(0.0, 100.0));
+  cmp->add_option("--alpha", co.alpha, "Significance level of the U test (default 0.05)")->check(CLI::Range(1e-9, 0.5));
+  auto* slurm = app.add_subcommand("slurm", "Submit the suite's unfinished cells to Slurm as a job array, and a merge job after it");
+  RunArgs sa;
+  sa.add(slurm, false);
+  SlurmOptions so;
+  slurm->add_option("--partition", so.partition, "Slurm partition (default: the cluster's default)");
+  slurm->add_option("--max-parallel", so.max_parallel, "At most K tasks at once (--array=0-N%K)")->check(CLI::Range(1, 100000));
+  slurm->add_option("--time", so.time, "Time limit per task (Slurm's form)")->capture_default_str();
+  slurm->add_option("--threads", so.cpus_per_task, "CPUs per task (and the task's --threads)")->check(CLI::Range(1, 1024));
+  slurm->add_flag("--force", so.force, "Submit the finished cells too");
+  slurm->add_flag("--dry-run", so.dry_run, "Write the scripts and print what would be submitted");
 
   // ---- simulate ----
   auto* sim = app.add_subcommand("simulate", "Export a simulated sequence in the TUM RGB-D layout");
@@ -121,19 +238,20 @@ int main(int argc, char** argv) {
   // ---- render ----
   auto* ren = app.add_subcommand("render", "Draw the pictures of the meshes again from the PLY files of finished runs");
   std::string render_dir, render_pose;
+  bool render_no_plots = false;
   RedrawOptions ro;
   ren->add_option("dir", render_dir, "A run or suite results folder")->required();
   ren->add_option("--view", ro.view, "last | overview | pose | all")->capture_default_str()->check(CLI::IsMember({"last", "overview", "pose", "all"}));
   ren->add_option("--pose", render_pose, "A camera as a TUM line: [timestamp] tx ty tz qx qy qz qw (camera-to-world)");
   ren->add_option("--width", ro.render.width_px, "Picture width in pixels")->capture_default_str()->check(CLI::Range(16, 8192));
   ren->add_option("--height", ro.render.height_px, "Picture height in pixels")->capture_default_str()->check(CLI::Range(16, 8192));
-  ren->add_flag("--no-plots", no_plots, "Only the panels (renders/), not meshes.png, error.png, progression.png");
+  ren->add_flag("--no-plots", render_no_plots, "Only the panels (renders/), not meshes.png, error.png, progression.png");
 
   // An unknown subcommand is named, with the valid ones (CLI11 would only say one is required).
-  const std::vector<std::string> subcommands = {"run", "simulate", "plot", "render"};
+  const std::vector<std::string> subcommands = {"run", "simulate", "plot", "render", "cells", "merge", "compare", "slurm"};
   if (argc < 2 || (argv[1][0] != '-' && std::find(subcommands.begin(), subcommands.end(), argv[1]) == subcommands.end())) {
     std::cerr << "error: " << (argc < 2 ? std::string("a subcommand is required") : "unknown subcommand '" + std::string(argv[1]) + "'")
-              << "; expected one of: run, simulate, plot, render (mabdi-bench --help)\n";
+              << "; expected one of: run, simulate, plot, render, cells, merge, compare, slurm (mabdi-bench --help)\n";
     return 2;
   }
   try {
@@ -158,58 +276,38 @@ int main(int argc, char** argv) {
       if (!render_pose.empty()) ro.pose = parseTumPose(render_pose, "--pose");
       const int drawn = redrawPictures(render_dir, ro);
       std::cout << "drew " << drawn << " pictures under " << render_dir << "\n";
-      return no_plots || drawPlots(render_dir) ? 0 : 1;
+      return render_no_plots || drawPlots(render_dir) ? 0 : 1;
+    }
+    if (*merge) {
+      MergeOptions mo;
+      mo.plots = !merge_no_plots;
+      return mergeResults(merge_dirs, merge_out.empty() ? merge_dirs.front() : merge_out, mo);
+    }
+    if (*cmp) return compareResults(cmp_a, cmp_b, co, std::cout);
+    if (*cells_cmd) {
+      ca.suite_given = cells_cmd->count("suite") > 0;
+      const SuiteSpec suite = ca.suite();
+      std::cout << formatCellList(listCells(suite), suite, ca.out_dir);
+      return 0;
+    }
+    if (*slurm) {
+      sa.suite_given = slurm->count("suite") > 0;
+      const SuiteSpec suite = sa.suite();
+      so.out_dir = sa.outDir(suite);
+      return slurmSubmit(suite, sa.forward(), so);
     }
     // run
-    if (format != "tum") throw ConfigError("--format", "--format", "\"" + format + "\"", "tum");
-    SuiteSpec suite;
-    const bool suite_given = run->count("suite") > 0;
-    if (!dataset.empty() && !suite_given) {
-      RunSpec r;
-      r.dataset = dataset;
-      r.camera = camera;
-      fs::path p(dataset);
-      if (p.filename().empty()) p = p.parent_path();
-      // The folder's name, made safe as a file name (it names the run's output folder).
-      std::string name = p.filename().string();
-      for (char& c : name)
-        if (!fileNameProblem(std::string(1, c)).empty()) c = '_';
-      if (!fileNameProblem(name).empty()) name = "dataset";
-      r.name = r.base_name = name;
-      for (const auto& m : baseMapperNames()) r.methods.push_back({m, m, json::object()});
-      suite.name = r.name;
-      suite.runs.push_back(r);
-    } else {
-      suite = loadSuite(suite_name);
-      if (!dataset.empty() || !camera.empty()) {
-        bool any = false;
-        for (auto& r : suite.runs)
-          if (!r.dataset.empty()) {
-            if (!dataset.empty()) r.dataset = dataset;
-            if (!camera.empty()) r.camera = camera;
-            any = true;
-          }
-        if (!any) throw ConfigError("--dataset", "--dataset", "\"" + dataset + "\"", "a suite with dataset runs (this suite has only simulated ones)");
-      }
-    }
-    SuiteOverrides ov;
-    ov.runs = splitCsv(runs_csv);
-    ov.methods = splitCsv(methods_csv);
-    ov.frames = frames;
-    ov.seed = seed;
-    ov.sets = sets;
-    ov.quality_every = quality_every;
-    ov.no_quality = no_quality;
-    applyOverrides(suite, ov);
-
+    ra.suite_given = run->count("suite") > 0;
+    const SuiteSpec suite = ra.suite();
     RunOptions opt;
-    opt.out_dir = out_dir.empty() ? (fs::path("results") / suite.name).string() : out_dir;
-    opt.threads = threads;
-    opt.max_map_bytes = static_cast<std::size_t>(max_map_mb * 1024.0 * 1024.0);
+    opt.out_dir = ra.outDir(suite);
+    opt.threads = ra.threads;
+    opt.max_map_bytes = static_cast<std::size_t>(ra.max_map_mb * 1024.0 * 1024.0);
     opt.progress = isatty(STDERR_FILENO) != 0;
-    opt.plots = !no_plots;
-    if (no_render)
-      for (auto& r : suite.runs) r.render.enabled = false;
+    opt.plots = !ra.no_plots;
+    opt.force = ra.force;
+    opt.cells = ra.cells;
+    if (!ra.shard.empty()) opt.shard = parseShard(ra.shard);
     installInterruptHandler();  // Ctrl-C: finish the frame, write what is done, mark the rest interrupted
     return runSuite(suite, opt);
   } catch (const std::exception& e) {

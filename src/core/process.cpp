@@ -12,7 +12,7 @@ extern char** environ;
 
 namespace mabdi {
 
-ProcessResult runProcess(const std::vector<std::string>& argv, bool quiet_stdout) {
+ProcessResult runProcess(const std::vector<std::string>& argv, bool quiet_stdout, const std::string& stdout_file) {
   ProcessResult res;
   if (argv.empty()) {
     res.error = "runProcess: empty argument vector";
@@ -28,7 +28,10 @@ ProcessResult runProcess(const std::vector<std::string>& argv, bool quiet_stdout
   posix_spawn_file_actions_adddup2(&fa, fds[1], STDERR_FILENO);
   posix_spawn_file_actions_addclose(&fa, fds[0]);
   posix_spawn_file_actions_addclose(&fa, fds[1]);
-  if (quiet_stdout) posix_spawn_file_actions_addopen(&fa, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
+  if (!stdout_file.empty())
+    posix_spawn_file_actions_addopen(&fa, STDOUT_FILENO, stdout_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+  else if (quiet_stdout)
+    posix_spawn_file_actions_addopen(&fa, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
   std::vector<char*> args;
   for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
   args.push_back(nullptr);

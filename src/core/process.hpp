@@ -13,7 +13,8 @@ struct ProcessResult {
 };
 
 /// Runs argv[0] (looked up on PATH when it has no '/') with argv, waits for it. stdout is passed
-/// through, or discarded with `quiet_stdout`; stderr is captured.
-ProcessResult runProcess(const std::vector<std::string>& argv, bool quiet_stdout);
+/// through, or discarded with `quiet_stdout`, or written to `stdout_file` when one is named;
+/// stderr is captured.
+ProcessResult runProcess(const std::vector<std::string>& argv, bool quiet_stdout, const std::string& stdout_file = "");
 
 }  // namespace mabdi

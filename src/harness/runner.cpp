@@ -1,5 +1,6 @@
 #include "harness/runner.hpp"
 
+
 #include <tbb/blocked_range.h>
 #include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
@@ -23,6 +24,7 @@
 #include "core/process.hpp"
 #include "core/timing.hpp"
 #include "harness/frame_source.hpp"
+#include "harness/merge.hpp"
 #include "harness/pictures.hpp"
 #include "harness/quality.hpp"
 #include "sensor/ray_scene.hpp"
@@ -555,12 +557,69 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                       {"pictures_final", end_t.pictures_s},
                       {"end_other", std::max(0.0, end_s - end_t.finish_s - end_t.export_s - end_t.quality_s - end_t.pictures_s)},
                       {"total", msSince(wall0) / 1000.0}};
-  writeJsonFileAtomic((run_dir / "report.json").string(), report);
-  const auto plots0 = Clock::now();
-  if (opt.plots) drawPlots(run_dir.string(), true);
-  report["wall_s"]["plots"] = msSince(plots0) / 1000.0;  // in summary.json (the report is written)
+  if (opt.write_report) {
+    writeJsonFileAtomic((run_dir / "report.json").string(), report);
+    const auto plots0 = Clock::now();
+    if (opt.plots) drawPlots(run_dir.string(), true);
+    report["wall_s"]["plots"] = msSince(plots0) / 1000.0;  // in summary.json (the report is written)
+  }
   return report;
 }
+
+namespace {
+
+// The cells that this invocation runs: selected (shard, --cell) and not finished (or --force).
+struct CellPlan {
+  std::vector<char> todo, selected_mask;
+  std::size_t selected = 0, skipped = 0;
+};
+
+CellPlan planCells(const std::vector<Cell>& cells, const RunOptions& opt) {
+  for (const auto& id : opt.cells)
+    if (std::none_of(cells.begin(), cells.end(), [&](const Cell& c) { return c.id == id; }))
+      throw ConfigError("--cell", "--cell", "\"" + id + "\"", "the id of a cell of this suite (mabdi-bench cells SUITE lists them)");
+  CellPlan p;
+  p.todo.assign(cells.size(), 0);
+  p.selected_mask.assign(cells.size(), 0);
+  for (std::size_t i = 0; i < cells.size(); ++i) {
+    if (!opt.shard.selects(i)) continue;
+    if (!opt.cells.empty() && std::find(opt.cells.begin(), opt.cells.end(), cells[i].id) == opt.cells.end()) continue;
+    ++p.selected;
+    p.selected_mask[i] = 1;
+    if (!opt.force && cellState(opt.out_dir, cells[i]) == CellState::kFinished)
+      ++p.skipped;
+    else
+      p.todo[i] = 1;
+  }
+  return p;
+}
+
+// One pass over a run's frames for the cells of it that are due; each writes its result.
+void runPass(const RunSpec& run, const std::vector<const Cell*>& due, const RunOptions& opt, int pass, int passes) {
+  RunSpec r = run;
+  r.methods.clear();
+  for (const Cell* c : due) r.methods.push_back(run.methods[c->method]);
+  // The pictures show every method of a run side by side: only a pass over all of them draws them.
+  if (r.methods.size() != run.methods.size()) r.render.enabled = false;
+  if (interruptRequested()) {
+    for (const Cell* c : due)
+      writeFailedCell(opt.out_dir, *c, run, "interrupted", "not started: interrupted by signal " + std::to_string(interruptSignal()));
+    return;
+  }
+  RunOptions po = opt;
+  po.write_report = false;
+  po.plots = false;
+  try {
+    const json rep = runOne(r, po, pass, passes);
+    for (const Cell* c : due) writeCellResult(opt.out_dir, *c, run, rep);
+    if (!opt.progress) std::cout << formatRunLines(summarizeReport(rep), pass + 1, passes) << std::flush;
+  } catch (const std::exception& e) {
+    std::cerr << "run " << run.name << " failed: " << e.what() << "\n";
+    for (const Cell* c : due) writeFailedCell(opt.out_dir, *c, run, "failed", e.what());
+  }
+}
+
+}  // namespace
 
 int runSuite(const SuiteSpec& suite, const RunOptions& opt_in) {
   RunOptions opt = opt_in;
@@ -573,62 +632,49 @@ int runSuite(const SuiteSpec& suite, const RunOptions& opt_in) {
   fs::create_directories(opt.out_dir, ec);
   if (ec) throw IoError(opt.out_dir + ": cannot create output folder: " + ec.message());
 
-  bool any_failed = false;
-  json runs = json::array();
-  // The report of a run that never started (it failed, or an interrupt came first): the schema's
-  // fields, null where nothing was measured.
-  auto notRun = [&](const RunSpec& run, const std::string& status, const std::string& why) {
-    const json rep = {{"schema", kReportSchema},
-                      {"run", {{"name", run.name}, {"scene", run.scene.empty() ? json(nullptr) : json(run.scene)},
-                               {"dataset", run.dataset.empty() ? json(nullptr) : json(run.dataset)},
-                               {"frames", run.frames > 0 ? json(run.frames) : json(nullptr)},
-                               {"frames_read", 0},
-                               {"noise", nullptr},
-                               {"seed", run.seed},
-                               {"camera", nullptr}}},
-                      {"context", reportContext(opt.threads)},
-                      {"sensor", {{"frame_ms_median", nullptr}, {"frame_ms_p95", nullptr}, {"total_s", 0.0}, {"frame_ms", json::array()}}},
-                      {"status", status},
-                      {"error", why},
-                      {"methods", json::object()}};
-    try {
-      const fs::path d = fs::path(opt.out_dir) / run.name;
-      fs::create_directories(d);
-      writeJsonFileAtomic((d / "report.json").string(), rep);
-    } catch (const std::exception& e2) {
-      std::cerr << "  (could not write its report: " << e2.what() << ")\n";
-    }
-    runs.push_back({{"name", run.name}, {"status", status}, {"error", why}, {"methods", json::object()}});
-  };
-  for (std::size_t i = 0; i < suite.runs.size(); ++i) {
-    const RunSpec& run = suite.runs[i];
-    if (interruptRequested()) {
-      notRun(run, "interrupted", "not started: interrupted by signal " + std::to_string(interruptSignal()));
-      continue;
-    }
-    try {
-      json rep = runOne(run, opt, static_cast<int>(i), static_cast<int>(suite.runs.size()));
-      if (rep["status"] != "ok") any_failed = true;
-      runs.push_back(summarizeReport(rep));
-      if (!opt.progress) std::cout << formatRunLines(runs.back(), static_cast<int>(i) + 1, static_cast<int>(suite.runs.size())) << std::flush;
-    } catch (const std::exception& e) {
-      any_failed = true;
-      std::cerr << "run " << run.name << " failed: " << e.what() << "\n";
-      notRun(run, "failed", e.what());
-    }
+  const std::vector<Cell> cells = listCells(suite);
+  const CellPlan plan = planCells(cells, opt);
+  writeManifest(opt.out_dir, suite, cells);
+  std::size_t due_count = 0;
+  for (char t : plan.todo) due_count += t;
+  std::cout << "cells: " << cells.size() << " in the suite, " << plan.selected << " selected, " << plan.skipped
+            << " skipped (finished with the same key" << (plan.skipped ? "; --force runs them again" : "") << "), " << due_count
+            << " to run\n"
+            << std::flush;
+
+  // The due cells, grouped by run (one pass over its frames each).
+  std::vector<std::vector<const Cell*>> due(suite.runs.size());
+  for (std::size_t i = 0; i < cells.size(); ++i)
+    if (plan.todo[i]) due[cells[i].run].push_back(&cells[i]);
+  int passes = 0;
+  for (const auto& d : due) passes += d.empty() ? 0 : 1;
+  int pass = 0;
+  for (std::size_t r = 0; r < suite.runs.size(); ++r)
+    if (!due[r].empty()) runPass(suite.runs[r], due[r], opt, pass++, passes);
+
+  bool all_finished = true;  // every selected cell ok
+  for (std::size_t i = 0; i < cells.size(); ++i)
+    if (plan.selected_mask[i]) all_finished = all_finished && cellStatus(opt.out_dir, cells[i]) == "ok";
+  const bool partial = opt.shard.count > 1 || !opt.cells.empty();
+  int code = all_finished ? 0 : 1;
+  if (partial) {
+    std::cout << "cells written under " << opt.out_dir << "/cells; the reports come from: mabdi-bench merge " << opt.out_dir << "\n";
+  } else {
+    MergeOptions mo;
+    mo.plots = opt.plots;
+    mo.threads = opt.threads;
+    if (interruptRequested()) mo.interrupted_by_signal = interruptSignal();
+    if (mergeResults({opt.out_dir}, opt.out_dir, mo) != 0) code = 1;
   }
-  json summary = {{"schema", kSummarySchema}, {"suite", suite.name}, {"context", reportContext(opt.threads)}, {"runs", runs}};
-  if (interruptRequested()) summary["interrupted_by_signal"] = interruptSignal();
-  writeJsonFileAtomic((fs::path(opt.out_dir) / "summary.json").string(), summary);
-  std::cout << formatTable(summary);
-  std::cout << "results: " << opt.out_dir << "\n";
   if (interruptRequested()) return 128 + interruptSignal();
-  return any_failed ? 1 : 0;
+  return code;
 }
 
-bool drawPlots(const std::string& dir, bool quiet) {
-  std::string script = std::string(MABDI_TOOLS_DIR) + "/plot_report.py";
-  if (const char* env = std::getenv("MABDI_TOOLS_DIR")) script = std::string(env) + "/plot_report.py";
+bool drawPlots(const std::string& dir, bool quiet) { return runPythonTool("plot_report.py", dir, quiet); }
+
+bool runPythonTool(const std::string& tool, const std::string& dir, bool quiet) {
+  std::string script = std::string(MABDI_TOOLS_DIR) + "/" + tool;
+  if (const char* env = std::getenv("MABDI_TOOLS_DIR")) script = std::string(env) + "/" + tool;
   const std::string python = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
   // An argument vector, never a shell: the folder's name reaches the plotter byte for byte.
   const ProcessResult pr = runProcess({python, script, dir}, quiet);

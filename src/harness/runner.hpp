@@ -5,6 +5,7 @@
 #include <string>
 
 #include "core/json_util.hpp"
+#include "harness/cells.hpp"
 #include "harness/suite.hpp"
 
 namespace mabdi {
@@ -15,17 +16,29 @@ struct RunOptions {
   std::size_t max_map_bytes = 0;   // per method; 0: a quarter of physical memory
   bool progress = false;           // progress line on stderr
   bool plots = true;
+  bool write_report = true;        // runOne: DIR/<run>/report.json and its plots (runSuite merges instead)
+  // Cells (harness/cells.hpp): which to run, and whether finished ones run again.
+  Shard shard;                     // --shard I/N: every N-th cell from the I-th
+  std::vector<std::string> cells;  // --cell ID (repeatable): only these
+  bool force = false;              // --force: run finished cells again
 };
 
 /// Runs one run; returns its report (also written to DIR/<run>/report.json). Never throws for a
 /// method's failure (marked "failed" / "budget"); throws if the run's frame source is bad.
 json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_count);
 
-/// Runs every run of the suite; a failed run never stops the others. Writes DIR/summary.json,
-/// prints the table, returns the process exit code (non-zero if anything failed).
+/// Runs the suite's cells that are not finished with the same key (all of them with `force`), the
+/// selected ones only (shard, cell ids): the cells of one run that are due run together in one pass
+/// over its frames, and each writes DIR/cells/<id>.json. A failed run never stops the others. Then,
+/// unless only a shard or some cells were asked for, merges DIR (harness/merge.hpp: the reports,
+/// summary.json, results.csv, plots, index.html) and prints the table. Returns the process exit
+/// code: non-zero if a selected cell is not finished.
 int runSuite(const SuiteSpec& suite, const RunOptions& opt);
 
 /// Draws the plots of every report under `dir` (a run folder or a suite folder).
 bool drawPlots(const std::string& dir, bool quiet = false);
+/// Runs tools/<tool> DIR with Debian's python3 (an argument vector, never a shell); false, with
+/// the reason on stderr, when it fails.
+bool runPythonTool(const std::string& tool, const std::string& dir, bool quiet = false);
 
 }  // namespace mabdi

@@ -73,28 +73,59 @@ std::vector<MethodSpec> parseMethods(const JsonObject& parent, const std::string
   return out;
 }
 
-// Expand every array-valued parameter into one variant per value (cartesian product).
-struct Variant {
-  std::string suffix;
-  std::vector<MethodSpec> methods;
-};
-std::vector<Variant> expandSweeps(const std::vector<MethodSpec>& methods) {
-  std::vector<Variant> vars{{"", methods}};
-  for (std::size_t mi = 0; mi < methods.size(); ++mi) {
-    for (auto it = methods[mi].params.begin(); it != methods[mi].params.end(); ++it) {
-      if (!it.value().is_array()) continue;
-      std::vector<Variant> next;
-      for (const auto& v : vars)
-        for (const auto& val : it.value()) {
-          Variant nv = v;
-          nv.methods[mi].params[it.key()] = val;
-          nv.suffix += "-" + methods[mi].label + "." + it.key() + "=" + valueName(val);
-          next.push_back(nv);
-        }
-      vars = next;
-    }
+// The grid's suffix of a name: "+k1=v1,k2=v2" for the swept values (empty when none).
+std::string gridSuffix(const json& swept) {
+  std::string out;
+  for (auto it = swept.begin(); it != swept.end(); ++it) out += (out.empty() ? "+" : ",") + it.key() + "=" + valueName(it.value());
+  return out;
+}
+
+// A method whose parameters hold lists: one variant per combination of their values (the product,
+// parameters in key order), labelled "<label>+<param>=<value>,...".
+std::vector<MethodSpec> expandMethod(const MethodSpec& m, const std::string& file) {
+  MethodSpec base = m;
+  if (base.base_label.empty()) base.base_label = m.label;  // a variant already (--set on one) keeps its values
+  std::vector<MethodSpec> vars{base};
+  for (auto it = m.params.begin(); it != m.params.end(); ++it) {
+    if (!it.value().is_array()) continue;
+    if (it.value().empty())
+      throw ConfigError(file, "methods." + m.label + "." + it.key(), "[] (an empty list)", "a value, or a non-empty list of values (a grid)");
+    std::vector<MethodSpec> next;
+    for (const auto& v : vars)
+      for (const auto& val : it.value()) {
+        MethodSpec nv = v;
+        nv.params[it.key()] = val;
+        nv.swept[it.key()] = val;
+        next.push_back(nv);
+      }
+    vars = next;
   }
+  for (auto& v : vars) v.label = v.base_label + gridSuffix(v.swept);
   return vars;
+}
+
+// The run fields that may hold a list (a grid over runs).
+constexpr const char* kRunGridFields[] = {"scene", "noise", "seed", "frames"};
+
+// A run object whose grid fields hold lists: one object per combination, each with the values it
+// takes (field -> value).
+std::vector<std::pair<json, json>> expandRunGrid(const JsonObject& r, const json& raw) {
+  std::vector<std::pair<json, json>> out{{raw, json::object()}};
+  for (const char* f : kRunGridFields) {
+    if (!r.has(f) || !r.raw(f).is_array()) continue;
+    if (r.raw(f).empty()) r.fail(f, "a value, or a non-empty list of values (a grid)");
+    std::vector<std::pair<json, json>> next;
+    for (const auto& [j, swept] : out)
+      for (const auto& val : r.raw(f)) {
+        auto nj = j;
+        auto ns = swept;
+        nj[f] = val;
+        ns[f] = val;
+        next.emplace_back(nj, ns);
+      }
+    out = next;
+  }
+  return out;
 }
 
 QualityParams parseQuality(const JsonObject& q, QualityParams p) {
@@ -124,7 +155,7 @@ QualityParams parseQuality(const JsonObject& q, QualityParams p) {
 
 SuiteSpec parseSuite(const json& j, const std::string& file) {
   const JsonObject top(j, file, "");
-  top.allowOnly({"name", "description", "methods", "runs", "quality", "render"});
+  top.allowOnly({"name", "description", "methods", "runs", "quality", "render", "repetitions"});
   SuiteSpec s;
   s.file = file;
   s.name = top.string("name", fs::path(file).stem().string());
@@ -140,10 +171,18 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
   if (top.has("render")) suite_render = parseRender(top.raw("render"), suite_render, "render");
   const auto runs = top.objects("runs");
   if (runs.empty()) top.fail("runs", "a non-empty array of runs");
+  const int suite_reps = top.integer("repetitions", 1);
+  if (suite_reps < 1 || suite_reps > 1000) top.fail("repetitions", "a repetition count in [1, 1000]");
   std::set<std::string> names;
-  for (const auto& r : runs) {
-    r.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "only",
-                 "quality", "render", "stale_faces", "missing_surface"});
+  for (std::size_t ri = 0; ri < runs.size(); ++ri) {
+    const JsonObject& r0 = runs[ri];
+    r0.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "only",
+                  "quality", "render", "stale_faces", "missing_surface", "repetitions"});
+    const int reps = r0.integer("repetitions", suite_reps);
+    if (reps < 1 || reps > 1000) r0.fail("repetitions", "a repetition count in [1, 1000]");
+    const auto grid = expandRunGrid(r0, top.raw("runs")[ri]);
+    for (const auto& [grid_json, grid_swept] : grid) {
+    const JsonObject r(grid_json, file, top.fieldPath("runs") + "[" + std::to_string(ri) + "]");
     RunSpec run;
     run.name = r.string("name");
     if (const std::string why = fileNameProblem(run.name); !why.empty())
@@ -199,14 +238,9 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
     if (run.first_frame < 0) r.fail("first_frame", "a frame index >= 0");
     run.stride = r.integer("stride", 1);
     if (run.stride < 1) r.fail("stride", "an integer >= 1");
-    // Noise and seed may be sweeps too.
-    std::vector<json> noises{json("none")};
-    if (r.has("noise")) noises = r.raw("noise").is_array() ? r.raw("noise").get<std::vector<json>>() : std::vector<json>{r.raw("noise")};
-    if (noises.empty()) r.fail("noise", "one of: none, zbuffer, kinect (or a non-empty list of them)");
-    for (const auto& n : noises) {
-      if (!n.is_string() || (n != "none" && n != "zbuffer" && n != "kinect")) r.fail("noise", "one of: none, zbuffer, kinect (or a list of them)");
-    }
-    if (r.has("seed") && (!r.raw("seed").is_number_unsigned())) r.fail("seed", "a non-negative integer");
+    run.noise = r.string("noise", "none");
+    if (run.noise != "none" && run.noise != "zbuffer" && run.noise != "kinect") r.fail("noise", "one of: none, zbuffer, kinect (or a list of them)");
+    if (r.has("seed") && (!r.raw("seed").is_number_unsigned())) r.fail("seed", "a non-negative integer (or a list of them)");
     run.seed = r.has("seed") ? r.raw("seed").get<std::uint64_t>() : 1;
     // Methods: the suite's, with this run's overrides merged in.
     std::vector<MethodSpec> methods = suite_methods;
@@ -239,22 +273,37 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
       }
       methods = kept;
     }
-    for (const auto& noise : noises) {
-      for (const Variant& v : expandSweeps(methods)) {
-        RunSpec e = run;
-        e.noise = noise.get<std::string>();
-        e.base_name = run.name;
-        e.name = run.name + (noises.size() > 1 ? "-noise=" + e.noise : "") + v.suffix;
-        e.methods = v.methods;
-        if (const std::string why = fileNameProblem(e.name); !why.empty())
-          throw ConfigError(r.file(), r.fieldPath("name"), "the swept run name \"" + e.name + "\" (" + why + ")",
-                            "sweep values that make names of letters, digits and _ - . = + ,");
-        if (!names.insert(e.name).second) r.fail("name", "a run name not used by another run (\"" + e.name + "\" repeats)");
-        // Validate every method's parameters now, before anything runs.
-        for (const auto& m : e.methods) makeMapper(m.method, m.params, file + ": runs[" + e.name + "]");
-        s.runs.push_back(e);
+    std::vector<MethodSpec> variants;
+    std::set<std::string> labels;
+    for (const auto& m : methods)
+      for (auto& v : expandMethod(m, file)) {
+        if (!labels.insert(v.label).second)
+          throw ConfigError(file, "methods." + m.label, "the variant label \"" + v.label + "\" twice", "grid values that give every variant its own label");
+        variants.push_back(v);
       }
+    for (int rep = 0; rep < reps; ++rep) {
+      RunSpec e = run;
+      e.base_name = run.name;
+      e.rep = rep;
+      e.seed = run.seed + static_cast<std::uint64_t>(rep);
+      e.swept = grid_swept;
+      json name_parts = grid_swept;
+      if (reps > 1) name_parts["rep"] = rep;
+      e.name = run.name + gridSuffix(name_parts);
+      e.methods = variants;
+      if (const std::string why = fileNameProblem(e.name); !why.empty())
+        throw ConfigError(r.file(), r.fieldPath("name"), "the grid's run name \"" + e.name + "\" (" + why + ")",
+                          "grid values that make names of letters, digits and _ - . = + ,");
+      for (const auto& m : e.methods)
+        if (const std::string why = fileNameProblem(m.label); !why.empty())
+          throw ConfigError(r.file(), "methods." + m.base_label, "the grid's label \"" + m.label + "\" (" + why + ")",
+                            "grid values that make names of letters, digits and _ - . = + ,");
+      if (!names.insert(e.name).second) r.fail("name", "a run name not used by another run (\"" + e.name + "\" repeats)");
+      // Validate every method's parameters now, before anything runs.
+      for (const auto& m : e.methods) makeMapper(m.method, m.params, file + ": runs[" + e.name + "]");
+      s.runs.push_back(e);
     }
+    }  // grid
   }
   return s;
 }
@@ -306,7 +355,7 @@ void applyOverrides(SuiteSpec& suite, const SuiteOverrides& o) {
     if (o.quality_every >= 0) r.quality.every = o.quality_every;
     if (o.no_quality) r.quality.enabled = false;
     if (o.no_render) r.render.enabled = false;
-    if (o.seed >= 0) r.seed = static_cast<std::uint64_t>(o.seed);
+    if (o.seed >= 0) r.seed = static_cast<std::uint64_t>(o.seed) + static_cast<std::uint64_t>(r.rep);
     for (const auto& set : o.sets) {
       const auto dot = set.find('.'), eq = set.find('=');
       if (dot == std::string::npos || eq == std::string::npos || eq < dot)
@@ -319,18 +368,42 @@ void applyOverrides(SuiteSpec& suite, const SuiteOverrides& o) {
         v = value;  // a bare word is a string
       }
       bool found = false;
-      for (auto& m : r.methods)
-        if (m.label == label || m.method == label) {
+      std::vector<MethodSpec> methods;
+      for (auto m : r.methods) {
+        if (m.label == label || m.method == label || m.base_label == label) {
           m.params[param] = v;
           found = true;
-          makeMapper(m.method, m.params, "--set " + set);
+          for (auto& var : expandMethod(m, "--set " + set)) {  // a list: a grid
+            makeMapper(var.method, var.params, "--set " + set);
+            methods.push_back(var);
+          }
+        } else {
+          methods.push_back(m);
         }
+      }
+      r.methods = methods;
       if (!found) {
         std::vector<std::string> labels;
         for (const auto& m : r.methods) labels.push_back(m.label);
         throw ConfigError("--set", "--set", "\"" + set + "\"", "METHOD.PARAM=VALUE with METHOD one of: " + joinNames(labels));
       }
     }
+  }
+  if (o.repetitions > 0) {
+    std::vector<RunSpec> runs;
+    for (const auto& r : suite.runs) {
+      if (r.rep != 0) continue;  // the suite's own repetitions are replaced
+      for (int k = 0; k < o.repetitions; ++k) {
+        RunSpec e = r;
+        e.rep = k;
+        e.seed = r.seed + static_cast<std::uint64_t>(k);
+        json parts = r.swept;
+        if (o.repetitions > 1) parts["rep"] = k;
+        e.name = r.base_name + gridSuffix(parts);
+        runs.push_back(e);
+      }
+    }
+    suite.runs = runs;
   }
 }
 

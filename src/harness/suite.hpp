@@ -1,7 +1,11 @@
 #pragma once
 // Benchmark suites (JSON, see scenes/suites/ and results/README.md): runs (a scene or a recorded
-// dataset, frames, noise, seed, per-method overrides) and the methods with their parameters. A
-// list of values for a parameter expands to one run per value (a sweep) named after the value.
+// dataset, frames, noise, seed, per-method overrides) and the methods with their parameters.
+// Grids: a list of values for a method parameter expands that method into one variant per value
+// (the product over its listed parameters), labelled after them ("tsdf+voxel_size_m=0.01"); a
+// list for a run field (scene, noise, seed, frames) expands the run the same way
+// ("bunnies+noise=kinect"); "repetitions": R repeats every run with seeds seed, seed+1, ...
+// ("bunnies+rep=2"). A cell (harness/cells.hpp) is one method variant of one expanded run.
 #include <string>
 #include <vector>
 
@@ -15,6 +19,8 @@ struct MethodSpec {
   std::string label;   // unique name in the report ("mabdi", "tsdf_carving", ...)
   std::string method;  // registry name: mabdi | append | tsdf
   json params = json::object();
+  std::string base_label;        // the label in the suite file, before grid suffixes
+  json swept = json::object();   // the grid's values of this variant (parameter -> value)
 };
 
 struct RunSpec {
@@ -29,6 +35,8 @@ struct RunSpec {
   int stride = 1;
   std::string noise = "none";
   std::uint64_t seed = 1;
+  int rep = 0;                  // repetition index (seed = the suite's seed + rep)
+  json swept = json::object();  // the grid's run-field values of this run (field -> value)
   std::vector<MethodSpec> methods;
   QualityParams quality;
   RenderParams render;  // the pictures of the meshes (harness/render.hpp)
@@ -68,7 +76,8 @@ struct SuiteOverrides {
   std::vector<std::string> methods;  // keep only these labels
   int frames = -1;
   long long seed = -1;
-  std::vector<std::string> sets;     // "LABEL.PARAM=VALUE"
+  std::vector<std::string> sets;     // "LABEL.PARAM=VALUE" (a JSON list VALUE is a grid)
+  int repetitions = 0;               // > 0: repeat every run this many times (seeds seed, seed+1, ...)
   int quality_every = -1;            // -1: as the suite says
   bool no_quality = false;
   bool no_render = false;

@@ -1,0 +1,250 @@
+#include "harness/cells.hpp"
+
+#include <algorithm>
+#include <filesystem>
+#include <mutex>
+#include <sstream>
+
+#include "core/atomic_file.hpp"
+#include "core/errors.hpp"
+#include "core/hash.hpp"
+#include "harness/report.hpp"
+#include "scene/scene.hpp"
+
+namespace mabdi {
+namespace fs = std::filesystem;
+
+json cellConfig(const RunSpec& run, const MethodSpec& m) {
+  const QualityParams& q = run.quality;
+  json r = {{"name", run.name},
+            {"base", run.base_name},
+            {"rep", run.rep},
+            {"scene", run.scene},
+            {"dataset", run.dataset},
+            {"format", run.format},
+            {"camera", run.camera},
+            {"frames", run.frames},
+            {"first_frame", run.first_frame},
+            {"stride", run.stride},
+            {"noise", run.noise},
+            {"seed", run.seed},
+            {"quality",
+             {{"enabled", q.enabled}, {"taus_m", q.taus_m}, {"every", q.every}, {"max_samples", q.max_samples},
+              {"max_reference", q.max_reference}, {"seed", q.seed}}},
+            {"stale_faces", {{"enabled", run.stale_faces}, {"distance_m", run.stale_distance_m}, {"max_samples", run.stale_max_samples}}},
+            {"missing_surface",
+             {{"enabled", run.missing_surface}, {"spacing_m", run.missing_spacing_m}, {"max_samples", run.missing_max_samples}}}};
+  return {{"run", r}, {"label", m.label}, {"method", m.method}, {"params", m.params}};
+}
+
+namespace {
+
+// Every string of a scene file that names a file beside it (meshes, a TUM trajectory).
+void addNamedFiles(const json& j, const fs::path& dir, Hasher& h) {
+  if (j.is_string()) {
+    const std::string s = j.get<std::string>();
+    if (s.empty() || s.size() > 4096) return;
+    const fs::path p = fs::path(s).is_absolute() ? fs::path(s) : dir / s;
+    if (pathExists(p) && !isDirectory(p)) {
+      h.field(s);
+      h.addFile(p.string());
+    }
+  } else if (j.is_structured()) {
+    for (const auto& v : j) addNamedFiles(v, dir, h);
+  }
+}
+
+void addScene(const std::string& name_or_path, Hasher& h) {
+  std::string path = name_or_path;
+  if (!pathExists(path)) path = (fs::path(sceneDir()) / (name_or_path + ".json")).string();
+  h.field("scene").field(name_or_path);
+  if (!h.addFile(path)) return;  // the run itself reports the missing scene
+  try {
+    addNamedFiles(readJsonFile(path), fs::path(path).parent_path(), h);
+  } catch (const std::exception&) {
+    // a malformed scene: its bytes are hashed; the run reports the error
+  }
+}
+
+void addDataset(const RunSpec& run, Hasher& h) {
+  const fs::path d(run.dataset);
+  h.field("dataset").field(run.dataset);
+  for (const char* f : {"depth.txt", "groundtruth.txt", "camera.json"})
+    if (pathExists(d / f)) h.field(f).addFile((d / f).string());
+  if (!run.camera.empty() && pathExists(run.camera)) h.field("camera").addFile(run.camera);
+  // The depth images by name and size (their bytes would cost a read of the whole sequence).
+  std::vector<std::pair<std::string, std::uintmax_t>> files;
+  std::error_code ec;
+  for (fs::directory_iterator it(d / "depth", ec), end; !ec && it != end; it.increment(ec)) {
+    std::error_code ec2;
+    const auto size = it->file_size(ec2);
+    files.emplace_back(it->path().filename().string(), ec2 ? 0 : size);
+  }
+  std::sort(files.begin(), files.end());
+  for (const auto& [name, size] : files) h.field(name).field(std::to_string(size));
+}
+
+}  // namespace
+
+std::string inputsHash(const RunSpec& run) {
+  Hasher h;
+  if (!run.dataset.empty())
+    addDataset(run, h);
+  else
+    addScene(run.scene, h);
+  return h.hex();
+}
+
+std::string binaryHash() {
+  static std::once_flag once;
+  static std::string hash;
+  std::call_once(once, [] {
+    Hasher h;
+    h.field(MABDI_GIT_SHA);
+    h.addFile("/proc/self/exe");
+    hash = h.hex();
+  });
+  return hash;
+}
+
+std::vector<Cell> listCells(const SuiteSpec& suite) {
+  std::vector<Cell> cells;
+  for (std::size_t r = 0; r < suite.runs.size(); ++r) {
+    const RunSpec& run = suite.runs[r];
+    const std::string inputs = inputsHash(run);
+    for (std::size_t m = 0; m < run.methods.size(); ++m) {
+      Cell c;
+      c.run = r;
+      c.method = m;
+      c.config = cellConfig(run, run.methods[m]);
+      const std::string dump = c.config.dump();
+      c.id = Hasher().add(dump).hex(12);
+      c.key = Hasher().field(dump).field(inputs).field(binaryHash()).hex();
+      cells.push_back(c);
+    }
+  }
+  return cells;
+}
+
+std::string cellPath(const std::string& out_dir, const std::string& id) { return (fs::path(out_dir) / "cells" / (id + ".json")).string(); }
+
+bool finishedStatus(const std::string& status) { return status == "ok" || status == "budget"; }
+
+std::string cellStatus(const std::string& out_dir, const Cell& c) {
+  const std::string path = cellPath(out_dir, c.id);
+  if (!pathExists(path)) return "";
+  try {
+    const json j = readJsonFile(path);
+    return j.value("key", "") == c.key ? j.value("status", "") : "";
+  } catch (const std::exception&) {
+    return "";
+  }
+}
+
+CellState cellState(const std::string& out_dir, const Cell& c) {
+  const std::string path = cellPath(out_dir, c.id);
+  if (!pathExists(path)) return CellState::kMissing;
+  try {
+    const json j = readJsonFile(path);
+    if (j.value("key", "") != c.key) return CellState::kStale;
+    return finishedStatus(j.value("status", "")) ? CellState::kFinished : CellState::kUnfinished;
+  } catch (const std::exception&) {
+    return CellState::kMissing;  // unreadable: run it again
+  }
+}
+
+namespace {
+json cellHeader(const Cell& c, const RunSpec& run, const std::string& status, const json& error) {
+  const MethodSpec& m = run.methods[c.method];
+  return {{"schema", kCellSchema},
+          {"id", c.id},
+          {"key", c.key},
+          {"run", run.name},
+          {"run_base", run.base_name},
+          {"rep", run.rep},
+          {"run_swept", run.swept},
+          {"label", m.label},
+          {"label_base", m.base_label.empty() ? m.label : m.base_label},
+          {"swept", m.swept},
+          {"config", c.config},
+          {"status", status},
+          {"error", error}};
+}
+}  // namespace
+
+void writeCellResult(const std::string& out_dir, const Cell& c, const RunSpec& run, const json& pass_report) {
+  const std::string& label = run.methods[c.method].label;
+  const json& mj = pass_report.at("methods").at(label);
+  json cell = cellHeader(c, run, mj.value("status", "failed"), mj.value("error", json(nullptr)));
+  json run_part = pass_report;
+  run_part.erase("methods");
+  cell["report"] = run_part;
+  cell["method"] = mj;
+  fs::create_directories(fs::path(out_dir) / "cells");
+  writeJsonFileAtomic(cellPath(out_dir, c.id), cell, -1);
+}
+
+void writeFailedCell(const std::string& out_dir, const Cell& c, const RunSpec& run, const std::string& status,
+                     const std::string& error) {
+  json cell = cellHeader(c, run, status, error);
+  cell["report"] = nullptr;
+  cell["method"] = nullptr;
+  std::error_code ec;
+  fs::create_directories(fs::path(out_dir) / "cells", ec);
+  writeJsonFileAtomic(cellPath(out_dir, c.id), cell, -1);
+}
+
+void writeManifest(const std::string& out_dir, const SuiteSpec& suite, const std::vector<Cell>& cells) {
+  json list = json::array();
+  for (const auto& c : cells) {
+    const RunSpec& run = suite.runs[c.run];
+    const MethodSpec& m = run.methods[c.method];
+    list.push_back({{"id", c.id},
+                    {"key", c.key},
+                    {"run", run.name},
+                    {"run_base", run.base_name},
+                    {"rep", run.rep},
+                    {"run_swept", run.swept},
+                    {"label", m.label},
+                    {"label_base", m.base_label.empty() ? m.label : m.base_label},
+                    {"swept", m.swept},
+                    {"config", c.config}});
+  }
+  fs::create_directories(out_dir);
+  writeJsonFileAtomic((fs::path(out_dir) / "cells.json").string(), {{"schema", kManifestSchema}, {"suite", suite.name}, {"cells", list}});
+}
+
+Shard parseShard(const std::string& text) {
+  Shard s;
+  const auto slash = text.find('/');
+  auto bad = [&] { throw ConfigError("--shard", "--shard", "\"" + text + "\"", "I/N with 0 <= I < N, e.g. 0/4 (every 4th cell from the first)"); };
+  if (slash == std::string::npos) bad();
+  try {
+    std::size_t a = 0, b = 0;
+    s.index = std::stoi(text.substr(0, slash), &a);
+    s.count = std::stoi(text.substr(slash + 1), &b);
+    if (a != slash || b != text.size() - slash - 1) bad();
+  } catch (const ConfigError&) {
+    throw;
+  } catch (const std::exception&) {
+    bad();
+  }
+  if (s.count < 1 || s.index < 0 || s.index >= s.count) bad();
+  return s;
+}
+
+std::string formatCellList(const std::vector<Cell>& cells, const SuiteSpec& suite, const std::string& out_dir) {
+  std::ostringstream out;
+  for (std::size_t i = 0; i < cells.size(); ++i) {
+    const Cell& c = cells[i];
+    out << i << "  " << c.id << "  " << suite.runs[c.run].name << "  " << suite.runs[c.run].methods[c.method].label;
+    if (!out_dir.empty()) {
+      static const char* kNames[] = {"missing", "finished", "stale", "unfinished"};
+      out << "  " << kNames[static_cast<int>(cellState(out_dir, c))];
+    }
+    out << "\n";
+  }
+  return out.str();
+}
+
+}  // namespace mabdi

@@ -1,0 +1,71 @@
+#pragma once
+// Cells: one method variant of one expanded run (harness/suite.hpp), the unit that a sweep caches,
+// shards, sends to Slurm, merges and compares.
+//   - id: 12 hex digits of the hash of the cell's configuration (cellConfig): stable across
+//     versions, so that two result folders' cells match by configuration.
+//   - key: the hash of the configuration, the content of the inputs (the scene file and the mesh and
+//     trajectory files it names, or the dataset's file list and index files) and the binary.
+// A cell's result is DIR/cells/<id>.json ("mabdi-bench.cell/1"): the key, the configuration, the
+// run-level part of the report of the pass that ran it, and the method's part. A rerun skips every
+// cell whose file holds the same key and a finished status (ok, budget).
+#include <cstddef>
+#include <string>
+#include <vector>
+
+#include "core/json_util.hpp"
+#include "harness/suite.hpp"
+
+namespace mabdi {
+
+constexpr const char* kCellSchema = "mabdi-bench.cell/1";
+constexpr const char* kManifestSchema = "mabdi-bench.cells/1";
+
+struct Cell {
+  std::size_t run = 0;     // index into SuiteSpec::runs
+  std::size_t method = 0;  // index into that run's methods
+  std::string id;
+  std::string key;
+  json config;
+};
+
+/// What a cell's id hashes: the run's fields that change its frames and figures (not its pictures)
+/// and the method's label, registry name and parameters as the suite gives them.
+json cellConfig(const RunSpec& run, const MethodSpec& m);
+/// Every cell of the suite, runs in order and methods in order within a run, with ids and keys.
+std::vector<Cell> listCells(const SuiteSpec& suite);
+/// The hash of the files a run reads (see above), as hex.
+std::string inputsHash(const RunSpec& run);
+/// The hash of this executable's bytes, as hex (computed once).
+std::string binaryHash();
+
+std::string cellPath(const std::string& out_dir, const std::string& id);
+
+enum class CellState { kMissing, kFinished, kStale, kUnfinished };
+/// kFinished: DIR/cells/<id>.json parses, holds `key` and a finished status; kStale: another key;
+/// kUnfinished: failed or interrupted; kMissing: no (readable) file.
+CellState cellState(const std::string& out_dir, const Cell& c);
+bool finishedStatus(const std::string& status);
+/// The status in DIR/cells/<id>.json when it holds this cell's key, else "".
+std::string cellStatus(const std::string& out_dir, const Cell& c);
+
+/// Writes DIR/cells/<id>.json atomically from the report of the pass that ran it.
+void writeCellResult(const std::string& out_dir, const Cell& c, const RunSpec& run, const json& pass_report);
+/// A failed cell (its pass threw before it had a report).
+void writeFailedCell(const std::string& out_dir, const Cell& c, const RunSpec& run, const std::string& status,
+                     const std::string& error);
+/// The manifest DIR/cells.json: every cell of the suite (id, key, run, label, config), so that
+/// `merge` knows which are missing.
+void writeManifest(const std::string& out_dir, const SuiteSpec& suite, const std::vector<Cell>& cells);
+
+/// `--shard I/N`: 0 <= I < N. Throws ConfigError for another form.
+struct Shard {
+  int index = 0;
+  int count = 1;
+  bool selects(std::size_t cell_index) const { return static_cast<int>(cell_index % static_cast<std::size_t>(count)) == index; }
+};
+Shard parseShard(const std::string& text);
+
+/// One line per cell for `mabdi-bench cells`: "<id>  <run>  <label>  <state>".
+std::string formatCellList(const std::vector<Cell>& cells, const SuiteSpec& suite, const std::string& out_dir);
+
+}  // namespace mabdi
