@@ -33,3 +33,12 @@ add_subdirectory(fuzz)
 add_test(NAME kill_and_interrupt COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/kill_test.sh $<TARGET_FILE:mabdi-bench>
          ${CMAKE_CURRENT_SOURCE_DIR}/data ${CMAKE_SOURCE_DIR}/tools 20)
 set_tests_properties(kill_and_interrupt PROPERTIES TIMEOUT 600)
+
+# A one-node Slurm cluster of the test's own (munged, slurmctld, slurmd) runs a grid through
+# `mabdi-bench slurm`; its merged counts must equal a local run's (tests/slurm_test.sh).
+add_test(NAME slurm_cluster COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/slurm_test.sh $<TARGET_FILE:mabdi-bench> ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(slurm_cluster PROPERTIES TIMEOUT 900)
+
+# index.html opened in headless Chromium, offline: the table, its rows and every image.
+add_test(NAME html_report_chromium COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/html_test.sh $<TARGET_FILE:mabdi-bench> ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(html_report_chromium PROPERTIES TIMEOUT 300)

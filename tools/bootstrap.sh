@@ -9,6 +9,7 @@ PACKAGES=(
   libembree-dev libopenvdb-dev libboost-iostreams-dev libtbb-dev libopenmesh-dev libeigen3-dev
   nlohmann-json3-dev libcgal-dev libbenchmark-dev libgtest-dev libcli11-dev libpng-dev
   python3 python3-matplotlib
+  slurm-wlm munge chromium
 )
 missing=()
 for p in "${PACKAGES[@]}"; do
