@@ -66,6 +66,8 @@ TEST(Cells, IdsFollowTheConfigurationAndKeysTheInputsToo) {
   EXPECT_EQ(a[0].id.size(), 12u);
   EXPECT_NE(a[0].id, a[1].id);
   const auto b = listCells(loadSuite(suite));
+  EXPECT_EQ(binaryHash().size(), 16u);  // this test binary and the project's libraries
+  EXPECT_EQ(binaryHash(), binaryHash());
   EXPECT_EQ(a[0].id, b[0].id);
   EXPECT_EQ(a[0].key, b[0].key);
   // The scene's bytes change: same id, another key.

@@ -109,3 +109,21 @@ row "render: a folder without PLY files" "$BIN" render "$W/noply"
 row "render: a pose of 3 numbers" "$BIN" render "$W/trunc" --pose "1 2 3"
 row "render: --width 8" "$BIN" render "$W/trunc" --width 8
 row "simulate: --noise loud" "$BIN" simulate "$DATA/tiny_scene.json" --noise loud --out "$W/sim"
+suite '{"methods": {"tsdf": {"voxel_size_m": []}}, '"$R"'}' "an empty grid list"
+suite '{"repetitions": 0, "methods": {"mabdi": {}}, '"$R"'}' "zero repetitions"
+suite '{"methods": {"mabdi": {}}, "runs": [{"name": "a", "scene": ["table", "a b"], "frames": 2}]}' "a grid scene that does not exist (that run fails, exit 1)"
+row "flag: --shard 3/2" "$BIN" run "$DATA/tiny_suite.json" --shard 3/2 --out "$W/f"
+row "flag: --cell naming no cell" "$BIN" run "$DATA/tiny_suite.json" --cell 0123456789ab --out "$W/f"
+row "flag: --repetitions 0" "$BIN" run "$DATA/tiny_suite.json" --repetitions 0 --out "$W/f"
+row "merge: a missing folder" "$BIN" merge "$W/nothing"
+mkdir -p "$W/nocells"
+row "merge: a folder without cells" "$BIN" merge "$W/nocells"
+"$BIN" run "$DATA/tiny_suite.json" --runs static --methods append --no-plots --no-quality --no-render --out "$W/cells" > /dev/null 2>&1
+row "compare: a missing folder" "$BIN" compare "$W/cells" "$W/nothing"
+row "compare: a folder without results" "$BIN" compare "$W/cells" "$W/nocells"
+echo '{"schema": "mabdi-bench.cell/1", "id": ' > "$W/cells/cells/truncated.json"
+row "merge: a truncated cell file (the others merge)" "$BIN" merge "$W/cells" --no-plots
+echo '{"schema": "mabdi-bench.cells/0"}' > "$W/cells/cells.json"
+row "merge: a manifest of another schema" "$BIN" merge "$W/cells" --no-plots
+row "slurm: --time of words" "$BIN" slurm "$DATA/tiny_suite.json" --out "$W/sl" --time "1 hour"
+row "slurm: --max-parallel 0" "$BIN" slurm "$DATA/tiny_suite.json" --out "$W/sl" --max-parallel 0

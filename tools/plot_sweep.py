@@ -78,7 +78,7 @@ def main():
             if len(idx) > 1:
                 ax.step([pts[i][0] for i in idx], [pts[i][1] for i in idx], where="post", color="grey", linestyle="--",
                         linewidth=1, label="Pareto front")
-                ax.legend(fontsize=7, loc="lower right")
+                ax.legend(fontsize=7, loc="best")
             ax.set_xscale("log")
             ax.set_xlabel(xlabel + " (log)")
             ax.set_ylabel(fcol.replace("_", " at ").replace("fscore", "F-score"))

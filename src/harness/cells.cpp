@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <fstream>
 #include <mutex>
+#include <set>
 #include <sstream>
 
 #include "core/atomic_file.hpp"
@@ -102,6 +104,26 @@ std::string binaryHash() {
     Hasher h;
     h.field(MABDI_GIT_SHA);
     h.addFile("/proc/self/exe");
+    // The shared objects mapped into the process: the project's own by their bytes, the others
+    // (OpenVDB, Embree, TBB, libc...) by path, size and modification time.
+    std::ifstream maps("/proc/self/maps");
+    std::set<std::string> paths;
+    for (std::string line; std::getline(maps, line);) {
+      const auto slash = line.find('/');
+      if (slash != std::string::npos) paths.insert(line.substr(slash));
+    }
+    for (const auto& p : paths) {
+      if (fs::path(p).extension() != ".so" && p.find(".so.") == std::string::npos) continue;
+      h.field(p);
+      if (fs::path(p).filename().string().rfind("libmabdi_", 0) == 0) {
+        h.addFile(p);
+        continue;
+      }
+      std::error_code ec;
+      const auto size = fs::file_size(p, ec);
+      const auto time = fs::last_write_time(p, ec);
+      h.field(std::to_string(ec ? 0 : size)).field(std::to_string(ec ? 0 : time.time_since_epoch().count()));
+    }
     hash = h.hex();
   });
   return hash;
@@ -128,7 +150,7 @@ std::vector<Cell> listCells(const SuiteSpec& suite) {
 
 std::string cellPath(const std::string& out_dir, const std::string& id) { return (fs::path(out_dir) / "cells" / (id + ".json")).string(); }
 
-bool finishedStatus(const std::string& status) { return status == "ok" || status == "budget"; }
+bool finishedStatus(const std::string& status) { return status == "ok"; }
 
 std::string cellStatus(const std::string& out_dir, const Cell& c) {
   const std::string path = cellPath(out_dir, c.id);

@@ -7,7 +7,7 @@
 //     trajectory files it names, or the dataset's file list and index files) and the binary.
 // A cell's result is DIR/cells/<id>.json ("mabdi-bench.cell/1"): the key, the configuration, the
 // run-level part of the report of the pass that ran it, and the method's part. A rerun skips every
-// cell whose file holds the same key and a finished status (ok, budget).
+// cell whose file holds the same key and status ok.
 #include <cstddef>
 #include <string>
 #include <vector>
@@ -35,14 +35,15 @@ json cellConfig(const RunSpec& run, const MethodSpec& m);
 std::vector<Cell> listCells(const SuiteSpec& suite);
 /// The hash of the files a run reads (see above), as hex.
 std::string inputsHash(const RunSpec& run);
-/// The hash of this executable's bytes, as hex (computed once).
+/// The hash of this executable and the project's shared libraries (their bytes), and of the
+/// other shared objects it maps (path, size, time), as hex (computed once).
 std::string binaryHash();
 
 std::string cellPath(const std::string& out_dir, const std::string& id);
 
 enum class CellState { kMissing, kFinished, kStale, kUnfinished };
-/// kFinished: DIR/cells/<id>.json parses, holds `key` and a finished status; kStale: another key;
-/// kUnfinished: failed or interrupted; kMissing: no (readable) file.
+/// kFinished: DIR/cells/<id>.json parses, holds `key` and status ok; kStale: another key;
+/// kUnfinished: failed, over budget or interrupted; kMissing: no (readable) file.
 CellState cellState(const std::string& out_dir, const Cell& c);
 bool finishedStatus(const std::string& status);
 /// The status in DIR/cells/<id>.json when it holds this cell's key, else "".
