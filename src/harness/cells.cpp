@@ -176,10 +176,10 @@ CellState cellState(const std::string& out_dir, const Cell& c) {
 }
 
 namespace {
-json cellHeader(const Cell& c, const RunSpec& run, const std::string& status, const json& error) {
+// What names a cell: in its result file and in the manifest alike.
+json cellNames(const Cell& c, const RunSpec& run) {
   const MethodSpec& m = run.methods[c.method];
-  return {{"schema", kCellSchema},
-          {"id", c.id},
+  return {{"id", c.id},
           {"key", c.key},
           {"run", run.name},
           {"run_base", run.base_name},
@@ -188,9 +188,15 @@ json cellHeader(const Cell& c, const RunSpec& run, const std::string& status, co
           {"label", m.label},
           {"label_base", m.base_label.empty() ? m.label : m.base_label},
           {"swept", m.swept},
-          {"config", c.config},
-          {"status", status},
-          {"error", error}};
+          {"config", c.config}};
+}
+
+json cellHeader(const Cell& c, const RunSpec& run, const std::string& status, const json& error) {
+  json h = cellNames(c, run);
+  h["schema"] = kCellSchema;
+  h["status"] = status;
+  h["error"] = error;
+  return h;
 }
 }  // namespace
 
@@ -218,20 +224,7 @@ void writeFailedCell(const std::string& out_dir, const Cell& c, const RunSpec& r
 
 void writeManifest(const std::string& out_dir, const SuiteSpec& suite, const std::vector<Cell>& cells) {
   json list = json::array();
-  for (const auto& c : cells) {
-    const RunSpec& run = suite.runs[c.run];
-    const MethodSpec& m = run.methods[c.method];
-    list.push_back({{"id", c.id},
-                    {"key", c.key},
-                    {"run", run.name},
-                    {"run_base", run.base_name},
-                    {"rep", run.rep},
-                    {"run_swept", run.swept},
-                    {"label", m.label},
-                    {"label_base", m.base_label.empty() ? m.label : m.base_label},
-                    {"swept", m.swept},
-                    {"config", c.config}});
-  }
+  for (const auto& c : cells) list.push_back(cellNames(c, suite.runs[c.run]));
   fs::create_directories(out_dir);
   writeJsonFileAtomic((fs::path(out_dir) / "cells.json").string(), {{"schema", kManifestSchema}, {"suite", suite.name}, {"cells", list}});
 }

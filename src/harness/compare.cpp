@@ -193,10 +193,84 @@ std::optional<double> figure(const json& s, const std::string& key) {
 
 }  // namespace
 
+namespace {
+
+using Side = std::vector<const json*>;
+
+std::vector<double> values(const Side& side, const char* key) {
+  std::vector<double> v;
+  for (const json* e : side)
+    if (auto x = figure((*e)["summary"], key)) v.push_back(*x);
+  return v;
+}
+
+// Counts, seed by seed; returns how many figures differ.
+int printCounts(const Side& a, const Side& b, std::ostream& out) {
+  int diffs = 0;
+  for (const char* k : {"faces", "vertices", "voxels", "frames_done"}) {
+    int same = 0, pairs = 0;
+    std::string diff;
+    for (const json* x : a)
+      for (const json* y : b) {
+        if ((*x)["seed"] != (*y)["seed"]) continue;
+        const auto va = figure((*x)["summary"], k), vb = figure((*y)["summary"], k);
+        if (!va && !vb) continue;
+        ++pairs;
+        if (va && vb && *va == *vb) ++same;
+        else if (diff.empty())
+          diff = "seed " + (*x)["seed"].dump() + ": " + (va ? num(*va) : "-") + " -> " + (vb ? num(*vb) : "-") +
+                 (va && vb ? " (" + rel(*va, *vb) + ")" : "");
+      }
+    if (pairs == 0) continue;
+    out << "  " << std::left << std::setw(18) << k << (same == pairs ? "same" : "DIFFERS") << " (" << same << " of " << pairs
+        << " seeds equal)" << (diff.empty() ? "" : "; " + diff) << "\n";
+    if (same != pairs) ++diffs;
+  }
+  return diffs;
+}
+
+struct Tally {
+  int significant = 0, regressions = 0, too_few = 0;
+};
+
+// Timings over the repetitions: medians, change, the U test.
+void printTimings(const Side& a, const Side& b, const CompareOptions& opt, std::ostream& out, Tally& tally) {
+  for (const char* k : {"frame_ms_median", "total_s"}) {
+    const std::vector<double> va = values(a, k), vb = values(b, k);
+    if (va.empty() || vb.empty()) continue;
+    const double ma = median(va), mb = median(vb);
+    const UTest t = mannWhitneyU(va, vb);
+    out << "  " << std::left << std::setw(18) << k << num(ma) << " -> " << num(mb) << "  " << rel(ma, mb) << "  U " << t.u << ", p "
+        << std::setprecision(3) << t.p << (t.exact ? " (exact)" : " (normal approx.)");
+    if (t.min_p >= opt.alpha) {
+      out << "  too few repetitions: with " << va.size() << " and " << vb.size() << " the smallest p is " << t.min_p << "\n";
+      ++tally.too_few;
+      continue;
+    }
+    const bool sig = t.p < opt.alpha;
+    const bool slower = ma > 0 && (mb - ma) / ma > opt.threshold;
+    if (sig) ++tally.significant;
+    if (sig && slower) ++tally.regressions;
+    out << (sig ? (slower ? "  significant: REGRESSION" : (mb < ma ? "  significant: faster" : "  significant")) : "  not significant") << "\n";
+  }
+}
+
+void printInformation(const Side& a, const Side& b, std::ostream& out) {
+  for (const char* k : {"map_bytes", "fscore", "accuracy_median_mm"}) {
+    const std::vector<double> va = values(a, k), vb = values(b, k);
+    if (va.empty() || vb.empty()) continue;
+    const double ma = median(va), mb = median(vb);
+    out << "  " << std::left << std::setw(18) << (std::string(k) == "map_bytes" ? "map_mb" : k) << std::setprecision(6) << ma << " -> " << mb
+        << "  " << rel(ma, mb) << "\n";
+  }
+}
+
+}  // namespace
+
 int compareResults(const std::string& dir_a, const std::string& dir_b, const CompareOptions& opt, std::ostream& out) {
   const std::vector<json> ea = detail::compareEntries(dir_a), eb = detail::compareEntries(dir_b);
   std::vector<std::string> groups;
-  std::map<std::string, std::pair<std::vector<const json*>, std::vector<const json*>>> by;
+  std::map<std::string, std::pair<Side, Side>> by;
   for (const auto& e : ea) {
     if (!by.count(e["group"])) groups.push_back(e["group"]);
     by[e["group"]].first.push_back(&e);
@@ -205,7 +279,8 @@ int compareResults(const std::string& dir_a, const std::string& dir_b, const Com
     if (!by.count(e["group"])) groups.push_back(e["group"]);
     by[e["group"]].second.push_back(&e);
   }
-  int count_diffs = 0, regressions = 0, significant = 0, unmatched = 0, too_few = 0;
+  int count_diffs = 0, unmatched = 0;
+  Tally tally;
   out << "compare " << dir_a << " (old) -> " << dir_b << " (new); alpha " << opt.alpha << ", regression threshold +"
       << opt.threshold * 100 << "%\n";
   for (const auto& g : groups) {
@@ -216,66 +291,14 @@ int compareResults(const std::string& dir_a, const std::string& dir_b, const Com
       continue;
     }
     out << "\n" << g << " (" << a.size() << " old, " << b.size() << " new)\n";
-    // Counts, seed by seed.
-    for (const char* k : {"faces", "vertices", "voxels", "frames_done"}) {
-      int same = 0, pairs = 0;
-      std::string diff;
-      for (const json* x : a)
-        for (const json* y : b) {
-          if ((*x)["seed"] != (*y)["seed"]) continue;
-          const auto va = figure((*x)["summary"], k), vb = figure((*y)["summary"], k);
-          if (!va && !vb) continue;
-          ++pairs;
-          if (va && vb && *va == *vb) ++same;
-          else if (diff.empty())
-            diff = "seed " + (*x)["seed"].dump() + ": " + (va ? num(*va) : "-") + " -> " + (vb ? num(*vb) : "-") +
-                   (va && vb ? " (" + rel(*va, *vb) + ")" : "");
-        }
-      if (pairs == 0) continue;
-      out << "  " << std::left << std::setw(18) << k << (same == pairs ? "same" : "DIFFERS") << " (" << same << " of " << pairs
-          << " seeds equal)" << (diff.empty() ? "" : "; " + diff) << "\n";
-      if (same != pairs) ++count_diffs;
-    }
-    // Timings over the repetitions.
-    for (const char* k : {"frame_ms_median", "total_s"}) {
-      std::vector<double> va, vb;
-      for (const json* x : a)
-        if (auto v = figure((*x)["summary"], k)) va.push_back(*v);
-      for (const json* y : b)
-        if (auto v = figure((*y)["summary"], k)) vb.push_back(*v);
-      if (va.empty() || vb.empty()) continue;
-      const double ma = median(va), mb = median(vb);
-      const UTest t = mannWhitneyU(va, vb);
-      out << "  " << std::left << std::setw(18) << k << num(ma) << " -> " << num(mb) << "  " << rel(ma, mb) << "  U " << t.u << ", p "
-          << std::setprecision(3) << t.p << (t.exact ? " (exact)" : " (normal approx.)");
-      if (t.min_p >= opt.alpha) {
-        out << "  too few repetitions: with " << va.size() << " and " << vb.size() << " the smallest p is " << t.min_p << "\n";
-        ++too_few;
-        continue;
-      }
-      const bool sig = t.p < opt.alpha;
-      const bool slower = ma > 0 && (mb - ma) / ma > opt.threshold;
-      if (sig) ++significant;
-      out << (sig ? (slower ? "  significant: REGRESSION" : (mb < ma ? "  significant: faster" : "  significant")) : "  not significant") << "\n";
-      if (sig && slower) ++regressions;
-    }
-    // Information.
-    for (const char* k : {"map_bytes", "fscore", "accuracy_median_mm"}) {
-      std::vector<double> va, vb;
-      for (const json* x : a)
-        if (auto v = figure((*x)["summary"], k)) va.push_back(*v);
-      for (const json* y : b)
-        if (auto v = figure((*y)["summary"], k)) vb.push_back(*v);
-      if (va.empty() || vb.empty()) continue;
-      const double ma = median(va), mb = median(vb);
-      out << "  " << std::left << std::setw(18) << (std::string(k) == "map_bytes" ? "map_mb" : k) << std::setprecision(6) << ma << " -> "
-          << mb << "  " << rel(ma, mb) << "\n";
-    }
+    count_diffs += printCounts(a, b, out);
+    printTimings(a, b, opt, out, tally);
+    printInformation(a, b, out);
   }
   out << "\n" << groups.size() - unmatched << " cells matched, " << unmatched << " unmatched; " << count_diffs << " counts differ; "
-      << significant << " timings differ significantly, " << regressions << " of them regressions beyond +" << opt.threshold * 100
-      << "%; " << too_few << " timings with too few repetitions for the test\n";
-  return count_diffs > 0 || regressions > 0 ? 1 : 0;
+      << tally.significant << " timings differ significantly, " << tally.regressions << " of them regressions beyond +" << opt.threshold * 100
+      << "%; " << tally.too_few << " timings with too few repetitions for the test\n";
+  return count_diffs > 0 || tally.regressions > 0 ? 1 : 0;
 }
 
 }  // namespace mabdi
