@@ -206,7 +206,7 @@ TEST(Compare, EqualFoldersPassAndAChangedCountFails) {
   fs::copy(dir + "/a", dir + "/b", fs::copy_options::recursive);
   std::ostringstream out;
   EXPECT_EQ(compareResults(dir + "/a", dir + "/b", CompareOptions{}, out), 0) << out.str();
-  EXPECT_NE(out.str().find("faces             same (2 of 2 seeds equal)"), std::string::npos) << out.str();
+  EXPECT_NE(out.str().find("faces                 same (2 of 2 seeds equal)"), std::string::npos) << out.str();
   EXPECT_NE(out.str().find("too few repetitions"), std::string::npos) << out.str();
   // One count changes in b.
   const auto cells = listCells(s);

@@ -222,7 +222,7 @@ int printCounts(const Side& a, const Side& b, std::ostream& out) {
                  (va && vb ? " (" + rel(*va, *vb) + ")" : "");
       }
     if (pairs == 0) continue;
-    out << "  " << std::left << std::setw(18) << k << (same == pairs ? "same" : "DIFFERS") << " (" << same << " of " << pairs
+    out << "  " << std::left << std::setw(22) << k << (same == pairs ? "same" : "DIFFERS") << " (" << same << " of " << pairs
         << " seeds equal)" << (diff.empty() ? "" : "; " + diff) << "\n";
     if (same != pairs) ++diffs;
   }
@@ -240,7 +240,7 @@ void printTimings(const Side& a, const Side& b, const CompareOptions& opt, std::
     if (va.empty() || vb.empty()) continue;
     const double ma = median(va), mb = median(vb);
     const UTest t = mannWhitneyU(va, vb);
-    out << "  " << std::left << std::setw(18) << k << num(ma) << " -> " << num(mb) << "  " << rel(ma, mb) << "  U " << t.u << ", p "
+    out << "  " << std::left << std::setw(22) << k << num(ma) << " -> " << num(mb) << "  " << rel(ma, mb) << "  U " << t.u << ", p "
         << std::setprecision(3) << t.p << (t.exact ? " (exact)" : " (normal approx.)");
     if (t.min_p >= opt.alpha) {
       out << "  too few repetitions: with " << va.size() << " and " << vb.size() << " the smallest p is " << t.min_p << "\n";
@@ -260,7 +260,7 @@ void printInformation(const Side& a, const Side& b, std::ostream& out) {
     const std::vector<double> va = values(a, k), vb = values(b, k);
     if (va.empty() || vb.empty()) continue;
     const double ma = median(va), mb = median(vb);
-    out << "  " << std::left << std::setw(18) << (std::string(k) == "map_bytes" ? "map_mb" : k) << std::setprecision(6) << ma << " -> " << mb
+    out << "  " << std::left << std::setw(22) << (std::string(k) == "map_bytes" ? "map_mb" : k) << std::setprecision(6) << ma << " -> " << mb
         << "  " << rel(ma, mb) << "\n";
   }
 }
