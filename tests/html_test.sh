@@ -43,4 +43,15 @@ assert "<table id=\"cells\">" in dom and "onclick=\"sortBy(this)\"" in dom, "no 
 assert "alt=\"pareto\"" in dom, "no Pareto plot"
 print(f"index.html: {rows} rows, {loaded} of {images} images decoded")
 PY
+# The sort: by faces (column 4) as a click on its head does; the rows come back in ascending order.
+timeout 120 "${CHROME[@]}" --virtual-time-budget=5000 --dump-dom "file://$PAGE#sort=4" > "$T/sorted.html" 2> "$T/chrome3.txt" || fail "chromium --dump-dom (sorted): $(tail -n 3 "$T/chrome3.txt")"
+/usr/bin/python3 - "$T/sorted.html" <<'PY'
+import re, sys
+dom = open(sys.argv[1]).read()
+body = dom[dom.index("<tbody>"):dom.index("</tbody>")]
+faces = [int(re.findall(r"<td>([^<]*)</td>", row)[4]) for row in re.findall(r"<tr[^>]*>(.*?)</tr>", body)]
+assert len(faces) == 8 and faces == sorted(faces) and faces != list(reversed(sorted(faces))), f"not sorted by faces: {faces}"
+assert 'data-order="asc"' in dom, "the sorted column's head is not marked"
+print(f"sorted by faces: {faces}")
+PY
 echo "PASS"

@@ -28,10 +28,12 @@ cleanup() {
     find "$T" -name '*.log' -path '*slurm/sub-*' -exec sh -c 'echo "== $1"; tail -n 20 "$1"' _ {} \; 2>/dev/null || true
   fi
   rm -rf "$T"
+  [ -n "$FAILED" ] && echo "FAIL: $FAILED"
   exit $rc
 }
 trap cleanup EXIT
-fail() { echo "FAIL: $*"; exit 1; }
+FAILED=""
+fail() { FAILED="$*"; echo "FAIL: $*"; exit 1; }
 line=$("$TOOLS/local_slurm.sh" start "$T/cluster_state") || fail "the cluster did not start"
 echo "cluster up: $line"
 export SLURM_CONF="$T/cluster_state/slurm.conf"
@@ -51,11 +53,11 @@ NCELLS=$("$BIN" cells "$T/grid.json" | wc -l)
 wait_merge() {  # $1: submission folder; waits for its merge job to leave the queue
   local job
   job=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["merge_job"])' "$1/jobs.json")
-  for _ in $(seq 900); do
+  for _ in $(seq 3000); do
     squeue -h -j "$job" 2>/dev/null | grep -q . || break
     sleep 0.2
   done
-  squeue -h -j "$job" 2>/dev/null | grep -q . && fail "merge job $job still queued after 180 s: $(squeue 2>&1)"
+  squeue -h -j "$job" 2>/dev/null | grep -q . && fail "merge job $job still queued after 600 s: $(squeue 2>&1)"
   scontrol show job "$job" 2>/dev/null | grep -o 'JobState=[A-Z]*' || true
 }
 

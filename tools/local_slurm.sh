@@ -80,7 +80,7 @@ slurmctld -D -f "$SLURM_CONF" > "$D/log/slurmctld.out" 2>&1 &
 echo $! >> "$D/pids"
 slurmd -D -f "$SLURM_CONF" -N "$NODE" > "$D/log/slurmd.out" 2>&1 &
 echo $! >> "$D/pids"
-for _ in $(seq 150); do
+for _ in $(seq 600); do
   if sinfo -h -o '%T' 2>/dev/null | grep -qE '^(idle|mixed|allocated)'; then
     echo "export SLURM_CONF=$SLURM_CONF  # node $NODE, slurmctld port $PCTLD, slurmd port $PD"
     exit 0

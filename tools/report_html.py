@@ -5,7 +5,7 @@ embedded as data URIs, the script and style are inline).
 usage: report_html.py DIR   -- DIR holds summary.json and results.csv (mabdi-bench merge).
 Writes DIR/index.html: the cells' table (click a column's head to sort it), the cells that did not
 finish with their errors, the Pareto plots (DIR/pareto.png) and each run's plots (DIR/<run>/*.png).
-Once loaded, the page sets data-rows and data-images-loaded on <body> (the images that decoded),
+index.html#sort=K sorts the table by its K-th column once loaded. Once loaded, the page sets data-rows and data-images-loaded on <body> (the images that decoded),
 which the test reads. Written under a temporary name and renamed into place.
 """
 import base64
@@ -37,6 +37,9 @@ function sortBy(th) {
   for (const r of rows) body.appendChild(r);
 }
 window.addEventListener('load', () => {
+  // index.html#sort=K sorts by the K-th column (0-based) once loaded, as a click on its head would.
+  const m = location.hash.match(/^#sort=(\\d+)$/);
+  if (m) { const th = document.querySelectorAll('#cells thead th')[+m[1]]; if (th) sortBy(th); }
   const imgs = Array.from(document.images);
   document.body.dataset.rows = document.querySelectorAll('#cells tbody tr').length;
   document.body.dataset.images = imgs.length;

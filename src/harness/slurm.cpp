@@ -30,11 +30,13 @@ std::string arrayScript(const std::string& binary, const std::vector<std::string
     << "set -eu\n"
     << "id=$(sed -n \"$((SLURM_ARRAY_TASK_ID + 1))p\" " << shellQuote((fs::path(opt.out_dir) / "slurm").string()) << "/\"$MABDI_SUBMISSION\"/tasks.txt)\n"
     << "[ -n \"$id\" ] || { echo \"no cell for array task $SLURM_ARRAY_TASK_ID\" >&2; exit 2; }\n"
+    << "# As many threads as the task was given CPUs (task/none would not stop it using more).\n"
+    << "threads=${SLURM_CPUS_PER_TASK:-${SLURM_JOB_CPUS_PER_NODE:-0}}\n"
+    << "threads=${threads%%[!0-9]*}\n"
+    << "if [ \"${threads:-0}\" -ge 1 ]; then set -- --threads \"$threads\"; else set --; fi\n"
     << "exec " << shellQuote(binary) << " run";
   for (const auto& a : run_args) s << " " << shellQuote(a);
-  s << " --out " << shellQuote(opt.out_dir) << " --cell \"$id\"";
-  if (opt.cpus_per_task > 0) s << " --threads " << opt.cpus_per_task;
-  s << "\n";
+  s << " --out " << shellQuote(opt.out_dir) << " --cell \"$id\" \"$@\"\n";
   return s.str();
 }
 

@@ -16,7 +16,8 @@ struct SlurmOptions {
   std::string partition;     // empty: the cluster's default
   int max_parallel = 0;      // --array=0-N%K; 0: no limit
   std::string time = "02:00:00";
-  int cpus_per_task = 0;     // 0: Slurm's default
+  int cpus_per_task = 0;     // --cpus-per-task; 0: Slurm's default. Each task runs with as many
+                             // threads as it was given CPUs.
   bool force = false;        // submit finished cells too
   bool dry_run = false;      // write and print, never submit (also when sbatch is not on PATH)
 };
