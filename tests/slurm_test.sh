@@ -50,15 +50,17 @@ JSON
 NCELLS=$("$BIN" cells "$T/grid.json" | wc -l)
 [ "$NCELLS" -eq 15 ] || fail "expected 15 cells (2 x 5 + 5), got $NCELLS"
 
-wait_merge() {  # $1: submission folder; waits for its merge job to leave the queue
-  local job
+wait_merge() {  # $1: submission folder; waits until its merge job has ended (a busy controller may
+                # not answer at once: a failed query is asked again)
+  local job state=""
   job=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["merge_job"])' "$1/jobs.json")
   for _ in $(seq 3000); do
-    squeue -h -j "$job" 2>/dev/null | grep -q . || break
+    state=$(scontrol show job "$job" 2>/dev/null | grep -o 'JobState=[A-Z_]*' | cut -d= -f2 || true)
+    case "$state" in COMPLETED|FAILED|CANCELLED|TIMEOUT|NODE_FAIL|OUT_OF_MEMORY) break ;; esac
     sleep 0.2
   done
-  squeue -h -j "$job" 2>/dev/null | grep -q . && fail "merge job $job still queued after 600 s: $(squeue 2>&1)"
-  scontrol show job "$job" 2>/dev/null | grep -o 'JobState=[A-Z]*' || true
+  case "$state" in COMPLETED|FAILED) ;; *) fail "merge job $job did not end within 600 s (state '$state'): $(squeue 2>&1)" ;; esac
+  echo "merge job $job: $state (the merge exits 1 while a cell is not ok: here the broken run's)"
 }
 
 OUT="$T/cluster"
