@@ -101,6 +101,15 @@ for f in index.html pareto.png summary.json; do [ -s "$OUT/grid/$f" ] || fail "g
 [ -s "$OUT/merged/static+rep=0/report.json" ] || fail "merge --out wrote no report"
 "$BIN" compare "$OUT/grid" "$OUT/grid" > "$OUT/log" 2>&1 || fail "compare with itself: $(cat "$OUT/log")"
 grep -q "3 cells matched, 0 unmatched; 0 counts differ" "$OUT/log" || fail "compare: $(tail -n 1 "$OUT/log")"
+# Four shards at once into one folder (as Slurm tasks start): none clashes, and their merge equals
+# the whole run's counts.
+pids=()
+for i in 0 1 2 3; do "$BIN" run "$DATA/tiny_suite.json" --shard $i/4 --no-plots --no-render --out "$OUT/shards" > "$OUT/shard$i.log" 2>&1 & pids+=($!); done
+for p in "${pids[@]}"; do wait "$p" || fail "a shard failed: $(cat "$OUT"/shard*.log)"; done
+[ "$(ls "$OUT/shards/cells" | wc -l)" -eq 8 ] || fail "4 shards wrote $(ls "$OUT/shards/cells" | wc -l) cells, expected 8"
+"$BIN" merge "$OUT/shards" --no-plots > /dev/null 2>&1 || fail "merge of the shards failed"
+"$BIN" run "$DATA/tiny_suite.json" --no-plots --no-render --out "$OUT/whole" > /dev/null 2>&1 || fail "the whole run failed"
+"$BIN" compare "$OUT/whole" "$OUT/shards" > "$OUT/log" 2>&1 || fail "the shards' counts differ from the whole run's: $(grep DIFFERS "$OUT/log")"
 expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --shard 3/2 --out "$OUT/bad"
 grep -q "field '--shard': got \"3/2\"; expected I/N with 0 <= I < N" "$OUT/err" || fail "bad --shard: $(cat "$OUT/err")"
 expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --cell 0123456789ab --out "$OUT/bad"

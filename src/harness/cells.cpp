@@ -1,5 +1,7 @@
 #include "harness/cells.hpp"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
@@ -226,7 +228,11 @@ void writeManifest(const std::string& out_dir, const SuiteSpec& suite, const std
   json list = json::array();
   for (const auto& c : cells) list.push_back(cellNames(c, suite.runs[c.run]));
   fs::create_directories(out_dir);
-  writeJsonFileAtomic((fs::path(out_dir) / "cells.json").string(), {{"schema", kManifestSchema}, {"suite", suite.name}, {"cells", list}});
+  // Shards and Slurm tasks write it at the same moment, with the same content: each through a
+  // temporary of its own (the process id in its name), renamed into place.
+  const std::string own = (fs::path(out_dir) / ("cells." + std::to_string(getpid()) + ".tmp.json")).string();
+  writeJsonFileAtomic(own, {{"schema", kManifestSchema}, {"suite", suite.name}, {"cells", list}});
+  renameIntoPlace(own, (fs::path(out_dir) / "cells.json").string());
 }
 
 Shard parseShard(const std::string& text) {
