@@ -9,7 +9,7 @@ set -euo pipefail
 BIN=$1
 DATA=$2
 command -v chromium >/dev/null || { echo "FAIL: chromium is not installed (tools/bootstrap.sh installs it)"; exit 1; }
-T=$(mktemp -d /tmp/mabdi_html.XXXXXX)
+T=$(mktemp -d -t mabdi_html.XXXXXX)
 trap 'rm -rf "$T"' EXIT
 fail() { echo "FAIL: $*"; exit 1; }
 "$BIN" run "$DATA/tiny_suite.json" --out "$T/out" > "$T/run.txt" || fail "run failed: $(tail -n 3 "$T/run.txt")"

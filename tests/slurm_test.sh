@@ -18,7 +18,7 @@ TOOLS="$(cd "$(dirname "$0")/../tools" && pwd)"
 for c in munged slurmctld slurmd sbatch squeue sinfo scontrol; do
   command -v "$c" >/dev/null || { echo "FAIL: $c is not installed (tools/bootstrap.sh installs slurm-wlm and munge)"; exit 1; }
 done
-T=$(mktemp -d /tmp/mabdi_slurm.XXXXXX)
+T=$(mktemp -d -t mabdi_slurm.XXXXXX)
 cleanup() {
   local rc=$?
   "$TOOLS/local_slurm.sh" stop "$T/cluster_state" || true

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <mutex>
 #include <set>
 #include <sstream>
@@ -133,9 +134,14 @@ std::string binaryHash() {
 
 std::vector<Cell> listCells(const SuiteSpec& suite) {
   std::vector<Cell> cells;
+  // The inputs' hash once per scene or dataset: a grid's runs share them (thesis_grid: 9 runs, 3 scenes).
+  std::map<std::string, std::string> inputs_of;
   for (std::size_t r = 0; r < suite.runs.size(); ++r) {
     const RunSpec& run = suite.runs[r];
-    const std::string inputs = inputsHash(run);
+    const std::string what = run.dataset.empty() ? "scene:" + run.scene : "dataset:" + run.dataset + "|" + run.camera;
+    auto it = inputs_of.find(what);
+    if (it == inputs_of.end()) it = inputs_of.emplace(what, inputsHash(run)).first;
+    const std::string& inputs = it->second;
     for (std::size_t m = 0; m < run.methods.size(); ++m) {
       Cell c;
       c.run = r;
