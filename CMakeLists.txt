@@ -114,7 +114,6 @@ target_link_libraries(mabdi_method PUBLIC mabdi_sensor PRIVATE CGAL::CGAL mabdi_
 # ---- baselines: append everything; the TSDF is the only includer of openvdb/ ----
 add_library(mabdi_baselines
   baselines/append_mapper.cpp
-  baselines/leaf_mesh_store.cpp
   baselines/tsdf_mapper.cpp)
 target_include_directories(mabdi_baselines PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(mabdi_baselines PUBLIC mabdi_method PRIVATE OpenVDB::openvdb mabdi_warnings)

@@ -1,7 +1,6 @@
 #pragma once
 // The store of the TSDF's incremental meshing (tsdf_mapper.cpp), apart from OpenVDB: a leaf's
-// share of the mesh, and the rule that gives a polygon's voxel (the points' table is
-// core/key_counts.hpp).
+// share of the mesh (the points' table is core/key_counts.hpp).
 #include <array>
 #include <cstddef>
 #include <cstdint>
@@ -13,21 +12,16 @@
 namespace mabdi {
 
 /// One leaf's share of the mesh: its polygons' triangles over the points they use (each point
-/// once per leaf, in the mesher's order).
+/// once per leaf, in the order the polygons first use them), and each point's identity: the
+/// mesher's cell and edge group that made it, so that a point that several leaves use counts once,
+/// as the one point that volumeToMesh makes for it.
 struct LeafMesh {
   std::vector<Vec3f> points;
+  std::vector<PointKey> keys;  // per point: (cell x, cell y, 4 cell z + group)
   std::vector<std::array<std::uint32_t, 3>> tris;
-  std::size_t bytes() const { return points.capacity() * sizeof(Vec3f) + tris.capacity() * sizeof(tris[0]); }
+  std::size_t bytes() const {
+    return points.capacity() * sizeof(Vec3f) + keys.capacity() * sizeof(PointKey) + tris.capacity() * sizeof(tris[0]);
+  }
 };
-
-namespace detail {
-/// The voxel whose edge made a quad of volumeToMesh, from its corners (world, `inv_vs` = 1 / voxel
-/// size). The mesher makes a quad for a voxel edge with a sign change, from the points of the four
-/// cells around that edge (a cell spans voxels v .. v + 1, and its point lies inside it): along the
-/// edge's axis the four cells share their coordinate, across it they take two neighbouring values,
-/// and the edge's voxel has the larger of each. Returns false for a triangle (n = 3) or if the
-/// corners' cells do not show that pattern (a point on a cell face).
-bool polygonVoxel(const Vec3f* corners, int n, double inv_vs, int voxel[3]);
-}  // namespace detail
 
 }  // namespace mabdi

@@ -120,8 +120,8 @@ struct TsdfMapper::Impl {
   std::vector<float> ray_len;
   Intrinsics ray_len_K;  // the camera ray_len was computed for
   // Incremental meshing (mesh_update "incremental"): each leaf node's triangles, the leaves
-  // changed since they were last meshed, and how many leaves use each distinct point (the vertex
-  // count).
+  // changed since they were last meshed, and how many leaves use each of the mesher's points (by
+  // its cell and edge group: their number is the vertex count, the full extraction's).
   std::unordered_map<std::uint64_t, LeafMesh> leaf_meshes;
   std::vector<std::uint64_t> dirty;
   PointCounts point_uses;
@@ -393,9 +393,7 @@ FrameResult TsdfMapper::integrate(const Frame& frame) {
       r.counter("leaves_remeshed", static_cast<double>(u.leaves));
       r.counter("faces_replaced", static_cast<double>(u.faces_replaced));
       r.counter("faces_remeshed", static_cast<double>(u.faces_remeshed));
-      if (u.unassigned) r.counter("polygons_unassigned", static_cast<double>(u.unassigned));
       r.counter("remesh_select_ms", u.select_ms);
-      r.counter("remesh_copy_ms", u.copy_ms);
       r.counter("remesh_mesher_ms", u.mesher_ms);
       r.counter("remesh_store_ms", u.store_ms);
     } else {
@@ -515,76 +513,141 @@ std::vector<std::uint64_t> leavesToRemesh(std::vector<std::uint64_t> dirty, cons
   return todo;
 }
 
-// A grid of the leaves to re-mesh and their neighbours (copies: the values that their polygons
-// read), and the surface mask of those leaves only, so that the mesher makes their polygons alone.
-std::pair<FloatGrid::Ptr, BoolGrid::Ptr> partToRemesh(const std::vector<std::uint64_t>& todo, const FloatGrid& tsdf,
-                                                      const FloatGrid& weight, float min_w) {
-  FloatGrid::Ptr part = FloatGrid::create(tsdf.background());
-  part->setTransform(tsdf.transform().copy());
-  part->setGridClass(tsdf.getGridClass());  // its class sets the polygons' orientation
-  BoolGrid::Ptr mask = BoolGrid::create(false);
-  mask->setTransform(tsdf.transform().copy());
-  auto pa = part->getAccessor();
-  auto ma = mask->getAccessor();
-  auto wa = weight.getConstAccessor();
-  for (std::uint64_t k : todo) {
-    const Coord o = leafOrigin(k);
-    for (int n = 0; n < 27; ++n) {
-      const Coord q = neighbourLeaf(o, n);
-      if (pa.probeLeaf(q)) continue;
-      if (const FloatLeaf* src = tsdf.tree().probeConstLeaf(q)) pa.addLeaf(new FloatLeaf(*src));
-    }
-    if (const FloatLeaf* wl = weight.tree().probeConstLeaf(o)) {
-      const VoxelMask vm = surfaceMaskOfLeaf(*wl, wa, min_w);
-      if (!vm.isOff()) ma.touchLeaf(o)->setValueMask(vm);
-    }
-  }
-  return {part, mask};
-}
+namespace vtm = openvdb::tools::volume_to_mesh_internal;
 
-// The part's polygons, each to the leaf of its voxel, over that leaf's own copies of their points.
-std::unordered_map<std::uint64_t, LeafMesh> meshByLeaf(const FloatGrid& part, const BoolGrid::Ptr& mask, double inv_vs,
-                                                       std::size_t& unassigned) {
-  std::unordered_map<std::uint64_t, LeafMesh> fresh;
-  std::vector<Vec3f> points;
-  std::vector<std::uint32_t> local_index;  // per mesher point: its index in local_leaf's points
-  std::vector<std::uint64_t> local_leaf;
-  std::uint64_t cur_key = ~0ull;
-  LeafMesh* cur = nullptr;
-  meshUnderMask(part, mask, points, [&](const std::uint32_t* c, int n) {
-    if (local_index.size() != points.size()) {
-      local_index.assign(points.size(), 0);
-      local_leaf.assign(points.size(), ~0ull);
+// One leaf's polygons, the same as volumeToMesh (isovalue 0, no adaptivity) makes them for that
+// leaf's voxels under the surface mask, without its trees. volumeToMesh makes a quad for each
+// masked voxel v and each of its +x, +y and +z edges with a sign change, from one point in each
+// of the four cells around that edge (a cell spans v .. v + 1; the point is the mean of the edge
+// crossings of the cell's edge group that holds this edge, after the ambiguous-face correction of
+// the cell's signs). Here the cells are computed by the header's own functions, so the points are
+// bit for bit the same. The leaf's polygons read cells from o - 1 to o + 7 and values from o - 2
+// to o + 9: its 26 neighbours' (leavesToRemesh).
+class LeafMesher {
+ public:
+  explicit LeafMesher(const FloatGrid& tsdf) : acc_(tsdf.tree()), xform_(tsdf.transform()) {}
+
+  LeafMesh mesh(const Coord& o, const VoxelMask& mask) {
+    LeafMesh out;
+    ++gen_;
+    o_ = o;
+    const FloatLeaf* leaf = acc_.probeConstLeaf(o);
+    std::array<float, 8> v;
+    for (auto it = mask.beginOn(); it; ++it) {
+      const openvdb::Index pos = it.pos();
+      const Coord local = FloatLeaf::offsetToLocalCoord(pos);
+      const Coord ijk = o + local;
+      if (leaf && vtm::isInternalLeafCoord<FloatLeaf>(local))
+        vtm::getCellVertexValues(*leaf, pos, v);
+      else
+        vtm::getCellVertexValues(acc_, ijk, v);
+      const std::uint8_t s = vtm::computeSignFlags(v, 0.f);
+      if (s == 0 || s == 0xFF) continue;
+      const bool inside = s & 0x01;
+      // The voxel's own cell, from the values just read (its points are needed below).
+      Cell& own = cellAt(ijk);
+      if (own.gen != gen_) fill(own, ijk, v);
+      // Corners 1, 4 and 3 are v + x, v + y and v + z; the cells around each edge and the edge's
+      // index in each cell's numbering are volumeToMesh's.
+      if (inside != ((s & 0x02) != 0))
+        quad(out, {point(ijk, 1), point(ijk.offsetBy(0, -1, 0), 5), point(ijk.offsetBy(0, -1, -1), 7), point(ijk.offsetBy(0, 0, -1), 3)}, inside);
+      if (inside != ((s & 0x10) != 0))
+        quad(out, {point(ijk, 9), point(ijk.offsetBy(0, 0, -1), 12), point(ijk.offsetBy(-1, 0, -1), 11), point(ijk.offsetBy(-1, 0, 0), 10)}, inside);
+      if (inside != ((s & 0x08) != 0))
+        quad(out, {point(ijk, 4), point(ijk.offsetBy(0, -1, 0), 8), point(ijk.offsetBy(-1, -1, 0), 6), point(ijk.offsetBy(-1, 0, 0), 2)}, !inside);
     }
-    const Vec3f corners[4] = {points[c[0]], points[c[1]], points[c[2]], points[n == 4 ? c[3] : c[0]]};
-    int vi[3];
-    Coord v;
-    if (detail::polygonVoxel(corners, n, inv_vs, vi)) {
-      v = Coord(vi[0], vi[1], vi[2]);
-    } else {
-      // A point on a cell face: the leaf of the corners' mean, rounded (counted: an approximation
-      // that has put no polygon outside the re-meshed leaves on the suites).
-      const Vec3f mean = (corners[0] + corners[1] + corners[2] + corners[3]) * 0.25f;
-      v = Coord(static_cast<int>(std::lround(mean.x() * inv_vs)), static_cast<int>(std::lround(mean.y() * inv_vs)),
-                static_cast<int>(std::lround(mean.z() * inv_vs)));
-      ++unassigned;
+    out.points = std::move(used_);
+    out.keys = std::move(keys_);
+    used_.clear();
+    keys_.clear();
+    return out;
+  }
+
+ private:
+  static constexpr int kSpan = kLeafDim + 1;  // cells o - 1 .. o + 7 on each axis
+  struct Cell {
+    std::uint64_t gen = 0;
+    std::uint8_t signs = 0, n = 0;
+    Vec3f p[4];
+    std::uint64_t id_gen[4] = {0, 0, 0, 0};
+    std::uint32_t id[4] = {0, 0, 0, 0};
+  };
+
+  Cell& cellAt(const Coord& c) {
+    const int idx = ((c.x() - o_.x() + 1) * kSpan + (c.y() - o_.y() + 1)) * kSpan + (c.z() - o_.z() + 1);
+    return cells_[static_cast<std::size_t>(idx)];
+  }
+
+  // The leaf-local index of the point of cell c for edge e (1..12), computed on first use.
+  std::uint32_t point(const Coord& c, int e) {
+    Cell& cell = cellAt(c);
+    if (cell.gen != gen_) {
+      std::array<float, 8> fv;
+      vtm::getCellVertexValues(acc_, c, fv);
+      fill(cell, c, fv);
     }
-    const std::uint64_t key = leafKeyOfVoxel(v.x(), v.y(), v.z());
-    if (key != cur_key) {
-      cur_key = key;
-      cur = &fresh[key];
+    const int g = vtm::sEdgeGroupTable[cell.signs][0] > 1 ? vtm::sEdgeGroupTable[cell.signs][e] - 1 : 0;
+    if (g < 0 || g >= cell.n) throw Error("tsdf: incremental meshing found no point for a cell's edge; hint: set mesh_update to \"full\"");
+    if (cell.id_gen[g] != gen_) {
+      cell.id_gen[g] = gen_;
+      cell.id[g] = static_cast<std::uint32_t>(used_.size());
+      used_.push_back(cell.p[g]);
+      keys_.push_back(PointKey{static_cast<std::uint32_t>(c.x()), static_cast<std::uint32_t>(c.y()),
+                               static_cast<std::uint32_t>(c.z()) * 4u + static_cast<std::uint32_t>(g)});
     }
-    std::uint32_t id[4];
-    for (int i = 0; i < n; ++i) {
-      if (local_leaf[c[i]] != key) {
-        local_leaf[c[i]] = key;
-        local_index[c[i]] = static_cast<std::uint32_t>(cur->points.size());
-        cur->points.push_back(points[c[i]]);
+    return cell.id[g];
+  }
+
+  // Cell c's corrected signs and points from its 8 corner values.
+  void fill(Cell& cell, const Coord& c, const std::array<float, 8>& fv) {
+    cell.gen = gen_;
+    std::uint8_t s = vtm::computeSignFlags(fv, 0.f);
+    cell.n = 0;
+    if (s != 0 && s != 0xFF) {
+      if (const std::uint8_t amb = vtm::sAmbiguousFace[s]) vtm::correctCellSigns(s, amb, acc_, c, 0.f);
+      std::array<double, 8> dv;
+      for (int i = 0; i < 8; ++i) dv[i] = static_cast<double>(fv[i]);
+      std::array<openvdb::Vec3d, 4> pts;
+      cell.n = static_cast<std::uint8_t>(vtm::computeCellPoints(pts, dv, s, 0.0));
+      for (int i = 0; i < cell.n; ++i) {
+        const openvdb::Vec3d w = xform_.indexToWorld(pts[i] + c.asVec3d());
+        cell.p[i] = Vec3f(static_cast<float>(w[0]), static_cast<float>(w[1]), static_cast<float>(w[2]));
       }
-      id[i] = local_index[c[i]];
     }
-    cur->tris.push_back({id[0], id[1], id[2]});
-    if (n == 4) cur->tris.push_back({id[0], id[2], id[3]});
+    cell.signs = s;
+  }
+
+  // A quad as volumeToMesh orders it (reversed where the edge starts inside, for z where it
+  // starts outside), split as meshUnderMask splits it.
+  static void quad(LeafMesh& out, std::array<std::uint32_t, 4> q, bool reverse) {
+    if (reverse) std::swap(q[0], q[3]), std::swap(q[1], q[2]);
+    out.tris.push_back({q[0], q[1], q[2]});
+    out.tris.push_back({q[0], q[2], q[3]});
+  }
+
+  FloatGrid::ConstAccessor acc_;
+  const openvdb::math::Transform& xform_;
+  Coord o_;
+  std::uint64_t gen_ = 0;
+  std::vector<Cell> cells_ = std::vector<Cell>(kSpan * kSpan * kSpan);
+  std::vector<Vec3f> used_;
+  std::vector<PointKey> keys_;
+};
+
+// The leaves' meshes, in parallel: each leaf's surface mask, then its polygons.
+std::vector<LeafMesh> meshLeaves(const std::vector<std::uint64_t>& todo, const FloatGrid& tsdf, const FloatGrid& weight,
+                                 float min_w) {
+  std::vector<LeafMesh> fresh(todo.size());
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, todo.size(), 16), [&](const tbb::blocked_range<std::size_t>& br) {
+    LeafMesher mesher(tsdf);
+    auto wa = weight.getConstUnsafeAccessor();
+    for (std::size_t i = br.begin(); i < br.end(); ++i) {
+      const Coord o = leafOrigin(todo[i]);
+      const FloatLeaf* wl = weight.tree().probeConstLeaf(o);
+      if (!wl) continue;
+      const VoxelMask m = surfaceMaskOfLeaf(*wl, wa, min_w);
+      if (!m.isOff()) fresh[i] = mesher.mesh(o, m);
+    }
   });
   return fresh;
 }
@@ -604,33 +667,38 @@ TsdfMapper::LeafUpdate TsdfMapper::updateLeafMeshes() {
   m.dirty.clear();
   u.leaves = todo.size();
   lap(u.select_ms);
-  const auto part = partToRemesh(todo, *m.tsdf, *m.weight, static_cast<float>(params_.min_weight));
-  lap(u.copy_ms);
-  std::unordered_map<std::uint64_t, LeafMesh> fresh = meshByLeaf(*part.first, part.second, 1.0 / params_.voxel_size_m, u.unassigned);
+  std::vector<LeafMesh> fresh = meshLeaves(todo, *m.tsdf, *m.weight, static_cast<float>(params_.min_weight));
   lap(u.mesher_ms);
-  // Replace the triangles of every re-meshed leaf.
-  for (std::uint64_t k : todo) {
-    auto it = m.leaf_meshes.find(k);
-    if (it != m.leaf_meshes.end()) {
-      for (const Vec3f& p : it->second.points) m.point_uses.remove(pointKey(p));
-      u.faces_replaced += it->second.tris.size();
-      m.leaf_faces -= it->second.tris.size();
-      m.leaf_bytes -= it->second.bytes();
-      m.leaf_meshes.erase(it);
+  // Replace the triangles of every re-meshed leaf (in place: a leaf keeps its map node), and the
+  // points that leave and enter, in two batches.
+  std::vector<PointKey> gone, come;
+  for (std::size_t i = 0; i < todo.size(); ++i) {
+    LeafMesh& f = fresh[i];
+    auto it = m.leaf_meshes.find(todo[i]);
+    if (it == m.leaf_meshes.end()) {
+      if (f.tris.empty()) continue;
+      it = m.leaf_meshes.emplace(todo[i], LeafMesh{}).first;
     }
-    auto f = fresh.find(k);
-    if (f == fresh.end()) continue;
-    // A point that one leaf's polygons met twice, with another leaf's in between, entered twice.
-    for (const Vec3f& p : f->second.points) m.point_uses.add(pointKey(p));
-    u.faces_remeshed += f->second.tris.size();
-    m.leaf_faces += f->second.tris.size();
-    m.leaf_bytes += f->second.bytes();
-    m.leaf_meshes.emplace(k, std::move(f->second));
-    fresh.erase(f);
+    LeafMesh& old = it->second;
+    // Where the leaf uses the same points as before (moved or not), the table stays as it is.
+    const bool same_points = old.keys.size() == f.keys.size() &&
+                             std::memcmp(old.keys.data(), f.keys.data(), f.keys.size() * sizeof(PointKey)) == 0;
+    if (!same_points) {
+      gone.insert(gone.end(), old.keys.begin(), old.keys.end());
+      come.insert(come.end(), f.keys.begin(), f.keys.end());
+    }
+    u.faces_replaced += old.tris.size();
+    u.faces_remeshed += f.tris.size();
+    m.leaf_faces = m.leaf_faces - old.tris.size() + f.tris.size();
+    m.leaf_bytes = m.leaf_bytes - old.bytes() + f.bytes();
+    if (f.tris.empty()) {
+      m.leaf_meshes.erase(it);
+    } else {
+      std::swap(old, f);
+    }
   }
-  if (!fresh.empty())
-    throw Error("tsdf: incremental meshing made " + std::to_string(fresh.size()) +
-                " leaves' polygons outside the leaves it re-meshed; hint: set mesh_update to \"full\"");
+  m.point_uses.removeAll(gone);
+  m.point_uses.addAll(come);
   m.mesh_faces = m.leaf_faces;
   m.mesh_vertices = m.point_uses.size();
   lap(u.store_ms);
@@ -645,7 +713,7 @@ TriangleMesh TsdfMapper::assembleLeafMeshes() const {
   TriangleMesh out;
   out.triangles.reserve(impl_->leaf_faces);
   out.vertices_W.reserve(impl_->point_uses.size());
-  PointCounts index;  // here: 1 + the point's vertex index
+  PointCounts index;  // here, by the point's identity: 1 + its vertex index
   index.reserve(impl_->point_uses.size());
   std::vector<std::uint32_t> global;
   for (std::uint64_t k : keys) {
@@ -653,7 +721,7 @@ TriangleMesh TsdfMapper::assembleLeafMeshes() const {
     global.resize(lm.points.size());
     for (std::size_t i = 0; i < lm.points.size(); ++i) {
       const std::uint32_t next = static_cast<std::uint32_t>(out.vertices_W.size()) + 1;
-      const std::uint32_t got = index.getOrSet(pointKey(lm.points[i]), next);
+      const std::uint32_t got = index.getOrSet(lm.keys[i], next);
       if (got == next) out.vertices_W.push_back(lm.points[i]);
       global[i] = got - 1;
     }

@@ -1,6 +1,7 @@
 #pragma once
 // TSDF-volume baseline: KinectFusion-style truncated signed distance fusion (Curless and Levoy
-// 1996; Newcombe et al. 2011) in sparse OpenVDB grids, meshed with openvdb::tools::volumeToMesh.
+// 1996; Newcombe et al. 2011) in sparse OpenVDB grids, meshed as openvdb::tools::volumeToMesh
+// meshes them (incrementally by default: only the leaves that changed).
 // OpenVDB headers stay inside tsdf_mapper.cpp (pimpl): they cost seconds per translation unit.
 #include <memory>
 #include <optional>
@@ -22,11 +23,11 @@ struct TsdfParams {
   bool space_carving = false;       // clear free space in front of the band in existing blocks
   bool carve_misses = false;        // carving: a pixel with no measurement is free space to the far limit
   int extract_every = 10;           // extract the mesh every K frames (0: only at the end)
-  // full: a volumeToMesh of the whole grid at each extraction. incremental: only the leaf nodes
-  // changed since the last extraction and their neighbours are meshed, and each leaf keeps its
-  // triangles (voxblox's way); the mesh and its counts equal full's. Not the default: where a
-  // frame's band touches a third of the map (bunnies_noise) it costs more than full (README).
-  std::string mesh_update = "full";
+  // incremental: only the leaf nodes changed since the last extraction and their neighbours are
+  // meshed, by a per-leaf mesher that makes volumeToMesh's points and quads, and each leaf keeps
+  // its triangles (voxblox's way); the mesh and its counts equal full's at every extraction.
+  // full: a volumeToMesh of the whole grid at each extraction (the reference).
+  std::string mesh_update = "incremental";
   int alloc_stride_px = 2;          // pixel stride when finding the blocks the band touches
   bool interpolate_depth = false;   // bilinear depth between pixel centres on smooth surfaces
 
@@ -74,10 +75,11 @@ class TsdfMapper : public Mapper {
  private:
   TriangleMesh meshOfGrid() const;  // volumeToMesh of the grid under the min_weight mask
   struct LeafUpdate {
-    std::size_t leaves = 0, faces_replaced = 0, faces_remeshed = 0, unassigned = 0;
-    double select_ms = 0, copy_ms = 0, mesher_ms = 0, store_ms = 0;  // its steps' times
+    std::size_t leaves = 0, faces_replaced = 0, faces_remeshed = 0;
+    double select_ms = 0, mesher_ms = 0, store_ms = 0;  // its steps' times
   };
-  /// Incremental meshing: re-meshes the leaves changed since the last update and their neighbours.
+  /// Incremental meshing: re-meshes the leaves changed since the last update and their neighbours
+  /// (each leaf by its own mesher, in parallel), then swaps their triangles into the store.
   LeafUpdate updateLeafMeshes();
   /// The leaves' triangles as one mesh (vertices shared by position, leaves in key order).
   TriangleMesh assembleLeafMeshes() const;

@@ -306,6 +306,26 @@ TEST(Readers, APathThatCannotBeExaminedIsAnIoErrorNotAFilesystemError) {
   EXPECT_FALSE(isDirectory(long_name));
 }
 
+TEST(KeyCounts, BatchesFromAnEmptyTableCountAsOneAtATime) {
+  // addAll / removeAll fetch slots ahead: from an empty table too (UBSan checks the indexing).
+  std::vector<PointKey> keys, twice;
+  for (int i = 0; i < 3000; ++i) keys.push_back(pointKey(Vec3f(0.001f * i, 0.5f, -0.003f * i)));
+  for (int i = 0; i < 3000; i += 3) twice.push_back(keys[i]);
+  PointCounts batch, single;
+  batch.removeAll(keys);  // empty: nothing
+  batch.addAll({});
+  EXPECT_EQ(batch.size(), 0u);
+  batch.addAll(keys);
+  batch.addAll(twice);
+  for (const PointKey& k : keys) single.add(k);
+  for (const PointKey& k : twice) single.add(k);
+  EXPECT_EQ(batch.size(), 3000u);
+  batch.removeAll(keys);  // those added twice stay
+  EXPECT_EQ(batch.size(), twice.size());
+  for (const PointKey& k : twice) EXPECT_FALSE(batch.insert(k));
+  EXPECT_EQ(single.size(), 3000u);
+}
+
 TEST(KeyCounts, AddRemoveAndShiftBackAcrossCollisions) {
   PointCounts pc;
   std::vector<PointKey> keys;

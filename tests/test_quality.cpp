@@ -193,6 +193,21 @@ TEST(Quality, UniformSubsetIsExactInSizeSeededAndUnbiased) {
   EXPECT_NE(a, c);
 }
 
+TEST(Quality, MortonOrderWalksTheCubeInZOrderAndDistancesKeepThePointsOrder) {
+  // The corners of a unit cube, listed backwards: Z-order has x as its lowest bit, then y, then z.
+  std::vector<Vec3f> corners;
+  for (int n = 7; n >= 0; --n) corners.emplace_back(static_cast<float>(n & 1), static_cast<float>((n >> 1) & 1), static_cast<float>(n >> 2));
+  const std::vector<std::uint32_t> order = detail::mortonOrder(corners);
+  ASSERT_EQ(order.size(), 8u);
+  for (std::uint32_t k = 0; k < 8; ++k) EXPECT_EQ(order[k], 7 - k);
+  // The queries run in that order, the distances come back in the points' own.
+  const TriangleMesh plane = square(-0.25, 0.25);
+  std::vector<Vec3f> pts;
+  for (int i = 0; i < 50; ++i) pts.emplace_back(0.01f * static_cast<float>(i % 7), 0.f, 0.001f * static_cast<float>(i));
+  const std::vector<double> d = distancesToMesh(pts, plane);
+  for (int i = 0; i < 50; ++i) EXPECT_NEAR(d[i], 0.001 * i, 1e-6);
+}
+
 TEST(Quality, CompletenessFromASubsetOfTheReferenceStaysWithinItsBound) {
   QualityParams p = params();
   const TriangleMesh truth = square(-0.25, 0.25);

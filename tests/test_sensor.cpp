@@ -131,6 +131,36 @@ TEST(RayScene, InstancedLayoutReportsObjectAndPrimitive) {
   EXPECT_EQ(cp.object_id, 1u);
 }
 
+TEST(RayScene, ASharedMeshAndTheFastBuildAnswerAsTheCopyDoes) {
+  // A 1 m box at the origin: closest points are known in closed form, and a ray down the axis hits
+  // its top at z = 0.5. The shared mesh (no copy) and the low-quality flat scene (Embree's Morton
+  // builder) give the same answers as the copied mesh in a medium-quality scene.
+  TriangleMesh box = makeBox(Vec3d(1, 1, 1), Vec3d::Zero());
+  box.vertices_W.reserve(box.vertices_W.size() + 2);
+  RayScene copied(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
+  copied.addMesh(box);
+  copied.commit();
+  RayScene shared(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow);
+  const std::uint32_t id = shared.addMeshShared(box);
+  shared.commit();
+  const Vec3f probes[3] = {Vec3f(0.f, 0.f, 0.9f), Vec3f(0.7f, 0.1f, -0.2f), Vec3f(0.8f, 0.8f, 0.8f)};
+  const double expected[3] = {0.4, 0.2, std::sqrt(3.0) * 0.3};
+  for (int i = 0; i < 3; ++i) {
+    const ClosestPoint a = copied.closestPoint(probes[i], 5.f), b = shared.closestPoint(probes[i], 5.f);
+    ASSERT_TRUE(a.found && b.found);
+    EXPECT_NEAR(a.distance_m, expected[i], 1e-6);
+    EXPECT_EQ(a.distance_m, b.distance_m);
+  }
+  const Intrinsics K = test::smallCamera();
+  RayHits ha, hb;
+  copied.render(K, test::lookingDownMinusZ(Vec3d(0, 0, 2)), ha, false, false);
+  shared.render(K, test::lookingDownMinusZ(Vec3d(0, 0, 2)), hb, false, false);
+  EXPECT_NEAR(hb.depth.at(K.width_px / 2, K.height_px / 2), 1.5, 1e-5);
+  EXPECT_EQ(ha.depth.depth_m, hb.depth.depth_m);
+  // Embree reads the caller's array: moving its vertices through the scene is refused.
+  EXPECT_THROW(shared.updateVertices(id, {0}, {Vec3f::Zero()}), Error);
+}
+
 TEST(RayScene, HiddenTrianglesAreSeenThroughWithoutARebuild) {
   const Intrinsics K = test::smallCamera();
   RayScene scene(RayScene::Layout::kInstanced, RayScene::BuildQuality::kMedium, /*hideable=*/true);

@@ -389,6 +389,33 @@ double counter(const FrameResult& r, const std::string& name) {
 }
 }  // namespace
 
+TEST(TsdfIncremental, ARaggedSurfaceMeshesAsVolumeToMeshDoes) {
+  // Depths jittered by up to +-2.5 cm at 2 cm voxels: cells with several edge groups and ambiguous
+  // faces abound, and the per-leaf mesher must still make volumeToMesh's points and quads.
+  const Intrinsics K = test::smallCamera(64, 48);
+  RayScene world;
+  boxBeforeWall(world, 0.1);
+  const auto T = poses(Vec3d(0, 0, -2.3), 1.6, 5);
+  TsdfParams p = params(0.02);
+  p.extract_every = 1;
+  p.mesh_update = "incremental";
+  TsdfMapper m(p);
+  std::uint64_t state = 12345;
+  for (int k = 0; k < 5; ++k) {
+    Frame f = render(world, K, T[k], k);
+    for (float& d : f.depth.depth_m) {
+      state = state * 6364136223846793005ull + 1442695040888963407ull;
+      if (d > 0.f) d += 0.05f * (static_cast<float>(state >> 40) / 16777216.0f - 0.5f);
+    }
+    m.integrate(f);
+    const TriangleMesh full = m.meshFromScratch();
+    ASSERT_GT(full.numFaces(), 1000u);
+    ASSERT_EQ(*m.stats().faces, full.numFaces()) << "frame " << k;
+    ASSERT_EQ(*m.stats().vertices, full.numVertices()) << "frame " << k;
+  }
+  expectSameMesh(m.extractMesh(), m.meshFromScratch(), "ragged");
+}
+
 TEST(TsdfIncremental, ExtractingEveryFrameGivesTheFullExtractionsMesh) {
   const Intrinsics K = test::smallCamera(64, 48);
   RayScene world;
@@ -411,7 +438,6 @@ TEST(TsdfIncremental, ExtractingEveryFrameGivesTheFullExtractionsMesh) {
       const FrameResult r = m.integrate(render(world, K, T[k % 6], k));
       EXPECT_GT(counter(r, "leaves_remeshed"), 0) << k;
       EXPECT_GE(counter(r, "faces_remeshed"), 0) << k;
-      EXPECT_EQ(counter(r, "polygons_unassigned"), -1) << k;  // every polygon went to its voxel's leaf
       remeshed_last = static_cast<std::size_t>(counter(r, "leaves_remeshed"));
       // The counts after each frame are the full extraction's, and so are the triangles.
       const TriangleMesh full = m.meshFromScratch();
@@ -447,17 +473,3 @@ TEST(TsdfIncremental, AFrameThatSeesOnePartReMeshesOnlyThatPart) {
   EXPECT_EQ(*f.stats().faces, *m.stats().faces);
 }
 
-TEST(TsdfIncremental, AQuadGoesToTheVoxelOfItsEdge) {
-  // Voxel size 0.5 (inv 2): the edge from voxel (3, 5, 7) along +x; its four cells have the
-  // origins (3, 5, 7), (3, 4, 7), (3, 4, 6) and (3, 5, 6), and each point lies inside its cell.
-  const Vec3f corners[4] = {Vec3f(1.7f, 2.7f, 3.7f), Vec3f(1.6f, 2.3f, 3.6f), Vec3f(1.8f, 2.4f, 3.3f), Vec3f(1.7f, 2.8f, 3.2f)};
-  int v[3] = {0, 0, 0};
-  ASSERT_TRUE(detail::polygonVoxel(corners, 4, 2.0, v));
-  EXPECT_EQ(v[0], 3);
-  EXPECT_EQ(v[1], 5);
-  EXPECT_EQ(v[2], 7);
-  EXPECT_FALSE(detail::polygonVoxel(corners, 3, 2.0, v));  // a triangle: no edge pattern
-  // Cells that share no axis (a point moved across a cell face): not a quad of one edge.
-  const Vec3f off[4] = {corners[0], corners[1], corners[2], Vec3f(2.1f, 2.8f, 3.2f)};
-  EXPECT_FALSE(detail::polygonVoxel(off, 4, 2.0, v));
-}

@@ -18,6 +18,7 @@ usage: plot_report.py DIR   -- DIR is a run folder (DIR/report.json) or a suite 
 Files are written under a temporary name and renamed into place.
 """
 import json
+import multiprocessing
 import os
 import sys
 
@@ -218,6 +219,14 @@ def plot_run(run_dir):
     return n
 
 
+def plot_run_safely(run_dir):
+    """(plots drawn, None) or (0, the error naming the run's report)."""
+    try:
+        return plot_run(run_dir), None
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        return 0, "plot_report.py: %s: cannot plot (%s: %s)" % (os.path.join(run_dir, "report.json"), type(e).__name__, e)
+
+
 def main():
     if len(sys.argv) != 2:
         print(__doc__)
@@ -235,13 +244,19 @@ def main():
         return 1
     total = 0
     failed = 0
-    for r in runs:
-        try:
-            total += plot_run(r)
-        except (OSError, ValueError, KeyError, TypeError) as e:
+    # The runs are drawn in parallel, one process per core: matplotlib is single-threaded, and a
+    # suite's plots took 7.8 s one after another on 2 cores.
+    workers = min(len(runs), os.cpu_count() or 1)
+    if workers > 1:
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            results = pool.map(plot_run_safely, runs)
+    else:
+        results = [plot_run_safely(r) for r in runs]
+    for n, error in results:
+        total += n
+        if error:
             # A truncated or foreign report.json names itself; the other runs are still drawn.
-            print("plot_report.py: %s: cannot plot (%s: %s)" % (os.path.join(r, "report.json"), type(e).__name__, e),
-                  file=sys.stderr)
+            print(error, file=sys.stderr)
             failed += 1
     print("drew %d plots in %d run folder(s)" % (total, len(runs)))
     return 1 if failed else 0

@@ -53,6 +53,27 @@ void PointCounts::remove(const PointKey& k) {
   slots_[i].count = 0;
 }
 
+namespace {
+constexpr std::size_t kPrefetchAhead = 8;
+}
+
+void PointCounts::addAll(const std::vector<PointKey>& keys) {
+  if (keys.empty()) return;
+  if (slots_.empty()) grow();  // the first add() would: a slot must exist to be fetched
+  for (std::size_t i = 0; i < keys.size(); ++i) {
+    if (i + kPrefetchAhead < keys.size()) __builtin_prefetch(&slots_[home(keys[i + kPrefetchAhead])], 1);
+    add(keys[i]);
+  }
+}
+
+void PointCounts::removeAll(const std::vector<PointKey>& keys) {
+  if (slots_.empty()) return;
+  for (std::size_t i = 0; i < keys.size(); ++i) {
+    if (i + kPrefetchAhead < keys.size()) __builtin_prefetch(&slots_[home(keys[i + kPrefetchAhead])], 1);
+    remove(keys[i]);
+  }
+}
+
 std::uint32_t PointCounts::getOrSet(const PointKey& k, std::uint32_t value) {
   if ((size_ + 1) * 2 > slots_.size()) grow();
   const std::size_t i = find(k);

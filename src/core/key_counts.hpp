@@ -24,6 +24,11 @@ class PointCounts {
  public:
   void add(const PointKey& k);     // count + 1 (k enters with 1)
   void remove(const PointKey& k);  // count - 1; k leaves at 0
+  /// add() / remove() of each key in turn, with each key's home slot fetched a few keys ahead: a
+  /// table of 800,000 points is larger than the cache, and a lookup that waits for memory costs
+  /// most of its time (the TSDF's store step, 600,000 updates a frame).
+  void addAll(const std::vector<PointKey>& keys);
+  void removeAll(const std::vector<PointKey>& keys);
   /// True if k was absent (it enters with count 1); false, and nothing changes, if present.
   bool insert(const PointKey& k) {
     const std::size_t before = size_;

@@ -2,12 +2,15 @@
 
 // OpenMesh's IO must be included before the mesh kernel in any unit that reads files.
 #include <OpenMesh/Core/IO/MeshIO.hh>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <vector>
 
 #include "core/atomic_file.hpp"
 #include "core/errors.hpp"
@@ -89,13 +92,22 @@ void writePlyBinary(const TriangleMesh& mesh, const std::string& path) {
         << "property float x\nproperty float y\nproperty float z\n"
         << "element face " << mesh.triangles.size() << "\n"
         << "property list uchar int vertex_indices\nend_header\n";
-    for (const auto& v : mesh.vertices_W) out.write(reinterpret_cast<const char*>(v.data()), 12);
-    for (const auto& t : mesh.triangles) {
-      const unsigned char n = 3;
-      out.write(reinterpret_cast<const char*>(&n), 1);
-      const std::int32_t idx[3] = {static_cast<std::int32_t>(t[0]), static_cast<std::int32_t>(t[1]),
-                                   static_cast<std::int32_t>(t[2])};
-      out.write(reinterpret_cast<const char*>(idx), 12);
+    // Whole blocks, not a write per record: append's 17.9 M faces took 2.4 s one record at a time.
+    static_assert(sizeof(Vec3f) == 12, "vertices are packed xyz floats");
+    out.write(reinterpret_cast<const char*>(mesh.vertices_W.data()), static_cast<std::streamsize>(12 * mesh.vertices_W.size()));
+    constexpr std::size_t kRecord = 13, kBlock = 1 << 16;  // a face: count byte, three int32 indices
+    std::vector<char> block(kRecord * kBlock);
+    for (std::size_t f0 = 0; f0 < mesh.triangles.size(); f0 += kBlock) {
+      const std::size_t n = std::min(kBlock, mesh.triangles.size() - f0);
+      for (std::size_t i = 0; i < n; ++i) {
+        char* rec = block.data() + kRecord * i;
+        rec[0] = 3;
+        const auto& t = mesh.triangles[f0 + i];
+        const std::int32_t idx[3] = {static_cast<std::int32_t>(t[0]), static_cast<std::int32_t>(t[1]),
+                                     static_cast<std::int32_t>(t[2])};
+        std::memcpy(rec + 1, idx, 12);
+      }
+      out.write(block.data(), static_cast<std::streamsize>(kRecord * n));
     }
   }, /*binary=*/true);
 }

@@ -96,6 +96,43 @@ std::vector<Vec3f> uniformSubset(const std::vector<Vec3f>& points, std::size_t m
   return out;
 }
 
+namespace detail {
+std::vector<std::uint32_t> mortonOrder(const std::vector<Vec3f>& points) {
+  std::vector<std::uint32_t> order(points.size());
+  std::iota(order.begin(), order.end(), 0u);
+  if (points.size() < 2) return order;
+  Vec3f lo = points[0], hi = points[0];
+  for (const Vec3f& p : points) {
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
+  }
+  const double extent = std::max(1e-9, static_cast<double>((hi - lo).maxCoeff()));
+  const double scale = static_cast<double>((1u << 21) - 1) / extent;
+  // Every third bit of the 64-bit key is one axis's bit: the coordinate's 21 bits spread out.
+  auto spread = [](std::uint64_t x) {
+    x &= 0x1FFFFFull;
+    x = (x | x << 32) & 0x1F00000000FFFFull;
+    x = (x | x << 16) & 0x1F0000FF0000FFull;
+    x = (x | x << 8) & 0x100F00F00F00F00Full;
+    x = (x | x << 4) & 0x10C30C30C30C30C3ull;
+    x = (x | x << 2) & 0x1249249249249249ull;
+    return x;
+  };
+  std::vector<std::uint64_t> key(points.size());
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    std::uint64_t c[3];
+    for (int a = 0; a < 3; ++a) {
+      const double q = std::floor((static_cast<double>(points[i][a]) - lo[a]) * scale);
+      c[a] = static_cast<std::uint64_t>(std::clamp(q, 0.0, static_cast<double>((1u << 21) - 1)));
+    }
+    key[i] = spread(c[0]) | spread(c[1]) << 1 | spread(c[2]) << 2;
+  }
+  // Ties keep the points' order: the order is a function of the points alone.
+  std::stable_sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return key[a] < key[b]; });
+  return order;
+}
+}  // namespace detail
+
 std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const TriangleMesh& mesh, float cap_m) {
   if (mesh.empty() || points.empty()) return std::vector<double>(points.size(), cap_m);
   RayScene scene(RayScene::Layout::kFlat, RayScene::BuildQuality::kMedium);
@@ -107,8 +144,10 @@ std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const Tria
 std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const RayScene& scene, float cap_m) {
   std::vector<double> d(points.size(), cap_m);
   if (scene.numTriangles() == 0 || points.empty()) return d;
+  const std::vector<std::uint32_t> order = detail::mortonOrder(points);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
-    for (std::size_t i = r.begin(); i < r.end(); ++i) {
+    for (std::size_t k = r.begin(); k < r.end(); ++k) {
+      const std::uint32_t i = order[k];
       const ClosestPoint cp = scene.closestPoint(points[i], cap_m);
       d[i] = cp.found ? cp.distance_m : cap_m;
     }

@@ -26,7 +26,7 @@ struct QualityParams {
   std::size_t max_samples = 1000000;  // cap on reconstruction samples (uniformly thinned beyond)
   /// Completeness is measured from at most this many reference points: a uniform subset, drawn
   /// with `seed` (results/README.md gives the bound on the figures).
-  std::size_t max_reference = 400000;
+  std::size_t max_reference = 100000;
   std::uint64_t seed = 1;
   bool enabled = true;
   double spacing_m() const;        // tau_min / 2
@@ -58,7 +58,15 @@ std::vector<Vec3f> sampleSurface(const TriangleMesh& mesh, double spacing_m, std
 /// At most `max` of `points`: a uniform random subset for the seed, in the points' own order.
 std::vector<Vec3f> uniformSubset(const std::vector<Vec3f>& points, std::size_t max, std::uint64_t seed);
 
-/// Distance from each point to the nearest triangle of `mesh` (capped at cap_m), in parallel.
+namespace detail {
+/// The points' indices in Morton (Z-order) order of their coordinates, quantized to 21 bits per
+/// axis over their bounding box: neighbours in the order are neighbours in space.
+std::vector<std::uint32_t> mortonOrder(const std::vector<Vec3f>& points);
+}  // namespace detail
+
+/// Distance from each point to the nearest triangle of `mesh` (capped at cap_m), in parallel. The
+/// queries run in Morton order (the results stay in the points' order): consecutive queries then
+/// walk the same BVH nodes and triangles, which halves the time of append's reference queries.
 std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const TriangleMesh& mesh, float cap_m = 10.0f);
 /// The same against a BVH already built (`rays`: a kFlat RayScene of the mesh; empty: all cap_m).
 std::vector<double> distancesToMesh(const std::vector<Vec3f>& points, const RayScene& rays, float cap_m = 10.0f);

@@ -229,7 +229,9 @@ void finishMethod(MethodRun& mr, const RunEnd& e, EndTimes& t) {
   t.finish_s += mr.finish_ms / 1000.0;
   mr.last = mr.mapper->stats();
   t0 = Clock::now();
-  const TriangleMesh mesh = mr.mapper->extractMesh();
+  TriangleMesh mesh = mr.mapper->extractMesh();
+  // Spare capacity for Embree's reads past the last vertex: its BVH reads this mesh, uncopied.
+  mesh.vertices_W.reserve(mesh.vertices_W.size() + 2);
   const std::string ply = mr.spec.label + ".ply";
   writePlyBinary(mesh, (e.run_dir / ply).string());
   t.export_s += msSince(t0) / 1000.0;
@@ -243,7 +245,7 @@ void finishMethod(MethodRun& mr, const RunEnd& e, EndTimes& t) {
     if (!mesh_rays) {
       const auto tb = Clock::now();
       mesh_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow, /*hideable=*/true);
-      const std::uint32_t id = mesh_rays->addMesh(mesh);
+      const std::uint32_t id = mesh_rays->addMeshShared(mesh);
       if (e.pictures.enabled()) mesh_rays->installHideFilter(id);  // the progression hides triangles later
       mesh_rays->commit();
       bvh_ms = msSince(tb);

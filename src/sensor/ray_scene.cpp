@@ -98,6 +98,9 @@ struct Object {
   std::size_t num_hidden = 0;
   bool filtered = false;        // the hidden-triangle filter is set on geom
   bool refit = false;           // its BVH is refitted when its vertices move (updateVertices)
+  bool shared = false;          // Embree reads the caller's arrays (addMeshShared)
+  const float* vertices = nullptr;          // geom's buffers, for the point queries' callback
+  const std::uint32_t* triangles = nullptr;
   RTCScene child = nullptr;     // kInstanced: its own scene
   RTCGeometry inst = nullptr;   // kInstanced: the instance in the top-level scene
   std::size_t num_vertices = 0;
@@ -153,9 +156,8 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   if (obj_id >= st->objects->size()) return false;
   const Object& obj = (*st->objects)[obj_id];
   if (obj.hidden && args->primID < obj.hidden->size() && (*obj.hidden)[args->primID]) return false;
-  const auto* v = static_cast<const float*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_VERTEX, 0));
-  const auto* idx = static_cast<const std::uint32_t*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_INDEX, 0));
-  const std::uint32_t* t = idx + 3 * static_cast<std::size_t>(args->primID);
+  const float* v = obj.vertices;
+  const std::uint32_t* t = obj.triangles + 3 * static_cast<std::size_t>(args->primID);
   auto vert = [&](std::uint32_t i) { return Vec3f(v[3 * i], v[3 * i + 1], v[3 * i + 2]); };
   const Vec3f p(args->query->x, args->query->y, args->query->z);
   const Vec3f q = closestOnTriangle(p, vert(t[0]), vert(t[1]), vert(t[2]));
@@ -223,7 +225,7 @@ struct RayScene::Impl {
     }
   }
 
-  RTCGeometry makeTriangles(const TriangleMesh& mesh) {
+  RTCGeometry makeTriangles(const TriangleMesh& mesh, bool& shared) {
     // Indices are checked before Embree owns anything, so a bad mesh leaks no geometry.
     const std::uint32_t n_vert = static_cast<std::uint32_t>(mesh.vertices_W.size());
     for (std::size_t i = 0; i < mesh.triangles.size(); ++i)
@@ -234,12 +236,27 @@ struct RayScene::Impl {
     RTCGeometry g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
     check("rtcNewGeometry");
     try {
-      fillTriangles(g, mesh);
+      shared = shared && mesh.vertices_W.capacity() >= mesh.vertices_W.size() + 2 && !mesh.triangles.empty();
+      if (shared)
+        shareTriangles(g, mesh);
+      else
+        fillTriangles(g, mesh);
     } catch (...) {
       rtcReleaseGeometry(g);
       throw;
     }
     return g;
+  }
+
+  // The mesh's own arrays as Embree's buffers: no copy. Its vertex array's capacity covers the 16
+  // bytes past the last vertex that Embree's vector loads read.
+  void shareTriangles(RTCGeometry g, const TriangleMesh& mesh) {
+    rtcSetSharedGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, mesh.vertices_W.data(), 0, 3 * sizeof(float),
+                               mesh.vertices_W.size());
+    rtcSetSharedGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, mesh.triangles.data(), 0,
+                               3 * sizeof(std::uint32_t), mesh.triangles.size());
+    check("rtcSetSharedGeometryBuffer");
+    rtcSetGeometryBuildQuality(g, rtcQuality());
   }
 
   void fillTriangles(RTCGeometry g, const TriangleMesh& mesh) {
@@ -263,8 +280,11 @@ struct RayScene::Impl {
     rtcSetGeometryBuildQuality(g, rtcQuality());
   }
 
-  void build(Object& obj, const TriangleMesh& mesh, std::uint32_t id) {
-    obj.geom = makeTriangles(mesh);
+  void build(Object& obj, const TriangleMesh& mesh, std::uint32_t id, bool share = false) {
+    obj.geom = makeTriangles(mesh, share);
+    obj.shared = share;
+    obj.vertices = static_cast<const float*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_VERTEX, 0));
+    obj.triangles = static_cast<const std::uint32_t*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_INDEX, 0));
     if (hideable) {
       if (!obj.hidden) obj.hidden = std::make_unique<std::vector<std::uint8_t>>();
       obj.hidden->clear();
@@ -321,6 +341,8 @@ struct RayScene::Impl {
     if (obj.child) rtcReleaseScene(obj.child);
     obj.geom = nullptr;
     obj.child = nullptr;
+    obj.vertices = nullptr;
+    obj.triangles = nullptr;
     check("release");
   }
 
@@ -355,6 +377,11 @@ RayScene::RayScene(Layout layout, BuildQuality quality, bool hideable) : impl_(s
   // The instanced top level is recommitted after every change (MABDI: every frame): the dynamic
   // flag selects Embree's faster rebuild for it (bunnies_noise append stage 5.1 -> 3.8 ms).
   if (layout == Layout::kInstanced) rtcSetSceneFlags(impl_->scene, RTC_SCENE_FLAG_ROBUST | RTC_SCENE_FLAG_DYNAMIC);
+  // A flat scene of low quality is built once and queried a while (a final mesh's quality and
+  // pictures): the dynamic flag selects Embree's Morton builder and compact its smaller nodes.
+  // Append's 17.9 M faces build in 1.3 s instead of 3.2 s, and point queries take no longer.
+  if (layout == Layout::kFlat && quality == BuildQuality::kLow)
+    rtcSetSceneFlags(impl_->scene, RTC_SCENE_FLAG_DYNAMIC | RTC_SCENE_FLAG_COMPACT);
   rtcSetSceneBuildQuality(impl_->scene, layout == Layout::kInstanced ? RTC_BUILD_QUALITY_MEDIUM
                                                                      : impl_->rtcQuality());
 }
@@ -374,11 +401,15 @@ std::size_t RayScene::embreeBytes() const {
   return b > 0 ? static_cast<std::size_t>(b) : 0;
 }
 
-std::uint32_t RayScene::addMesh(const TriangleMesh& mesh) {
+std::uint32_t RayScene::addMesh(const TriangleMesh& mesh) { return addMesh(mesh, false); }
+
+std::uint32_t RayScene::addMeshShared(const TriangleMesh& mesh) { return addMesh(mesh, true); }
+
+std::uint32_t RayScene::addMesh(const TriangleMesh& mesh, bool share) {
   const auto id = static_cast<std::uint32_t>(impl_->objects.size());
   impl_->objects.emplace_back();
   try {
-    impl_->build(impl_->objects.back(), mesh, id);
+    impl_->build(impl_->objects.back(), mesh, id, share);
   } catch (...) {
     impl_->objects.pop_back();
     throw;
@@ -461,6 +492,9 @@ void RayScene::updateVertices(std::uint32_t object_id, const std::vector<std::ui
                 " positions (expected one each)");
   Object& obj = impl_->objects[object_id];
   if (!obj.geom || local.empty()) return;
+  if (obj.shared)
+    throw Error("RayScene::updateVertices: object " + std::to_string(object_id) +
+                " reads the caller's mesh (addMeshShared); hint: add it with addMesh to move its vertices");
   auto* v = static_cast<float*>(rtcGetGeometryBufferData(obj.geom, RTC_BUFFER_TYPE_VERTEX, 0));
   for (std::size_t k = 0; k < local.size(); ++k) {
     if (local[k] >= obj.num_vertices)

@@ -60,6 +60,11 @@ class RayScene {
   /// Adds a triangle mesh (copied into Embree-owned, padded buffers); returns its object id.
   /// Empty meshes are accepted and never hit. Call commit() before rendering.
   std::uint32_t addMesh(const TriangleMesh& mesh);
+  /// The same without the copy: Embree reads `mesh`'s own arrays, which must stay unchanged and
+  /// alive as long as this scene (updateVertices() refuses the object). Copied as by addMesh()
+  /// when the vertex array's capacity leaves less than 2 spare vertices (Embree reads 16 bytes
+  /// past the last one). Append's 17.9 M faces: 0.7 s saved of the quality's BVH.
+  std::uint32_t addMeshShared(const TriangleMesh& mesh);
   /// Replaces the triangles of one object, rebuilding only that object's acceleration structure.
   void replaceMesh(std::uint32_t object_id, const TriangleMesh& mesh);
   /// Hidden triangles are never hit (rays and point queries pass them); their primitive ids stay
@@ -139,6 +144,7 @@ class RayScene {
   ClosestPoint closestPoint(const Vec3f& p_W, float max_distance_m) const;
 
  private:
+  std::uint32_t addMesh(const TriangleMesh& mesh, bool share);
   friend void detail::provokeEmbreeError(const RayScene& scene);
   struct Impl;
   std::unique_ptr<Impl> impl_;
