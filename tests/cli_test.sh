@@ -24,6 +24,12 @@ for f in report.json mabdi.ply append.ply tsdf.ply mesh_progression.png map_memo
   [ -s "$OUT/tiny/static/$f" ] || fail "missing $f"
 done
 [ -s "$OUT/tiny/summary.json" ] || fail "missing summary.json"
+# Large blocks on huge pages: the program re-executes itself with glibc's tunable, unless told not to.
+huge() { /usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["context"]["malloc_huge_pages"])' "$1"; }
+[ "$(huge "$OUT/tiny/static/report.json")" = on ] || fail "malloc_huge_pages is not on: $(huge "$OUT/tiny/static/report.json")"
+MABDI_HUGE_PAGES=0 "$BIN" run "$DATA/tiny_suite.json" --out "$OUT/small" --runs static --methods append --frames 1 --no-quality --no-plots --no-render > "$OUT/log" 2>&1 ||
+  fail "MABDI_HUGE_PAGES=0 run failed: $(cat "$OUT/log")"
+[ "$(huge "$OUT/small/static/report.json")" = off ] || fail "MABDI_HUGE_PAGES=0 left malloc_huge_pages $(huge "$OUT/small/static/report.json")"
 rm "$OUT/tiny/static/mesh_progression.png"
 "$BIN" plot "$OUT/tiny" > /dev/null 2>&1 || fail "plot failed"
 [ -s "$OUT/tiny/static/mesh_progression.png" ] || fail "plot did not redraw"

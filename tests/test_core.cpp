@@ -17,6 +17,7 @@
 #include "core/key_counts.hpp"
 #include "core/mesh.hpp"
 #include "core/png_io.hpp"
+#include "core/process.hpp"
 #include "sensor/trajectory.hpp"
 #include "test_util.hpp"
 
@@ -254,6 +255,17 @@ TEST(AtomicWrite, AFailedRenameIsAnIoErrorNotAFilesystemError) {
 }
 
 // The child of the test below: makes a temporary folder with a file in it, tells its path, exits.
+TEST(HugePages, TheTunableIsAddedOnceAndAUsersOwnSettingStands) {
+  EXPECT_EQ(detail::withHugePageTunable(""), "glibc.malloc.hugetlb=1");
+  EXPECT_EQ(detail::withHugePageTunable("glibc.malloc.arena_max=2"), "glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1");
+  // Already named, whatever the value: nothing to add, so no exec (and no loop of them).
+  EXPECT_EQ(detail::withHugePageTunable("glibc.malloc.hugetlb=1"), "");
+  EXPECT_EQ(detail::withHugePageTunable("glibc.malloc.arena_max=2:glibc.malloc.hugetlb=0"), "");
+  EXPECT_EQ(detail::withHugePageTunable("glibc.malloc.hugetlb"), "");
+  // A longer name that starts the same is another tunable.
+  EXPECT_EQ(detail::withHugePageTunable("glibc.malloc.hugetlbx=1"), "glibc.malloc.hugetlbx=1:glibc.malloc.hugetlb=1");
+}
+
 TEST(TestUtil, ChildMakesATempDir) {
   const char* out = std::getenv("MABDI_TEST_CHILD_OUT");
   if (!out) GTEST_SKIP() << "only as the child of TempDirsAreRemovedWhenTheTestProcessExits";

@@ -399,6 +399,23 @@ TEST(Report, PercentileAndTable) {
   EXPECT_DOUBLE_EQ(percentile({3, 1, 2}, 0.5), 2.0);
   EXPECT_DOUBLE_EQ(percentile({1, 2, 3, 4}, 0.5), 2.5);
   EXPECT_NEAR(percentile({0, 10}, 0.95), 9.5, 1e-12);
+  EXPECT_DOUBLE_EQ(percentile({7}, 0.9), 7.0);
+  EXPECT_DOUBLE_EQ(percentile({5, 1, 5, 1, 3}, 1.0), 5.0);
+  // Order statistics without a sort give what interpolating the sorted values gives, bit for bit.
+  std::vector<double> v;
+  std::uint32_t x = 12345;
+  for (int i = 0; i < 1001; ++i) {
+    x = x * 1664525u + 1013904223u;
+    v.push_back(static_cast<double>(x % 97) * 0.25);  // many ties
+  }
+  std::vector<double> sorted = v;
+  std::sort(sorted.begin(), sorted.end());
+  for (double q : {0.0, 0.1, 0.5, 0.9, 0.95, 0.999, 1.0}) {
+    const double pos = q * (sorted.size() - 1);
+    const auto lo = static_cast<std::size_t>(pos);
+    const std::size_t hi = std::min(lo + 1, sorted.size() - 1);
+    EXPECT_EQ(percentile(v, q), sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo)) << q;
+  }
   const json summary = {{"runs", json::array({{{"name", "r"}, {"methods", {{"mabdi", {{"status", "ok"}, {"faces", 10}, {"map_bytes", 1048576}, {"frame_ms_median", 1.5}, {"frame_ms_p95", 2.0}}}}}}})}};
   const std::string t = formatTable(summary);
   EXPECT_NE(t.find("mabdi"), std::string::npos);

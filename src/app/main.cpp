@@ -20,6 +20,7 @@
 #include "core/errors.hpp"
 #include "core/interrupt.hpp"
 #include "core/png_io.hpp"
+#include "core/process.hpp"
 #include "harness/compare.hpp"
 #include "harness/export.hpp"
 #include "harness/merge.hpp"
@@ -173,6 +174,7 @@ struct RunArgs {
 }  // namespace
 
 int main(int argc, char** argv) {
+  reexecWithHugePageMalloc(argv);  // large blocks on 2 MiB pages (MABDI_HUGE_PAGES=0: not)
   // glibc raises its mmap threshold whenever a large block is freed, after which big buffers (frame
   // images, meshes in the making) come from the heap, where the space they leave stays resident.
   // A fixed threshold (glibc's initial 128 KiB) keeps them mapped, so that a freed one goes back to

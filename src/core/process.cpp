@@ -5,7 +5,9 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 
 extern char** environ;
@@ -67,6 +69,54 @@ ProcessResult runProcess(const std::vector<std::string>& argv, bool quiet_stdout
   else if (WIFSIGNALED(status))
     res.exit_code = 128 + WTERMSIG(status);
   return res;
+}
+
+namespace {
+const std::string kHugeTunable = "glibc.malloc.hugetlb";
+
+// Whether the tunables (GLIBC_TUNABLES: name=value items between ':') name glibc.malloc.hugetlb,
+// and the value they give it.
+bool findHugeTunable(const std::string& tunables, std::string* value) {
+  std::size_t start = 0;
+  while (start <= tunables.size()) {
+    const std::size_t end = std::min(tunables.find(':', start), tunables.size());
+    const std::string item = tunables.substr(start, end - start);
+    if (item.compare(0, kHugeTunable.size(), kHugeTunable) == 0 &&
+        (item.size() == kHugeTunable.size() || item[kHugeTunable.size()] == '=')) {
+      if (value) *value = item.size() > kHugeTunable.size() ? item.substr(kHugeTunable.size() + 1) : "";
+      return true;
+    }
+    start = end + 1;
+  }
+  return false;
+}
+}  // namespace
+
+std::string detail::withHugePageTunable(const std::string& tunables) {
+  if (findHugeTunable(tunables, nullptr)) return "";  // set by the user: theirs stands
+  return (tunables.empty() ? "" : tunables + ":") + kHugeTunable + "=1";
+}
+
+void reexecWithHugePageMalloc(char** argv) {
+  if (const char* off = std::getenv("MABDI_HUGE_PAGES"); off && std::string(off) == "0") return;
+  const char* env = std::getenv("GLIBC_TUNABLES");
+  const bool had = env != nullptr;
+  const std::string current = had ? env : "";
+  const std::string tunables = detail::withHugePageTunable(current);
+  if (tunables.empty()) return;
+  if (setenv("GLIBC_TUNABLES", tunables.c_str(), 1) != 0) return;
+  execv("/proc/self/exe", argv);
+  // The exec failed: go on without, and leave the environment as it was for the children.
+  if (had)
+    setenv("GLIBC_TUNABLES", current.c_str(), 1);
+  else
+    unsetenv("GLIBC_TUNABLES");
+}
+
+std::string hugePageMallocState() {
+  const char* t = std::getenv("GLIBC_TUNABLES");
+  std::string v;
+  return findHugeTunable(t ? t : "", &v) && (v == "1" || v == "2") ? "on" : "off";
 }
 
 }  // namespace mabdi

@@ -17,4 +17,22 @@ struct ProcessResult {
 /// stderr is captured.
 ProcessResult runProcess(const std::vector<std::string>& argv, bool quiet_stdout, const std::string& stdout_file = "");
 
+/// Large heap blocks on transparent huge pages. glibc's malloc asks the kernel for them (madvise)
+/// only under the tunable `glibc.malloc.hugetlb=1`, and tunables are read when a process starts:
+/// so this re-executes the program (/proc/self/exe, the same argv) once with the tunable added to
+/// GLIBC_TUNABLES. It returns without exec when MABDI_HUGE_PAGES=0, when GLIBC_TUNABLES already
+/// sets glibc.malloc.hugetlb (to anything), or when the exec fails (the run goes on as it is).
+/// Why: a big map grows by page faults, one per 4 KiB page, and on a virtual machine each costs
+/// microseconds (the thesis suite's wall time fell from 90 to 58 s with 2 MiB pages).
+void reexecWithHugePageMalloc(char** argv);
+
+/// Whether this process's malloc puts large blocks on huge pages: "on" (the tunable is 1 or 2),
+/// "off". The kernel's own mode (/sys/kernel/mm/transparent_hugepage/enabled) is reported apart.
+std::string hugePageMallocState();
+
+namespace detail {
+/// GLIBC_TUNABLES with glibc.malloc.hugetlb=1 added, or "" when `tunables` already sets it.
+std::string withHugePageTunable(const std::string& tunables);
+}  // namespace detail
+
 }  // namespace mabdi

@@ -5,17 +5,21 @@
 #include <cstdio>
 #include <sstream>
 
+#include "core/process.hpp"
 #include "harness/sysinfo.hpp"
 
 namespace mabdi {
 
 double percentile(std::vector<double> v, double q) {
   if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
   const double pos = q * (v.size() - 1);
   const auto lo = static_cast<std::size_t>(std::floor(pos));
-  const std::size_t hi = std::min(lo + 1, v.size() - 1);
-  return v[lo] + (v[hi] - v[lo]) * (pos - lo);
+  // The lo-th and (lo+1)-th order statistics, without sorting the rest (a million distances
+  // sorted took 80 ms, six times per quality block).
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(lo), v.end());
+  const double v_lo = v[lo];
+  const double v_hi = lo + 1 < v.size() ? *std::min_element(v.begin() + static_cast<std::ptrdiff_t>(lo) + 1, v.end()) : v_lo;
+  return v_lo + (v_hi - v_lo) * (pos - lo);
 }
 
 json reportContext(int threads) {
@@ -23,7 +27,9 @@ json reportContext(int threads) {
           {"compiler", compilerVersion()},
           {"build_type", std::string(MABDI_BUILD_TYPE).empty() ? "unspecified" : MABDI_BUILD_TYPE},
           {"threads", threads},
-          {"cpu", cpuModel()}};
+          {"cpu", cpuModel()},
+          {"malloc_huge_pages", hugePageMallocState()},
+          {"transparent_huge_pages", transparentHugePages()}};
 }
 
 json summarizeReport(const json& rep) {

@@ -30,6 +30,14 @@ std::string cpuModel() {
   return "unknown";
 }
 
+std::string transparentHugePages() {
+  std::ifstream in("/sys/kernel/mm/transparent_hugepage/enabled");
+  std::string line;
+  if (!std::getline(in, line)) return "unknown";
+  const auto a = line.find('['), b = line.find(']');
+  return a != std::string::npos && b != std::string::npos && b > a ? line.substr(a + 1, b - a - 1) : "unknown";
+}
+
 std::string compilerVersion() {
 #if defined(__clang__)
   return std::string("clang ") + __clang_version__;

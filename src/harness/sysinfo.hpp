@@ -6,5 +6,7 @@ namespace mabdi {
 std::size_t currentRssBytes();
 std::size_t totalMemoryBytes();
 std::string cpuModel();
+/// The kernel's transparent huge page mode: "always", "madvise", "never" (or "unknown").
+std::string transparentHugePages();
 std::string compilerVersion();
 }  // namespace mabdi
