@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
+#include <set>
 
 #include "harness/quality.hpp"
 #include "scene/primitives.hpp"
@@ -74,6 +76,29 @@ TEST(Quality, ReferenceCloudKeepsOnePointPerVoxel) {
   c.add(pts);
   c.add(pts);
   EXPECT_EQ(c.points().size(), 100u);  // a 10 cm square at 1 cm cells
+}
+
+TEST(Quality, ReferenceCloudKeepsTheFirstPointOfEachVoxelAcrossBlocksAndSigns) {
+  // A cube of 24 x 24 x 24 voxels of 1 cm around the origin (blocks of 8 on both sides of zero),
+  // each voxel visited by three points in scrambled order: one point per voxel, the first to come.
+  ReferenceCloud c(0.01);
+  std::vector<Vec3f> pts;
+  std::vector<std::array<int, 3>> first_of;  // the voxel of each kept point, in arrival order
+  std::set<std::array<int, 3>> seen;
+  std::uint32_t x = 7;
+  for (int n = 0; n < 3 * 24 * 24 * 24; ++n) {
+    x = x * 1664525u + 1013904223u;
+    const int v = static_cast<int>((x >> 8) % (24 * 24 * 24));
+    const std::array<int, 3> vox{v % 24 - 12, (v / 24) % 24 - 12, v / 576 - 12};
+    const float f = static_cast<float>((x >> 4) % 8 + 1) / 10.0f;  // somewhere inside the voxel
+    pts.emplace_back(0.01f * (vox[0] + f), 0.01f * (vox[1] + f), 0.01f * (vox[2] + f));
+    if (seen.insert(vox).second) first_of.push_back(vox);
+  }
+  c.add(pts);
+  c.add(pts);
+  ASSERT_EQ(c.points().size(), first_of.size());
+  for (std::size_t i = 0; i < first_of.size(); ++i)
+    for (int a = 0; a < 3; ++a) ASSERT_EQ(static_cast<int>(std::floor(c.points()[i][a] / 0.01)), first_of[i][a]) << i;
 }
 
 TEST(Quality, TheTrueSurfaceItselfScoresPerfectly) {

@@ -22,8 +22,19 @@ double QualityParams::spacing_m() const {
 void ReferenceCloud::add(const std::vector<Vec3f>& pts) {
   const double inv = 1.0 / spacing_m_;
   for (const Vec3f& p : pts) {
-    const auto cell = [&](int a) { return static_cast<std::uint32_t>(static_cast<std::int64_t>(std::floor(p[a] * inv))); };
-    if (cells_.insert(PointKey{cell(0), cell(1), cell(2)})) points_.push_back(p);
+    std::int64_t c[3];
+    for (int a = 0; a < 3; ++a) c[a] = static_cast<std::int64_t>(std::floor(p[a] * inv));
+    // Block index floor(c / 8) (an arithmetic shift), the cell's place in it c mod 8.
+    const PointKey block{static_cast<std::uint32_t>(c[0] >> 3), static_cast<std::uint32_t>(c[1] >> 3),
+                         static_cast<std::uint32_t>(c[2] >> 3)};
+    const std::uint32_t slot = blocks_.getOrSet(block, static_cast<std::uint32_t>(masks_.size() + 1));
+    if (slot == masks_.size() + 1) masks_.push_back({});
+    const unsigned bit = static_cast<unsigned>((c[0] & 7) + 8 * (c[1] & 7) + 64 * (c[2] & 7));
+    std::uint64_t& word = masks_[slot - 1][bit >> 6];
+    const std::uint64_t m = std::uint64_t{1} << (bit & 63);
+    if (word & m) continue;
+    word |= m;
+    points_.push_back(p);
   }
 }
 

@@ -8,6 +8,7 @@
 //   Nearest distances are Embree point queries against the triangles (RayScene::closestPoint).
 //   Real runs: depth consistency (the final mesh rendered at every input pose against the measured
 //   depth).
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -46,7 +47,11 @@ class ReferenceCloud {
 
  private:
   double spacing_m_;
-  PointCounts cells_;  // the occupied cells' indices
+  // The occupied cells: blocks of 8 x 8 x 8 cells, each a 512-bit mask. A table of the cells
+  // themselves outgrew the cache (2.4 M cells on bunnies, 134 MB) and every lookup waited for
+  // memory; the blocks' table is 20x smaller.
+  PointCounts blocks_;                              // block -> 1 + its index in masks_
+  std::vector<std::array<std::uint64_t, 8>> masks_;  // bit (x + 8 y + 64 z) of a block's cells
   std::vector<Vec3f> points_;
 };
 
