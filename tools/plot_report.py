@@ -142,7 +142,8 @@ def plot_accuracy(report, out_dir):
 def picture_grid(report, run_dir, rows, fname, title, colour_scale=None):
     """Panels of report["pictures"]["panels"] in a grid: one row per (key, row label), one column
     per method that has them, each titled with the method and its final face count."""
-    import matplotlib.image as mpimg
+    import numpy as np
+    from PIL import Image  # python3-pil, a dependency of Debian's python3-matplotlib
     panels = (report.get("pictures") or {}).get("panels") or {}
     labels = [m for m in report["methods"] if m in panels and any(k in panels[m] for k, _ in rows)]
     if not labels:
@@ -157,7 +158,10 @@ def picture_grid(report, run_dir, rows, fname, title, colour_scale=None):
             ax.set_yticks([])
             f = panels[label].get(key)
             if f and os.path.exists(os.path.join(run_dir, f)):
-                ax.imshow(mpimg.imread(os.path.join(run_dir, f)))
+                # 8-bit RGB as written: matplotlib's own reader gives floats, which it resamples
+                # at twice the cost (a suite's picture grids took 2.3 s a run).
+                with Image.open(os.path.join(run_dir, f)) as im:
+                    ax.imshow(np.asarray(im.convert("RGB")))
             else:
                 ax.text(0.5, 0.5, "no picture", ha="center", va="center", transform=ax.transAxes)
             if r == 0:
@@ -197,32 +201,36 @@ def plot_pictures(report, run_dir):
     return n
 
 
-def plot_run(run_dir):
+def plot_run(run_dir, part="all"):
+    """The run's curves (part "curves"), its picture grids ("pictures"), or both ("all")."""
     with open(os.path.join(run_dir, "report.json")) as f:
         report = json.load(f)
     if not report.get("methods"):
         return 0
     n = 0
-    n += plot_metric(report, run_dir, "faces", "faces in the global map", "mesh progression", "mesh_progression.png")
-    n += plot_metric(report, run_dir, "map_bytes", "map memory (MB)", "map memory", "map_memory.png",
-                     scale=1.0 / (1024 * 1024))
-    n += plot_metric(report, run_dir, "frame_ms", "method time per frame (ms)", "frame time", "frame_time.png",
-                     logy=True)
-    n += plot_metric(report, run_dir, "stale_faces", "stale faces (> 2 cm from the scene at that frame)", "stale faces",
-                     "stale_faces.png")
-    n += plot_dynamics(report, run_dir)
-    n += plot_metric(report, run_dir, "crack_pixels", "pixels seen through the map's cracks", "crack pixels",
-                     "crack_pixels.png")
-    n += plot_metric(report, run_dir, "fscore", "F-score at the first tau", "quality over time", "quality.png")
-    n += plot_accuracy(report, run_dir)
-    n += plot_pictures(report, run_dir)
+    if part in ("all", "curves"):
+        n += plot_metric(report, run_dir, "faces", "faces in the global map", "mesh progression", "mesh_progression.png")
+        n += plot_metric(report, run_dir, "map_bytes", "map memory (MB)", "map memory", "map_memory.png",
+                         scale=1.0 / (1024 * 1024))
+        n += plot_metric(report, run_dir, "frame_ms", "method time per frame (ms)", "frame time", "frame_time.png",
+                         logy=True)
+        n += plot_metric(report, run_dir, "stale_faces", "stale faces (> 2 cm from the scene at that frame)",
+                         "stale faces", "stale_faces.png")
+        n += plot_dynamics(report, run_dir)
+        n += plot_metric(report, run_dir, "crack_pixels", "pixels seen through the map's cracks", "crack pixels",
+                         "crack_pixels.png")
+        n += plot_metric(report, run_dir, "fscore", "F-score at the first tau", "quality over time", "quality.png")
+        n += plot_accuracy(report, run_dir)
+    if part in ("all", "pictures"):
+        n += plot_pictures(report, run_dir)
     return n
 
 
-def plot_run_safely(run_dir):
-    """(plots drawn, None) or (0, the error naming the run's report)."""
+def plot_run_safely(task):
+    """task: (run folder, part). (plots drawn, None) or (0, the error naming the run's report)."""
+    run_dir, part = task
     try:
-        return plot_run(run_dir), None
+        return plot_run(run_dir, part), None
     except (OSError, ValueError, KeyError, TypeError) as e:
         return 0, "plot_report.py: %s: cannot plot (%s: %s)" % (os.path.join(run_dir, "report.json"), type(e).__name__, e)
 
@@ -244,19 +252,23 @@ def main():
         return 1
     total = 0
     failed = 0
-    # The runs are drawn in parallel, one process per core: matplotlib is single-threaded, and a
-    # suite's plots took 7.8 s one after another on 2 cores.
-    workers = min(len(runs), os.cpu_count() or 1)
+    # Each run's curves and its picture grids are two tasks, drawn in parallel, one process per
+    # core: matplotlib is single-threaded, and a suite's plots took 7.8 s one after another on 2
+    # cores. The grids take most of a run's time; halves balance better on the cores than runs.
+    tasks = [(r, part) for r in runs for part in ("pictures", "curves")]
+    workers = min(len(tasks), os.cpu_count() or 1)
     if workers > 1:
         with multiprocessing.get_context("fork").Pool(workers) as pool:
-            results = pool.map(plot_run_safely, runs)
+            results = pool.map(plot_run_safely, tasks, chunksize=1)
     else:
-        results = [plot_run_safely(r) for r in runs]
+        results = [plot_run_safely(t) for t in tasks]
+    errors = []
     for n, error in results:
         total += n
-        if error:
-            # A truncated or foreign report.json names itself; the other runs are still drawn.
+        if error and error not in errors:
+            # A truncated or foreign report.json names itself (once); the other runs are still drawn.
             print(error, file=sys.stderr)
+            errors.append(error)
             failed += 1
     print("drew %d plots in %d run folder(s)" % (total, len(runs)))
     return 1 if failed else 0
