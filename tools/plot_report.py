@@ -201,14 +201,14 @@ def plot_pictures(report, run_dir):
     return n
 
 
-def plot_run(run_dir, part="all"):
-    """The run's curves (part "curves"), its picture grids ("pictures"), or both ("all")."""
+def plot_run(run_dir, part):
+    """The run's curves (part "curves") or its picture grids ("pictures")."""
     with open(os.path.join(run_dir, "report.json")) as f:
         report = json.load(f)
     if not report.get("methods"):
         return 0
     n = 0
-    if part in ("all", "curves"):
+    if part == "curves":
         n += plot_metric(report, run_dir, "faces", "faces in the global map", "mesh progression", "mesh_progression.png")
         n += plot_metric(report, run_dir, "map_bytes", "map memory (MB)", "map memory", "map_memory.png",
                          scale=1.0 / (1024 * 1024))
@@ -221,7 +221,7 @@ def plot_run(run_dir, part="all"):
                          "crack_pixels.png")
         n += plot_metric(report, run_dir, "fscore", "F-score at the first tau", "quality over time", "quality.png")
         n += plot_accuracy(report, run_dir)
-    if part in ("all", "pictures"):
+    if part == "pictures":
         n += plot_pictures(report, run_dir)
     return n
 

@@ -18,8 +18,8 @@ PointKey pointKey(const Vec3f& p);
 
 /// Distinct keys and a count for each: open addressing with linear probing, deletion by backward
 /// shift (no tombstones). Hot tables: the TSDF's incremental mesh counts the leaves that use each
-/// point (300,000 updates a frame on bunnies_noise), the reference cloud takes each hit point's
-/// cell (300,000 a frame at 640 x 480); a node-based map paid for each with an allocation.
+/// point (300,000 updates a frame on bunnies_noise), the reference cloud looks up each hit point's
+/// block of cells (300,000 a frame at 640 x 480); a node-based map paid for each with an allocation.
 class PointCounts {
  public:
   void add(const PointKey& k);     // count + 1 (k enters with 1)

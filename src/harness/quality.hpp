@@ -49,7 +49,8 @@ class ReferenceCloud {
   double spacing_m_;
   // The occupied cells: blocks of 8 x 8 x 8 cells, each a 512-bit mask. A table of the cells
   // themselves outgrew the cache (2.4 M cells on bunnies, 134 MB) and every lookup waited for
-  // memory; the blocks' table is 20x smaller.
+  // memory (bunnies_noise: 0.7-0.9 s of add() a run; 0.25-0.29 s of the frame loop's rest with
+  // the blocks).
   PointCounts blocks_;                              // block -> 1 + its index in masks_
   std::vector<std::array<std::uint64_t, 8>> masks_;  // bit (x + 8 y + 64 z) of a block's cells
   std::vector<Vec3f> points_;
