@@ -65,6 +65,7 @@ add_library(mabdi_core
   src/core/mesh.cpp
   src/core/png_io.cpp
   src/core/process.cpp
+  src/core/sigma_model.cpp
   src/core/types.cpp)
 target_include_directories(mabdi_core PUBLIC ${CMAKE_SOURCE_DIR}/src)
 target_link_libraries(mabdi_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json OpenMeshCore PNG::PNG
@@ -98,6 +99,7 @@ add_library(mabdi_sampled OBJECT src/mabdi/triangulate_sampled.cpp)
 set_target_properties(mabdi_sampled PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_link_libraries(mabdi_sampled PUBLIC mabdi_sensor PRIVATE CGAL::CGAL mabdi_warnings)
 add_library(mabdi_method
+  src/mabdi/clean_input.cpp
   src/mabdi/expected_depth.cpp
   src/mabdi/classify.cpp
   src/mabdi/classify_adaptive.cpp
@@ -106,6 +108,8 @@ add_library(mabdi_method
   src/mabdi/triangulate.cpp
   src/mabdi/map_update.cpp
   src/mabdi/vertex_update.cpp
+  src/mabdi/vertex_filter.cpp
+  src/mabdi/evidence.cpp
   src/mabdi/mabdi_mapper.cpp
   src/mabdi/front_end.cpp
   $<TARGET_OBJECTS:mabdi_sampled>)

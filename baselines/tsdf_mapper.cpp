@@ -116,6 +116,9 @@ struct TsdfMapper::Impl {
   std::uint64_t mesh_version = 0;       // bumped at every extraction
   std::unique_ptr<RayScene> mesh_rays;  // renderExpected: a BVH of last_mesh, rebuilt when it changed
   std::uint64_t rays_version = 0;
+  std::unique_ptr<RayScene> measure_rays;  // layersAt: a BVH of the surface, for the measurement only
+  std::uint64_t surface_version = 0;       // bumped whenever the reported surface changes
+  std::uint64_t measure_version = 0;       // the surface_version measure_rays holds
   int frames = 0;
   std::vector<float> ray_len;
   Intrinsics ray_len_K;  // the camera ray_len was computed for
@@ -143,6 +146,8 @@ struct TsdfMapper::Impl {
     mesh_current = false;
     ++mesh_version;
     mesh_rays.reset();
+    measure_rays.reset();
+    ++surface_version;
     frames = 0;
     leaf_meshes.clear();
     dirty.clear();
@@ -426,6 +431,19 @@ bool TsdfMapper::renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, De
   return true;
 }
 
+std::optional<double> TsdfMapper::layersAt(const Intrinsics& K, const Isometry3d& T_W_C, int stride_px, double window_m) {
+  if (!impl_->mesh_faces) return std::nullopt;  // nothing extracted yet
+  // The surface the method reports now: its last extraction (assembled from the leaf meshes when
+  // incremental), in a BVH of the measurement's own, rebuilt only when that surface changed.
+  if (!impl_->measure_rays || impl_->measure_version != impl_->surface_version) {
+    impl_->measure_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow);
+    impl_->measure_rays->addMesh(impl_->mesh_current || params_.mesh_update != "incremental" ? impl_->last_mesh : assembleLeafMeshes());
+    impl_->measure_rays->commit();
+    impl_->measure_version = impl_->surface_version;
+  }
+  return impl_->measure_rays->layers(K, T_W_C, stride_px, static_cast<float>(window_m));
+}
+
 TriangleMesh TsdfMapper::extractMesh() {
   if (impl_->mesh_current) return impl_->last_mesh;
   TriangleMesh out;
@@ -437,6 +455,7 @@ TriangleMesh TsdfMapper::extractMesh() {
   }
   impl_->last_mesh = out;
   ++impl_->mesh_version;
+  ++impl_->surface_version;
   impl_->mesh_vertices = out.numVertices();
   impl_->mesh_faces = out.numFaces();
   impl_->mesh_current = true;
@@ -701,6 +720,7 @@ TsdfMapper::LeafUpdate TsdfMapper::updateLeafMeshes() {
   m.point_uses.addAll(come);
   m.mesh_faces = m.leaf_faces;
   m.mesh_vertices = m.point_uses.size();
+  ++m.surface_version;
   lap(u.store_ms);
   return u;
 }

@@ -64,6 +64,9 @@ class TsdfMapper : public Mapper {
   json params() const override { return paramsToJson(params_); }
   /// Its current mesh (extracted now if the last extraction is older), ray-cast.
   bool renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) override;
+  /// Of the last extracted mesh (what the method reports), through a BVH of it kept for this
+  /// measurement only (rebuilt when the mesh changed; not in index_bytes).
+  std::optional<double> layersAt(const Intrinsics& K, const Isometry3d& T_W_C, int stride_px, double window_m) override;
 
   /// TSDF value and weight at a voxel (tests): false if the voxel was never updated.
   bool voxel(int i, int j, int k, float* tsdf_m, float* weight) const;

@@ -67,6 +67,14 @@ class Mapper {
   /// triangles, unchanged) of the mesh after every later frame. Pictures of earlier maps can then
   /// be drawn from the final mesh instead of a copy kept at each moment.
   virtual bool meshGrowsByAppending() const { return false; }
+  /// Layers of the map seen from a camera: over every stride_px-th pixel whose ray hits the map,
+  /// the mean number of its surfaces the ray meets within `window_m` behind the first hit, the
+  /// first included (RayScene::layers). A measurement for the report: it changes nothing the
+  /// method reports. nullopt when the method keeps no ray-castable copy of its surface.
+  virtual std::optional<double> layersAt(const Intrinsics& K, const Isometry3d& T_W_C, int stride_px, double window_m) {
+    (void)K, (void)T_W_C, (void)stride_px, (void)window_m;
+    return std::nullopt;
+  }
   virtual void reset() = 0;
   virtual std::string name() const = 0;
   virtual json params() const = 0;

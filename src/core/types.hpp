@@ -15,6 +15,8 @@
 #include <string>
 #include <vector>
 
+#include "core/sigma_model.hpp"
+
 namespace mabdi {
 
 using Vec3f = Eigen::Vector3f;
@@ -69,6 +71,9 @@ struct Frame {
   Isometry3d T_W_C = Isometry3d::Identity();
   Intrinsics K;
   DepthImage depth;
+  /// What the source knows of its depth noise and of its poses' error (a simulator its noise
+  /// model, a recording its camera.json or the command line); kNone when it says nothing.
+  SigmaModel sensor;
 };
 
 /// Back-project pixel (col, row) with depth z into the world frame.

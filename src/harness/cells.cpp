@@ -39,6 +39,12 @@ json cellConfig(const RunSpec& run, const MethodSpec& m) {
             {"stale_faces", {{"enabled", run.stale_faces}, {"distance_m", run.stale_distance_m}, {"max_samples", run.stale_max_samples}}},
             {"missing_surface",
              {{"enabled", run.missing_surface}, {"spacing_m", run.missing_spacing_m}, {"max_samples", run.missing_max_samples}}}};
+  // Added only when set, so that the ids of cells that do not use them stay as they were.
+  if (!q.sigmas.empty()) r["quality"]["sigmas"] = q.sigmas;
+  if (run.layers)
+    r["layers"] = {{"every", run.layers_every}, {"stride_px", run.layers_stride_px}, {"window_m", run.layers_window_m}};
+  if (!run.sensor_model.empty()) r["sensor_model"] = run.sensor_model;
+  if (!run.pose_error.empty()) r["pose_error"] = run.pose_error;
   return {{"run", r}, {"label", m.label}, {"method", m.method}, {"params", m.params}};
 }
 

@@ -3,7 +3,8 @@
 //   depth/<timestamp>.png  16-bit, metres x depth_scale (5000), 0 = invalid
 //   depth.txt              "timestamp depth/<timestamp>.png"
 //   groundtruth.txt        camera-to-world poses "timestamp tx ty tz qx qy qz qw"
-//   camera.json            {"width_px","height_px","fx","fy","cx","cy","depth_scale","min_depth_m","max_depth_m"}
+//   camera.json            {"width_px","height_px","fx","fy","cx","cy","depth_scale","min_depth_m","max_depth_m",
+//                           and the frames' sensor model: "sensor_model", its coefficients, "pose_error"}
 #include <string>
 #include <vector>
 
@@ -32,9 +33,15 @@ class TumWriter {
   double scale_;
   std::vector<StampedPose> poses_;
   std::vector<std::string> depth_rows_;
+  SigmaModel sensor_;  // the first frame's (camera.json's sensor keys)
 };
 
 /// camera.json as `simulate` writes it (read back by scene/tum_reader.hpp's loadCameraFile).
 json cameraJson(const Intrinsics& K, double depth_scale);
+/// The same with the sensor's noise model and pose error as camera.json's sensor keys
+/// (loadCameraFile reads them back to the same model); kNone adds none.
+json cameraJson(const Intrinsics& K, double depth_scale, const SigmaModel& sensor);
+/// A sensor model for a report: {"model", its coefficients, "pose_t_mm", "pose_rot_deg", "pose_time_ms"}.
+json sigmaModelJson(const SigmaModel& m);
 
 }  // namespace mabdi

@@ -33,6 +33,7 @@ class SimFrameSource : public FrameSource {
     for (const auto& m : scene_->motionSpans())
       motions.push_back({{"object", m.object}, {"first_frame", m.first_frame}, {"last_frame", m.last_frame}});
     return {{"scene", spec_.name}, {"scene_file", spec_.file}, {"dataset", nullptr}, {"noise", noise_name_},
+            {"sensor", sigmaModelJson(sensor_->sigmaModel())},
             {"camera", cameraJson(spec_.K, kTumDepthScale)}, {"trajectory", spec_.trajectory.type}, {"motions", motions}};
   }
   const SceneSpec* scene() const override { return &spec_; }
@@ -70,6 +71,7 @@ class TumFrameSource : public FrameSource {
     for (const auto& s : seq_.skipped()) skipped.push_back({{"timestamp_s", s.timestamp_s}, {"file", s.depth_file}, {"reason", s.reason}});
     return {{"scene", nullptr}, {"dataset", seq_.dir()}, {"format", "tum"}, {"noise", "recorded"},
             {"camera", cameraJson(seq_.intrinsics(), seq_.depthScale())},
+            {"sensor", sigmaModelJson(seq_.sensor())},
             {"frames_skipped", seq_.skipped().size()}, {"skipped", skipped},
             {"poses_rejected", seq_.rejectedPoses().size()}, {"rejected_poses", seq_.rejectedPoses()}};
   }
@@ -87,6 +89,8 @@ std::unique_ptr<FrameSource> makeFrameSource(const RunSpec& run) {
     opt.stride = run.stride;
     opt.max_frames = run.frames;
     opt.camera = run.camera;
+    opt.sensor_model = run.sensor_model;
+    opt.pose_error = run.pose_error;
     return std::make_unique<TumFrameSource>(run, opt);
   }
   return std::make_unique<SimFrameSource>(run);

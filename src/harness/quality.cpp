@@ -236,6 +236,7 @@ json meshQuality(const TriangleMesh& recon, const RayScene& recon_rays, const Ra
 
 void DepthConsistencyAccumulator::add(const DepthImage& D, const DepthImage& R) {
   if (explained.size() != taus_m.size()) explained.assign(taus_m.size(), 0);
+  if (in_front.size() != taus_m.size()) in_front.assign(taus_m.size(), 0);
   ++frames;
   for (std::size_t i = 0; i < D.size(); ++i) {
     const float d = D.depth_m[i];
@@ -246,18 +247,55 @@ void DepthConsistencyAccumulator::add(const DepthImage& D, const DepthImage& R) 
     const double e = std::abs(static_cast<double>(d) - r);
     l1_sum += e;
     ++both;
-    for (std::size_t t = 0; t < taus_m.size(); ++t) explained[t] += e < taus_m[t] ? 1 : 0;
+    for (std::size_t t = 0; t < taus_m.size(); ++t) {
+      explained[t] += e < taus_m[t] ? 1 : 0;
+      in_front[t] += r < d - taus_m[t] ? 1 : 0;
+    }
+  }
+}
+
+void DepthConsistencyAccumulator::add(const DepthImage& D, const DepthImage& R, const SigmaModel& sigma) {
+  add(D, R);
+  if (sigmas.empty() || !sigma.enabled()) return;
+  if (explained_s.size() != sigmas.size()) explained_s.assign(sigmas.size(), 0);
+  if (in_front_s.size() != sigmas.size()) in_front_s.assign(sigmas.size(), 0);
+  for (std::size_t i = 0; i < D.size(); ++i) {
+    const float d = D.depth_m[i];
+    if (!isValidDepth(d)) continue;
+    ++measured_s;
+    const float r = i < R.size() ? R.depth_m[i] : kInvalidDepth;
+    if (!isValidDepth(r)) continue;
+    ++both_s;
+    const double e = std::abs(static_cast<double>(d) - r), s = sigma.at(d);
+    for (std::size_t t = 0; t < sigmas.size(); ++t) {
+      explained_s[t] += e < sigmas[t] * s ? 1 : 0;
+      in_front_s[t] += r < d - sigmas[t] * s ? 1 : 0;
+    }
   }
 }
 
 json DepthConsistencyAccumulator::result() const {
   json per_tau = json::array();
-  for (std::size_t t = 0; t < taus_m.size(); ++t)
+  auto ratio = [&](std::size_t k) { return measured ? static_cast<double>(k) / static_cast<double>(measured) : 0.0; };
+  for (std::size_t t = 0; t < taus_m.size(); ++t) {
+    const std::size_t ex = t < explained.size() ? explained[t] : 0, fr = t < in_front.size() ? in_front[t] : 0;
     per_tau.push_back({{"tau_m", taus_m[t]},
-                       {"explained_ratio", measured ? static_cast<double>(t < explained.size() ? explained[t] : 0) / measured : 0.0}});
+                       {"explained_ratio", ratio(ex)},
+                       {"in_front_ratio", ratio(fr)},
+                       {"behind_ratio", ratio(both - ex - fr)}});
+  }
+  for (std::size_t t = 0; t < sigmas.size() && measured_s > 0; ++t) {
+    const std::size_t ex = t < explained_s.size() ? explained_s[t] : 0, fr = t < in_front_s.size() ? in_front_s[t] : 0;
+    const double m = static_cast<double>(measured_s);
+    per_tau.push_back({{"sigmas", sigmas[t]},
+                       {"explained_ratio", static_cast<double>(ex) / m},
+                       {"in_front_ratio", static_cast<double>(fr) / m},
+                       {"behind_ratio", static_cast<double>(both_s - ex - fr) / m}});
+  }
   return {{"frames", frames},
           {"measured_pixels", measured},
           {"valid_in_both", both},
+          {"missing_ratio", ratio(measured - both)},
           {"depth_l1_m", both ? l1_sum / static_cast<double>(both) : 0.0},
           {"per_tau", per_tau}};
 }

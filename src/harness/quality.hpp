@@ -23,6 +23,9 @@ class RayScene;
 
 struct QualityParams {
   std::vector<double> taus_m = {0.01, 0.05};
+  /// Recorded runs: depth consistency also within k sigma(z) of the frames' sensor model, per pixel
+  /// (core/sigma_model.hpp), for each k here; empty: none.
+  std::vector<double> sigmas;
   int every = 0;                   // also sample quality every K frames (0: final mesh only)
   std::size_t max_samples = 1000000;  // cap on reconstruction samples (uniformly thinned beyond)
   /// Completeness is measured from at most this many reference points: a uniform subset, drawn
@@ -88,13 +91,22 @@ json meshQuality(const TriangleMesh& recon, const RayScene& recon_rays, const Ra
                  const std::vector<Vec3f>& reference, const QualityParams& p);
 
 /// Depth consistency of a mesh over recorded frames: {"frames", "depth_l1_m" (mean |D - R| over
-/// pixels valid in both), "valid_in_both", "per_tau": [{"tau_m", "explained_ratio"}]} where the
-/// explained ratio is the fraction of measured pixels whose rendered depth is within tau.
+/// pixels valid in both), "valid_in_both", "missing_ratio" (measured pixels with no rendered
+/// surface), "per_tau": [{"tau_m", "explained_ratio", "in_front_ratio", "behind_ratio"}]} where
+/// the explained ratio is the fraction of measured pixels whose rendered depth is within tau, and
+/// the others those whose rendered surface lies more than tau in front of the measurement (the
+/// mesh occludes it) or behind it.
 struct DepthConsistencyAccumulator {
   std::vector<double> taus_m;
+  /// Thresholds of k sigma(D) per pixel (`sigma` of the frame, added to the per_tau list as
+  /// {"sigmas": k, ...}); skipped for frames whose sensor model is kNone.
+  std::vector<double> sigmas;
+  std::vector<std::size_t> explained_s, in_front_s;
+  std::size_t measured_s = 0, both_s = 0;
+  void add(const DepthImage& measured_depth, const DepthImage& rendered, const SigmaModel& sigma);
   double l1_sum = 0;
   std::size_t both = 0, measured = 0, frames = 0;
-  std::vector<std::size_t> explained;
+  std::vector<std::size_t> explained, in_front;
   void add(const DepthImage& measured_depth, const DepthImage& rendered);
   json result() const;
 };

@@ -23,6 +23,7 @@
 #include "core/interrupt.hpp"
 #include "core/process.hpp"
 #include "core/timing.hpp"
+#include "core/png_io.hpp"
 #include "harness/frame_source.hpp"
 #include "harness/merge.hpp"
 #include "harness/pictures.hpp"
@@ -163,14 +164,29 @@ void recordSceneTruth(MethodRun& mr, const SceneTruth& truth, bool stale, bool m
 
 // Quality of a recorded run: the final mesh (`mesh_rays`) rendered at every pose read, against
 // the measured depth.
-json depthConsistency(const RayScene& mesh_rays, FrameSource& source, int n_read, const std::vector<double>& taus_m) {
+json depthConsistency(const RayScene& mesh_rays, FrameSource& source, int n_read, const QualityParams& qp,
+                      const std::string& label = "") {
   DepthConsistencyAccumulator acc;
-  acc.taus_m = taus_m;
+  acc.taus_m = qp.taus_m;
+  acc.sigmas = qp.sigmas;
   RayHits hits;
   for (int k = 0; k < n_read; ++k) {
     const Frame f = source.frame(k, nullptr);
     mesh_rays.render(f.K, f.T_W_C, hits, false, true);
-    acc.add(f.depth, hits.depth);
+    acc.add(f.depth, hits.depth, f.sensor);
+    if (const char* dbg = std::getenv("MABDI_DEBUG_DIR")) {  // DEBUG (temporary)
+      std::vector<std::uint8_t> rgb(f.depth.size() * 3, 0);
+      for (std::size_t i = 0; i < f.depth.size(); ++i) {
+        const float d = f.depth.depth_m[i], r = hits.depth.depth_m[i];
+        std::uint8_t* p = &rgb[3 * i];
+        if (!(d > 0)) continue;
+        if (!(r > 0)) { p[0] = p[1] = 255; }
+        else if (r < d - 0.01f) { p[0] = 255; }
+        else if (r > d + 0.01f) { p[2] = 255; }
+        else { p[0] = p[1] = p[2] = static_cast<std::uint8_t>(std::min(255.0f, d * 80)); }
+      }
+      writePngRgb8(std::string(dbg) + "/dc_" + label + "_" + std::to_string(k) + ".png", f.K.width_px, f.K.height_px, rgb);
+    }
   }
   return acc.result();
 }
@@ -255,7 +271,7 @@ void finishMethod(MethodRun& mr, const RunEnd& e, EndTimes& t) {
   if (e.qp.enabled && e.n_read > 0) {
     t0 = Clock::now();
     mr.quality = e.sim_quality ? meshQuality(mesh, meshRays(), *e.truth_rays, e.reference, e.qp)
-                               : depthConsistency(meshRays(), e.source, e.n_read, e.qp.taus_m);
+                               : depthConsistency(meshRays(), e.source, e.n_read, e.qp, mr.spec.label);
     mr.quality["kind"] = e.sim_quality ? "ground_truth" : "depth_consistency";
     mr.quality["time_s"] = msSince(t0) / 1000.0;
     t.quality_s += mr.quality["time_s"].get<double>();
@@ -380,6 +396,14 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
         for (const auto& s : fr.stages_ms) stages[s.first] = s.second;
         rec["stages_ms"] = stages;
         for (const auto& c : fr.counters) rec[c.first] = c.second;
+        if (run.layers && (k % run.layers_every == 0 || k + 1 == n)) {
+          const auto tl = Clock::now();
+          const std::optional<double> layers = mr.mapper->layersAt(frame.K, frame.T_W_C, run.layers_stride_px, run.layers_window_m);
+          if (layers) {
+            rec["layers"] = *layers;
+            rec["layers_ms"] = msSince(tl);
+          }
+        }
         mr.frames.push_back(std::move(rec));
         mr.frame_ms.push_back(ms);
         mr.total_ms += ms;
@@ -494,7 +518,9 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                                   {"spacing_m", run.missing_spacing_m}, {"max_samples", run.missing_max_samples},
                                   {"surface_samples", scene_truth && missing ? json(scene_truth->numSamples()) : json(nullptr)},
                                   {"observe_s", truth_observe_ms / 1000.0}};
-  run_block["quality"] = {{"enabled", qp.enabled}, {"taus_m", qp.taus_m}, {"every", qp.every},
+  if (run.layers)
+    run_block["layers"] = {{"every", run.layers_every}, {"stride_px", run.layers_stride_px}, {"window_m", run.layers_window_m}};
+  run_block["quality"] = {{"enabled", qp.enabled}, {"taus_m", qp.taus_m}, {"sigmas", qp.sigmas}, {"every", qp.every},
                           {"reference_points", ref_end.size()}, {"max_samples", qp.max_samples}, {"max_reference", qp.max_reference}};
   report["run"] = run_block;
   report["pictures"] = pictures.report();
@@ -507,9 +533,11 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   for (auto& mr : methods) {
     // The median crack pixels per frame, for methods that count them (MABDI).
     const json frames = mr.frames.toJson();
-    std::vector<double> cracks;
-    for (const auto& f : frames)
+    std::vector<double> cracks, layers;
+    for (const auto& f : frames) {
       if (f.contains("crack_pixels")) cracks.push_back(f["crack_pixels"].get<double>());
+      if (f.contains("layers")) layers.push_back(f["layers"].get<double>());
+    }
     json summary = {{"vertices", optionalCount(mr.last.vertices)},
                     {"faces", optionalCount(mr.last.faces)},
                     {"voxels", optionalCount(mr.last.voxels)},
@@ -521,6 +549,9 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                     {"finish_ms", mr.finish_ms},
                     {"frames_done", mr.frame_ms.size()},
                     {"crack_pixels_median", cracks.empty() ? json(nullptr) : json(percentile(cracks, 0.5))},
+                    {"layers_median", layers.empty() ? json(nullptr) : json(percentile(layers, 0.5))},
+                    {"layers_mean", layers.empty() ? json(nullptr) : json(std::accumulate(layers.begin(), layers.end(), 0.0) / layers.size())},
+                    {"layers_end", layers.empty() ? json(nullptr) : json(layers.back())},
                     {"mesh_file", mr.mesh_file.empty() ? json(nullptr) : json(mr.mesh_file)},
                     {"dynamics", dynamicsSummary(frames, run_block.value("motions", json::array()))},
                     {"quality", mr.quality}};

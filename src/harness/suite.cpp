@@ -128,8 +128,43 @@ std::vector<std::pair<json, json>> expandRunGrid(const JsonObject& r, const json
   return out;
 }
 
+// A run's layers measurement, and the sensor model and pose error it names.
+void parseRunSensing(const JsonObject& r, RunSpec& run) {
+  if (r.has("layers")) {
+    const json& l = r.raw("layers");
+    if (l.is_boolean()) {
+      run.layers = l.get<bool>();
+    } else {
+      const JsonObject lo = r.object("layers");
+      lo.allowOnly({"enabled", "every", "stride_px", "window_m"});
+      run.layers = lo.boolean("enabled", true);
+      run.layers_every = lo.integer("every", run.layers_every);
+      if (run.layers_every < 1 || run.layers_every > 100000) lo.fail("every", "a frame count in [1, 100000]");
+      run.layers_stride_px = lo.integer("stride_px", run.layers_stride_px);
+      if (run.layers_stride_px < 1 || run.layers_stride_px > 64) lo.fail("stride_px", "a pixel stride in [1, 64]");
+      run.layers_window_m = lo.number("window_m", run.layers_window_m);
+      if (!(run.layers_window_m > 0 && run.layers_window_m <= 1)) lo.fail("window_m", "a depth window in (0, 1] metres");
+    }
+  }
+  run.sensor_model = r.string("sensor_model", "");
+  run.pose_error = r.string("pose_error", "");
+  // Checked now, so that a bad name fails the suite, not its run.
+  SigmaModel check;
+  applySensorNames(check, run.sensor_model, run.pose_error, r.file() + ": " + r.fieldPath("sensor_model"));
+}
+
 QualityParams parseQuality(const JsonObject& q, QualityParams p) {
-  q.allowOnly({"taus_m", "every", "max_samples", "max_reference", "seed", "enabled"});
+  q.allowOnly({"taus_m", "sigmas", "every", "max_samples", "max_reference", "seed", "enabled"});
+  if (q.has("sigmas")) {
+    const json& t = q.raw("sigmas");
+    if (!t.is_array()) q.fail("sigmas", "an array of positive multiples of the sensor's sigma(z)");
+    p.sigmas.clear();
+    for (const auto& v : t) {
+      if (!v.is_number() || !(v.get<double>() > 0 && v.get<double>() <= 100))
+        q.fail("sigmas", "an array of multiples of the sensor's sigma(z) in (0, 100]");
+      p.sigmas.push_back(v.get<double>());
+    }
+  }
   if (q.has("taus_m")) {
     const json& t = q.raw("taus_m");
     if (!t.is_array() || t.empty()) q.fail("taus_m", "a non-empty array of positive distances in metres");
@@ -177,7 +212,7 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
   for (std::size_t ri = 0; ri < runs.size(); ++ri) {
     const JsonObject& r0 = runs[ri];
     r0.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "only",
-                  "quality", "render", "stale_faces", "missing_surface", "repetitions"});
+                  "quality", "render", "stale_faces", "missing_surface", "repetitions", "layers", "sensor_model", "pose_error"});
     const int reps = r0.integer("repetitions", suite_reps);
     if (reps < 1 || reps > 1000) r0.fail("repetitions", "a repetition count in [1, 1000]");
     const auto grid = expandRunGrid(r0, top.raw("runs")[ri]);
@@ -229,6 +264,7 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
         if (run.missing_max_samples < 1000) mo.fail("max_samples", "an integer >= 1000");
       }
     }
+    parseRunSensing(r, run);
     run.format = r.string("format", "tum");
     run.camera = r.string("camera", "");
     if (run.format != "tum") r.fail("format", "\"tum\" (the TUM RGB-D layout)");

@@ -50,6 +50,16 @@ struct RunSpec {
   bool missing_surface = false;
   double missing_spacing_m = 0.02;   // surface samples: one per piece no longer than this
   int missing_max_samples = 200000;  // seen samples tested per frame (uniform stride; exact below this)
+  // Layers (Mapper::layersAt): every layers_every frames and at the last, each method's surfaces
+  // within layers_window_m behind the first hit, over every layers_stride_px-th pixel.
+  bool layers = false;
+  int layers_every = 1;
+  int layers_stride_px = 4;
+  double layers_window_m = 0.05;
+  /// Datasets: the sensor model and pose error over what the recording says (core/sigma_model.hpp:
+  /// a model name; a preset or "T_MM,ROT_DEG[,TIME_MS]"); empty: as it says.
+  std::string sensor_model;
+  std::string pose_error;
 };
 
 struct SuiteSpec {

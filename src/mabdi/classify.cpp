@@ -154,6 +154,90 @@ void classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K, con
   r.usable_pixels = countSet(r.usable);
 }
 
+void classifyBand(const DepthImage& D, const DepthImage& E, const DepthUnits& u, double explained, double free_space,
+                  int min_blob_px, int erode_px, AdaptiveClassification& out) {
+  const std::size_t n = D.size();
+  const bool have_e = E.size() == n;
+  out.set.resize(n);
+  out.removal_candidates.clear();
+  out.novel_zbuf.clear();
+  struct Counts {
+    std::size_t unseen = 0, supporting = 0, removed = 0, new_object = 0;
+  };
+  const Counts c = tbb::parallel_reduce(
+      tbb::blocked_range<std::size_t>(0, n, 8192), Counts{},
+      [&](const tbb::blocked_range<std::size_t>& rg, Counts acc) {
+        for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
+          const float z = D.depth_m[i];
+          const float e = have_e ? E.depth_m[i] : kInvalidDepth;
+          PixelSet v = PixelSet::kInvalid;
+          if (isValidDepth(z)) {
+            if (!isValidDepth(e)) {
+              v = PixelSet::kUnseen;
+            } else {
+              const float ch = u.code(e) - u.code(z);  // C = E - D
+              if (std::abs(ch) <= u.thr(explained, z))
+                v = PixelSet::kSupporting;
+              else if (ch < -u.thr(free_space, z))
+                v = PixelSet::kRemoved;
+              else if (ch > 0)
+                v = PixelSet::kNew;  // the map lies behind the band: something stands in front
+            }
+          }
+          out.set[i] = v;
+          acc.unseen += v == PixelSet::kUnseen;
+          acc.supporting += v == PixelSet::kSupporting;
+          acc.removed += v == PixelSet::kRemoved;
+          acc.new_object += v == PixelSet::kNew;
+        }
+        return acc;
+      },
+      [](Counts a, const Counts& b) {
+        a.unseen += b.unseen;
+        a.supporting += b.supporting;
+        a.removed += b.removed;
+        a.new_object += b.new_object;
+        return a;
+      });
+  out.unseen = c.unseen;
+  out.supporting = c.supporting;
+  out.removed = c.removed;
+  out.new_object = 0;
+  if (c.new_object == 0) return;
+  // D_n: regions with a core of at least min_blob_px after the opening; the others speak for nothing.
+  const int W = D.width_px, H = D.height_px;
+  PixelMask cand(n, 0);
+  for (std::size_t i = 0; i < n; ++i) cand[i] = out.set[i] == PixelSet::kNew;
+  const detail::RunComponents rc = detail::runComponents(cand, W, H);
+  const std::vector<std::uint8_t> keep =
+      detail::regionsWithCore(cand, W, H, rc, erode_px, static_cast<std::size_t>(std::max(1, min_blob_px)));
+  for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+    const detail::Run& run = rc.runs[k];
+    PixelSet* row = out.set.data() + static_cast<std::size_t>(run.row) * W;
+    const bool kept = keep[rc.comp[k]];
+    std::fill(row + run.c0, row + run.c1, kept ? PixelSet::kNew : PixelSet::kInvalid);
+    if (kept) out.new_object += static_cast<std::size_t>(run.c1 - run.c0);
+  }
+}
+
+void novelCorners(const AdaptiveClassification& ac, const DepthImage& D, const DepthUnits& u, double discontinuity,
+                  PixelMask& usable) {
+  const int W = D.width_px, H = D.height_px;
+  usable.assign(D.size(), 0);
+  tbb::parallel_for(tbb::blocked_range<int>(0, H, 16), [&](const tbb::blocked_range<int>& r) {
+    for (int row = r.begin(); row < r.end(); ++row)
+      for (int col = 0; col < W; ++col) {
+        const std::size_t i = static_cast<std::size_t>(row) * W + col;
+        if (ac.set[i] != PixelSet::kUnseen && ac.set[i] != PixelSet::kNew) continue;
+        const float z = D.depth_m[i], c = u.code(z), t = u.thr(discontinuity, z);
+        bool jump = false;
+        if (col + 1 < W && isValidDepth(D.depth_m[i + 1])) jump = std::abs(u.code(D.depth_m[i + 1]) - c) > t;
+        if (!jump && row + 1 < H && isValidDepth(D.depth_m[i + W])) jump = std::abs(u.code(D.depth_m[i + W]) - c) > t;
+        usable[i] = !jump;
+      }
+  });
+}
+
 PixelMask validNonDiscontinuous(const DepthImage& D, double discontinuity_m, bool scale_by_z2,
                                 std::size_t* usable) {
   PixelMask m = detail::discontinuities(D.depth_m, D.width_px, D.height_px, discontinuity_m, scale_by_z2, true);

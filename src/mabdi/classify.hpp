@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "core/types.hpp"
+#include "mabdi/depth_units.hpp"
 #include "sensor/ray_scene.hpp"
 
 namespace mabdi {
@@ -135,6 +136,23 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
 /// The same into `out`, reusing its buffers.
 void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics& K, const AdaptiveParams& p,
                       AdaptiveClassification& out);
+
+// ---- evidence pipeline (mabdi/evidence.hpp): bounded rays, no blob analysis --------------------
+
+/// The sets of the measured pixels of D against E (expectedDepthBand): D_s where |D - E| <=
+/// `explained`, D_r (a conflict: the sensor sees through the map) where E lies in front of D by
+/// more than `free_space`, D_u where no ray hit anything (unmapped), D_n where the map lies behind
+/// the band (something stands in front of it): D_n regions count only if at least `min_blob_px`
+/// of their pixels survive an opening by `erode_px` (detail::regionsWithCore; speckle and thin
+/// strips of noise or pose error are no new object); the rest, and a pixel between the two
+/// thresholds, are kInvalid (they speak for nothing and add nothing). Thresholds through `u`
+/// (the mode's units, or sigmas of its sensor model). novel_zbuf is not filled.
+void classifyBand(const DepthImage& D, const DepthImage& E, const DepthUnits& u, double explained, double free_space,
+                  int min_blob_px, int erode_px, AdaptiveClassification& out);
+/// Grid corners of the novel pixels (D_u and D_n of `ac`): novel, and no jump above
+/// `discontinuity` to a measured right or lower neighbour (borders kept, as in the metric mode).
+void novelCorners(const AdaptiveClassification& ac, const DepthImage& D, const DepthUnits& u, double discontinuity,
+                  PixelMask& usable);
 
 /// Usable corners for the append-everything baseline: valid pixels off discontinuities
 /// (metric test on D).

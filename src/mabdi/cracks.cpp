@@ -16,7 +16,7 @@ std::size_t countCrackPixels(const DepthImage& D, const DepthImage& E, const Int
   const int W = D.width_px, H = D.height_px;
   if (cracks) cracks->assign(D.size(), 0);
   if (E.size() != D.size()) return 0;
-  const DepthUnits u(p.zbuffer_units, p.scale_by_z2, K);
+  const DepthUnits u(p, K);
   const float* z = D.depth_m.data();
   const float* e = E.depth_m.data();
   auto explained = [&](std::size_t i) {

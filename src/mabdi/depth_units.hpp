@@ -2,6 +2,8 @@
 // The units a MABDI mode measures depth in: z-buffer values d = f/(f-n)(1 - n/z) of the sensor's
 // range n..f (reference and adaptive modes, as the 2016 code), or metres (metric mode, thresholds
 // times z^2 when scaled).
+#include <algorithm>
+
 #include "core/types.hpp"
 
 namespace mabdi {
@@ -14,24 +16,46 @@ struct ModeThresholds {
   double explained = 0.01;      // the map explains a pixel where |D - E| <= this
   double discontinuity = 0.01;  // neighbours farther apart (per pixel step) are two surfaces
   double sensor_sigma = 0.002;  // the sensor's noise (z-buffer: constant)
+  /// With a sensor model (MABDI's sensor_model), every threshold above is a multiple of its
+  /// sigma(z) at each pixel's depth (sensor_sigma is 1), converted to the mode's units.
+  SigmaModel sigma;
+  double sigma_floor_m = 0.0005;  // the least sigma: a noise-free source still has float rounding
 };
 
 struct DepthUnits {
   bool zbuf = true;
   bool scaled = true;
   float za = 1.25f, zb = 1.0f;  // d = za - zb / z
+  SigmaModel sigma;       // enabled: thresholds are multiples of sigma(z)
+  float sigma_floor = 0;  // metres
   DepthUnits(bool zbuffer_units, bool scale_by_z2, const Intrinsics& K)
       : zbuf(zbuffer_units),
         scaled(scale_by_z2),
         za(static_cast<float>(K.max_depth_m / (K.max_depth_m - K.min_depth_m))),
         zb(static_cast<float>(K.max_depth_m / (K.max_depth_m - K.min_depth_m) * K.min_depth_m)) {}
+  /// The units of a mode with its sensor model, if any.
+  DepthUnits(const ModeThresholds& t, const Intrinsics& K) : DepthUnits(t.zbuffer_units, t.scale_by_z2, K) {
+    sigma = t.sigma;
+    sigma_floor = static_cast<float>(t.sigma_floor_m);
+  }
+  /// The sensor's sigma at depth z in metres (the floor at least); 0 without a sensor model.
+  float sigmaM(float z) const {
+    return sigma.enabled() ? std::max(static_cast<float>(sigma.at(z)), sigma_floor) : 0.0f;
+  }
   /// The depth z (metres) in the mode's units.
   float code(float z) const { return zbuf ? za - zb / z : z; }
   /// A value affine in the image coordinates over a plane: the z-buffer value, or 1/z.
   float affine(float z) const { return zbuf ? za - zb / z : 1.0f / z; }
   float depthFromAffine(float w) const { return zbuf ? zb / (za - w) : 1.0f / w; }
-  /// A threshold t of the mode at depth z (metres: times z^2 when scaled).
-  float thr(double t, float z) const { return static_cast<float>(zbuf || !scaled ? t : t * z * z); }
+  /// A threshold t of the mode at depth z (metres: times z^2 when scaled). With a sensor model, t
+  /// sigmas at z: t sigma(z) in metres, or in z-buffer units (dd/dz = zb / z^2).
+  float thr(double t, float z) const {
+    if (sigma.enabled()) {
+      const float m = static_cast<float>(t) * sigmaM(z);
+      return zbuf ? m * zb / (z * z) : m;
+    }
+    return static_cast<float>(zbuf || !scaled ? t : t * z * z);
+  }
 };
 
 }  // namespace mabdi

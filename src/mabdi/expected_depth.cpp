@@ -67,6 +67,38 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
   map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t);
 }
 
+void expectedDepthBand(const RayScene& map, const Frame& frame, RayHits& E, const DepthUnits& u, double explained,
+                       bool want_ids) {
+  const std::size_t n = frame.depth.size();
+  if (map.numObjects() == 0) {
+    expectedDepth(map, frame, E, want_ids);
+    return;
+  }
+  thread_local std::vector<float> max_t_scratch, cont_t_scratch;
+  std::vector<float>& max_t = max_t_scratch;
+  std::vector<float>& cont_t = cont_t_scratch;
+  max_t.resize(n);
+  cont_t.resize(n);
+  const float* D = frame.depth.depth_m.data();
+  const float far_t = static_cast<float>(frame.K.max_depth_m);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 16384), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t i = rg.begin(); i < rg.end(); ++i) {
+      const float z = D[i];
+      cont_t[i] = isValidDepth(z) ? far_t : 0.0f;
+      if (!isValidDepth(z)) {
+        max_t[i] = 0.0f;
+        continue;
+      }
+      // The depth whose code is code(z) + t: in metres z + t; in z-buffer units zb / (za - d).
+      const float d_end = u.code(z) + u.thr(explained, z);
+      float end = u.zbuf ? (d_end < u.za ? u.zb / (u.za - d_end) : std::numeric_limits<float>::infinity()) : d_end;
+      max_t[i] = std::min(end * 1.0001f + 1e-4f, 1e30f);
+      cont_t[i] = std::max(cont_t[i], max_t[i]);
+    }
+  });
+  map.render(frame.K, frame.T_W_C, E, want_ids, /*clip_to_range=*/false, &max_t, &cont_t);
+}
+
 void expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
                            bool cast_unmeasured, bool want_ids) {
   const std::size_t n = frame.depth.size();

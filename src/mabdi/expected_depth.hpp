@@ -5,6 +5,7 @@
 
 #include "core/types.hpp"
 #include "mabdi/classify.hpp"
+#include "mabdi/depth_units.hpp"
 #include "sensor/ray_scene.hpp"
 
 namespace mabdi {
@@ -28,6 +29,14 @@ void expectedDepth(const RayScene& map, const Frame& frame, RayHits& E, bool wan
 /// primitive) are filled only with `want_ids`; otherwise E's id arrays are left as they were.
 void expectedDepthAdaptive(const RayScene& map, const Frame& frame, RayHits& E, double classify_zbuf,
                            bool cast_unmeasured, bool want_ids = true);
+
+/// The evidence pipeline's step 1: the first hit of each measured pixel's ray, cast to just past the
+/// farthest expectation that still supports it (|D - E| <= `explained` through `u`, the mode's
+/// units or sigmas of its sensor model) and, if it met nothing there, on to the far limit (a hit
+/// beyond the band: something new stands in front of the map). Ids, and barycentrics when
+/// E.fill_barycentrics, are filled with `want_ids`.
+void expectedDepthBand(const RayScene& map, const Frame& frame, RayHits& E, const DepthUnits& u, double explained,
+                       bool want_ids);
 
 namespace detail {
 /// Metric end of the band of a measured depth z: the farthest expected depth that still calls the

@@ -140,7 +140,7 @@ double featureNoiseFloor(const SampledParams& p, double sigma) {
 
 std::vector<float> featureImage(const DepthImage& D, const Intrinsics& K, const PixelMask& where, const SampledParams& p) {
   FeatureWork fw;
-  computeFeature(D, K, where, p, DepthUnits(p.zbuffer_units, p.scale_by_z2, K), fw);
+  computeFeature(D, K, where, p, DepthUnits(p, K), fw);
   return fw.F;
 }
 

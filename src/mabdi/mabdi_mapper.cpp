@@ -8,6 +8,8 @@
 
 #include "core/errors.hpp"
 #include "core/timing.hpp"
+#include "core/png_io.hpp"
+#include <cstdlib>
 #include "sensor/noise.hpp"
 
 namespace mabdi {
@@ -46,8 +48,6 @@ void MabdiParams::validate() const {
   if (feature_small_px < 1 || feature_small_px > 16) bad("feature_small_px", feature_small_px, "a stencil spacing in [1, 16] pixels");
   if (feature_large_px < 1 || feature_large_px > 16) bad("feature_large_px", feature_large_px, "a stencil spacing in [1, 16] pixels");
   if (!(feature_sigma_px >= 0.3 && feature_sigma_px <= 5)) bad("feature_sigma_px", feature_sigma_px, "a Gaussian sigma in [0.3, 5] pixels");
-  if (vertex_update != "none" && vertex_update != "qem")
-    throw ConfigError("mabdi params", "vertex_update", "\"" + vertex_update + "\"", "one of: none, qem");
   if (qem_normal_px < 1 || qem_normal_px > 16) bad("qem_normal_px", qem_normal_px, "a gradient reach in [1, 16] pixels");
   if (qem_stride_px < 1 || qem_stride_px > 16) bad("qem_stride_px", qem_stride_px, "a stride in [1, 16] pixels");
   if (!(qem_max_move_sigmas > 0 && qem_max_move_sigmas <= 100))
@@ -59,6 +59,34 @@ void MabdiParams::validate() const {
     bad("merge_ratio", merge_ratio, "-1 (automatic), 0 (never) or a ratio in (0, 100]");
   if (max_patches < 0 || max_patches > 1000000) bad("max_patches", max_patches, "a patch count in [0, 1000000] (0: no bound)");
   if (min_region_px < 1 || min_region_px > 100000) bad("min_region_px", min_region_px, "a region size in [1, 100000] pixels");
+  if (vertex_update != "none" && vertex_update != "qem" && vertex_update != "kalman")
+    throw ConfigError("mabdi params", "vertex_update", "\"" + vertex_update + "\"", "one of: none, qem, kalman");
+  if (sensor_model != "none" && sensor_model != "auto") parseSigmaKind(sensor_model, "mabdi params", "sensor_model");
+  if (!(sensor_c0_m >= 0 && sensor_c0_m < 1)) bad("sensor_c0_m", sensor_c0_m, "a sigma in [0, 1) m");
+  if (!(sensor_c2_per_m >= 0 && sensor_c2_per_m < 1)) bad("sensor_c2_per_m", sensor_c2_per_m, "a coefficient in [0, 1) per m");
+  if (!(sensor_z0_m >= 0 && sensor_z0_m < 100)) bad("sensor_z0_m", sensor_z0_m, "a depth in [0, 100) m");
+  if (!(pose_sigma_mm == -1 || (pose_sigma_mm >= 0 && pose_sigma_mm <= 1000)))
+    bad("pose_sigma_mm", pose_sigma_mm, "-1 (as the frames say) or a sigma in [0, 1000] mm");
+  if (!(pose_sigma_deg == -1 || (pose_sigma_deg >= 0 && pose_sigma_deg <= 90)))
+    bad("pose_sigma_deg", pose_sigma_deg, "-1 (as the frames say) or a sigma in [0, 90] degrees");
+  if (!(sigma_floor_mm > 0 && sigma_floor_mm <= 100)) bad("sigma_floor_mm", sigma_floor_mm, "a sigma in (0, 100] mm");
+  if (!(classify_sigmas > 0 && classify_sigmas <= 100)) bad("classify_sigmas", classify_sigmas, "a band in (0, 100] sigmas");
+  if (!(free_space_sigmas >= classify_sigmas && free_space_sigmas <= 100))
+    bad("free_space_sigmas", free_space_sigmas, "a threshold in [classify_sigmas, 100] sigmas");
+  if (!(discontinuity_sigmas > 0 && discontinuity_sigmas <= 1000))
+    bad("discontinuity_sigmas", discontinuity_sigmas, "a threshold in (0, 1000] sigmas");
+  if (!(clean_max_angle_deg > 0 && clean_max_angle_deg <= 90)) bad("clean_max_angle_deg", clean_max_angle_deg, "an angle in (0, 90] degrees (90: no test)");
+  if (!(clean_edge_sigmas >= 0 && clean_edge_sigmas <= 100)) bad("clean_edge_sigmas", clean_edge_sigmas, "an allowance in [0, 100] sigmas");
+  if (!(clean_edge_slope_deg >= 0 && clean_edge_slope_deg < 90)) bad("clean_edge_slope_deg", clean_edge_slope_deg, "an angle in [0, 90) degrees");
+  if (clean_erode_px < 0 || clean_erode_px > 16) bad("clean_erode_px", clean_erode_px, "an integer in [0, 16] pixels");
+  if (clean_min_neighbours < 0 || clean_min_neighbours > 8) bad("clean_min_neighbours", clean_min_neighbours, "a count in [0, 8]");
+  if (!(clean_bilateral_px >= 0 && clean_bilateral_px <= 10)) bad("clean_bilateral_px", clean_bilateral_px, "a sigma in [0, 10] pixels (0: none)");
+  if (!(clean_periphery_px >= 0 && clean_periphery_px <= 10000)) bad("clean_periphery_px", clean_periphery_px, "a radius in [0, 10000] pixels (0: none)");
+  if (trust_frames < 1 || trust_frames > 255) bad("trust_frames", trust_frames, "a number of frames in [1, 255]");
+  if (expire_frames < 1 || expire_frames > 255) bad("expire_frames", expire_frames, "a number of frames in [1, 255]");
+  if (conflict_frames < 2 || conflict_frames > 255)
+    bad("conflict_frames", conflict_frames, "a number of frames in [2, 255] (removal never follows one frame)");
+  if (evidence_stride_px < 1 || evidence_stride_px > 16) bad("evidence_stride_px", evidence_stride_px, "a stride in [1, 16] pixels");
   if (triangulation == "sampled" && max_error_sigmas == 0 && sample_floor == 0 && sample_gain == 0)
     throw ConfigError("mabdi params", "sample_floor", "0 (with sample_gain 0 and max_error_sigmas 0)",
                       "a positive sample_floor, sample_gain or max_error_sigmas: sampled would mesh the outlines only");
@@ -87,7 +115,36 @@ AdaptiveParams MabdiParams::adaptiveParams() const {
   return a;
 }
 
-ModeThresholds MabdiParams::modeThresholds() const {
+SigmaModel MabdiParams::sensorSigma(const Frame& frame) const {
+  SigmaModel m;
+  if (sensor_model == "none") return m;
+  if (sensor_model == "auto") {
+    m = frame.sensor;
+    if (!m.enabled()) {  // the source says nothing (a noise-free simulation): the floor only
+      m.kind = SigmaModel::Kind::kCoefficients;
+      m.c0_m = m.c2_per_m = 0;
+    }
+  } else {
+    m.kind = parseSigmaKind(sensor_model, "mabdi params", "sensor_model");
+    m.zbuffer_sigma = sensor_sigma_zbuf;
+    m.c0_m = sensor_c0_m;
+    m.c2_per_m = sensor_c2_per_m;
+    m.z0_m = sensor_z0_m;
+    if (m.kind == SigmaModel::Kind::kNguyen) {
+      const SigmaModel nguyen;  // its defaults are Nguyen's coefficients
+      m.c0_m = nguyen.c0_m, m.c2_per_m = nguyen.c2_per_m, m.z0_m = nguyen.z0_m;
+    }
+    m.pose_t_m = frame.sensor.pose_t_m;
+    m.pose_rot_rad = frame.sensor.pose_rot_rad;
+  }
+  m.near_m = frame.K.min_depth_m;
+  m.far_m = frame.K.max_depth_m;
+  if (pose_sigma_mm >= 0) m.pose_t_m = pose_sigma_mm / 1000.0;
+  if (pose_sigma_deg >= 0) m.pose_rot_rad = pose_sigma_deg * SigmaModel::kPi / 180.0;
+  return m;
+}
+
+ModeThresholds MabdiParams::modeThresholds(const Frame* frame) const {
   ModeThresholds t;
   const bool zbuf = mode != "metric";
   t.zbuffer_units = zbuf;
@@ -95,12 +152,19 @@ ModeThresholds MabdiParams::modeThresholds() const {
   t.explained = zbuf ? classify_zbuf : classify_m;
   t.discontinuity = zbuf ? discontinuity_zbuf : discontinuity_m;
   t.sensor_sigma = zbuf ? sensor_sigma_zbuf : sensor_sigma_m;
+  if (frame) t.sigma = sensorSigma(*frame);
+  t.sigma_floor_m = sigma_floor_mm / 1000.0;
+  if (t.sigma.enabled()) {
+    t.explained = classify_sigmas;
+    t.discontinuity = discontinuity_sigmas;
+    t.sensor_sigma = 1.0;
+  }
   return t;
 }
 
-SampledParams MabdiParams::sampledParams() const {
+SampledParams MabdiParams::sampledParams(const Frame* frame) const {
   SampledParams s;
-  static_cast<ModeThresholds&>(s) = modeThresholds();
+  static_cast<ModeThresholds&>(s) = modeThresholds(frame);
   s.far_plane = far_plane_zbuf;
   s.max_error_sigmas = max_error_sigmas;
   s.sample_floor = sample_floor;
@@ -115,15 +179,45 @@ SampledParams MabdiParams::sampledParams() const {
   return s;
 }
 
-CrackParams MabdiParams::crackParams() const {
+CrackParams MabdiParams::crackParams(const Frame* frame) const {
   CrackParams c;
-  static_cast<ModeThresholds&>(c) = modeThresholds();
+  static_cast<ModeThresholds&>(c) = modeThresholds(frame);
   return c;
 }
 
-VertexUpdateParams MabdiParams::vertexUpdateParams() const {
+VertexFilterParams MabdiParams::vertexFilterParams(const Frame* frame) const {
+  VertexFilterParams v;
+  static_cast<ModeThresholds&>(v) = modeThresholds(frame);
+  v.stride_px = qem_stride_px;
+  v.max_move_sigmas = qem_max_move_sigmas;
+  v.min_move_sigmas = qem_min_move_sigmas;
+  return v;
+}
+
+CleanParams MabdiParams::cleanParams() const {
+  CleanParams c;
+  c.max_angle_deg = clean_max_angle_deg;
+  c.edge_sigmas = clean_edge_sigmas;
+  c.edge_slope_deg = clean_edge_slope_deg;
+  c.erode_px = clean_erode_px;
+  c.min_neighbours = clean_min_neighbours;
+  c.bilateral_px = clean_bilateral_px;
+  c.periphery_px = clean_periphery_px;
+  return c;
+}
+
+EvidenceParams MabdiParams::evidenceParams() const {
+  EvidenceParams e;
+  e.trust_frames = trust_frames;
+  e.expire_frames = expire_frames;
+  e.conflict_frames = conflict_frames;
+  e.stride_px = evidence_stride_px;
+  return e;
+}
+
+VertexUpdateParams MabdiParams::vertexUpdateParams(const Frame* frame) const {
   VertexUpdateParams v;
-  static_cast<ModeThresholds&>(v) = modeThresholds();
+  static_cast<ModeThresholds&>(v) = modeThresholds(frame);
   v.normal_px = qem_normal_px;
   v.stride_px = qem_stride_px;
   v.max_move_sigmas = qem_max_move_sigmas;
@@ -145,9 +239,12 @@ void MabdiMapper::reset() {
   mp.quality = params_.bvh_quality == "high"     ? RayScene::BuildQuality::kHigh
                : params_.bvh_quality == "medium" ? RayScene::BuildQuality::kMedium
                                                  : RayScene::BuildQuality::kLow;
-  mp.removable = params_.mode == "adaptive";  // only the adaptive mode removes faces
+  mp.removable = params_.mode == "adaptive" || params_.evidence;  // only these remove faces
+  mp.evidence = params_.evidence;
   mp.gc_fraction = params_.gc_fraction;
-  mp.vertex_state = params_.vertex_update == "qem";
+  mp.vertex_state = params_.vertex_update != "none";
+  mp.quadrics = params_.vertex_update == "qem";
+  mp.filters = params_.vertex_update == "kalman";
   mp.merge_ratio = params_.merge_ratio >= 0 ? params_.merge_ratio : (params_.triangulation == "sampled" ? 0.25 : 0.0);
   mp.max_patches = static_cast<std::size_t>(params_.max_patches);
   map_ = std::make_unique<MeshMap>(mp);
@@ -156,14 +253,27 @@ void MabdiMapper::reset() {
 
 void MabdiMapper::measureCracks(const Frame& frame, FrameResult& r) const {
   const auto t0 = Clock::now();
-  r.counter("crack_pixels", static_cast<double>(countCrackPixels(frame.depth, expected_.depth, frame.K, params_.crackParams())));
+  r.counter("crack_pixels", static_cast<double>(countCrackPixels(frame.depth, expected_.depth, frame.K, params_.crackParams(&frame))));
   r.untimed_ms += msSince(t0);
 }
 
 void MabdiMapper::adaptVertices(const Frame& frame, FrameResult& r) {
+  if (params_.vertex_update == "kalman") {
+    const auto t0 = Clock::now();
+    const VertexFilterStats st = filterVertices(*map_, frame, expected_, params_.vertexFilterParams(&frame), frame_counter_,
+                                                weight_.empty() ? nullptr : &weight_);
+    r.stage("adapt", msSince(t0));
+    r.counter("filter_measurements", static_cast<double>(st.measurements));
+    r.counter("vertices_touched", static_cast<double>(st.vertices_touched));
+    r.counter("vertices_updated", static_cast<double>(st.vertices_moved));
+    r.counter("vertices_clamped", static_cast<double>(st.vertices_clamped));
+    r.counter("vertex_move_mean_mm", st.mean_move_m * 1000.0);
+    r.counter("patches_recommitted", static_cast<double>(st.patches_updated));
+    return;
+  }
   if (params_.vertex_update != "qem") return;
   const auto t0 = Clock::now();
-  const VertexUpdateStats st = updateVertices(*map_, frame, expected_, params_.vertexUpdateParams(), frame_counter_);
+  const VertexUpdateStats st = updateVertices(*map_, frame, expected_, params_.vertexUpdateParams(&frame), frame_counter_);
   r.stage("adapt", msSince(t0));
   r.counter("qem_measurements", static_cast<double>(st.measurements));
   r.counter("vertices_touched", static_cast<double>(st.vertices_touched));
@@ -178,8 +288,12 @@ void MabdiMapper::adaptVertices(const Frame& frame, FrameResult& r) {
 }
 
 std::size_t MabdiMapper::addSurface(const Frame& frame, const TriangleMesh& S) {
+  if (params_.vertex_update == "kalman") {
+    const std::vector<FirstObservation> first = filterFirstObservations(frame, S, params_.vertexFilterParams(&frame));
+    return map_->add(S, tri_pixel_, frame.K.width_px, &first);
+  }
   if (params_.vertex_update != "qem") return map_->add(S, tri_pixel_, frame.K.width_px);
-  const std::vector<FirstObservation> first = firstObservations(frame, S, vertex_pixel_, params_.vertexUpdateParams());
+  const std::vector<FirstObservation> first = firstObservations(frame, S, vertex_pixel_, params_.vertexUpdateParams(&frame));
   return map_->add(S, tri_pixel_, frame.K.width_px, &first);
 }
 
@@ -187,7 +301,7 @@ TriangleMesh MabdiMapper::triangulate(const Frame& frame, const PixelMask& novel
   if (params_.triangulation == "grid")
     return triangulateGrid(frame.depth, usable, frame.K, frame.T_W_C, &tri_pixel_, &vertex_pixel_);
   SampledStats st;
-  TriangleMesh S = triangulateSampled(frame.depth, expected_.depth, novel, frame.K, frame.T_W_C, params_.sampledParams(),
+  TriangleMesh S = triangulateSampled(frame.depth, expected_.depth, novel, frame.K, frame.T_W_C, params_.sampledParams(&frame),
                                       frame.index, &tri_pixel_, &st, &vertex_pixel_);
   r.counter("silhouette_pixels", static_cast<double>(st.silhouette_px));
   r.counter("ring_pixels", static_cast<double>(st.ring_px));
@@ -211,8 +325,8 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   // Ids are rendered only while the removal memory needs them for every candidate; otherwise the
   // D_r rays are cast again for theirs (a static scene has few D_r pixels, often none).
   const std::vector<std::uint8_t> remembered = map_->rememberedPatches(frame_counter_, params_.removal_memory_frames);
-  const bool qem = params_.vertex_update == "qem";
-  const bool want_ids = !remembered.empty() || qem;  // qem: every supporting ray's face
+  const bool qem = params_.vertex_update != "none";
+  const bool want_ids = !remembered.empty() || qem;  // qem, kalman: every supporting ray's face
   expected_.fill_barycentrics = qem;
   expectedDepthAdaptive(map_->rays(), frame, expected_, params_.classify_zbuf, params_.miss_is_free_space, want_ids);
   r.stage("expected", msSince(t0));
@@ -279,12 +393,183 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   return r;
 }
 
-FrameResult MabdiMapper::integrate(const Frame& frame) {
-  if (params_.mode == "adaptive") return integrateAdaptive(frame);
+const Frame& MabdiMapper::cleanFrame(const Frame& frame, FrameResult& r) {
+  if (!params_.clean_input) {
+    weight_.clear();
+    return frame;
+  }
+  const auto t0 = Clock::now();
+  cleaned_.index = frame.index;
+  cleaned_.timestamp_s = frame.timestamp_s;
+  cleaned_.T_W_C = frame.T_W_C;
+  cleaned_.K = frame.K;
+  cleaned_.sensor = frame.sensor;
+  SigmaModel sigma = params_.sensorSigma(frame);
+  if (!sigma.enabled()) sigma = frame.sensor;  // the edge test's noise allowance, as the source says
+  const CleanStats cs = cleanInput(frame.depth, frame.K, sigma, params_.cleanParams(), cleaned_.depth, &weight_);
+  r.stage("clean", msSince(t0));
+  r.counter("clean_edge_px", static_cast<double>(cs.edge_px));
+  r.counter("clean_eroded_px", static_cast<double>(cs.eroded_px));
+  r.counter("clean_isolated_px", static_cast<double>(cs.isolated_px));
+  r.counter("clean_grazing_px", static_cast<double>(cs.grazing_px));
+  r.counter("clean_dropped_px", static_cast<double>(cs.edge_px + cs.eroded_px + cs.isolated_px + cs.grazing_px));
+  return cleaned_;
+}
+
+void MabdiMapper::recastRemoved(const Frame& frame, const DepthUnits& u, const ModeThresholds& mt) {
+  // The conflict pixels whose faces are gone see the map anew, to the end of their band.
+  AdaptiveClassification& ac = classification_;
+  const std::size_t n = ac.set.size();
+  std::vector<std::uint32_t> px;
+  std::vector<float> t_far;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (ac.set[i] != PixelSet::kRemoved) continue;
+    const std::uint32_t obj = expected_.object_id[i], prim = expected_.prim_id[i];
+    if (map_->isLiveFace(obj, prim)) continue;
+    const float z = frame.depth.depth_m[i];
+    const float d_end = u.code(z) + u.thr(mt.explained, z);
+    const float end = u.zbuf ? (d_end < u.za ? u.zb / (u.za - d_end) : 1e30f) : d_end;
+    px.push_back(static_cast<std::uint32_t>(i));
+    t_far.push_back(std::min(end * 1.0001f + 1e-4f, 1e30f));
+  }
+  if (px.empty()) return;
+  RayScene::PixelHits again;
+  map_->rays().castPixels(frame.K, frame.T_W_C, px, {}, t_far, again);
+  const double free_space = u.sigma.enabled() ? params_.free_space_sigmas : mt.explained;
+  for (std::size_t j = 0; j < px.size(); ++j) {
+    const std::size_t i = px[j];
+    expected_.depth.depth_m[i] = again.depth_m[j];
+    expected_.object_id[i] = again.object_id[j];
+    expected_.prim_id[i] = again.prim_id[j];
+    const float z = frame.depth.depth_m[i], e = again.depth_m[j];
+    --ac.removed;
+    PixelSet v = PixelSet::kUnseen;
+    if (isValidDepth(e)) {
+      const float ch = u.code(e) - u.code(z);
+      v = std::abs(ch) <= u.thr(mt.explained, z) ? PixelSet::kSupporting
+          : ch < -u.thr(free_space, z)           ? PixelSet::kRemoved
+                                                 : PixelSet::kInvalid;
+    }
+    ac.set[i] = v;
+    ac.unseen += v == PixelSet::kUnseen;
+    ac.supporting += v == PixelSet::kSupporting;
+    ac.removed += v == PixelSet::kRemoved;
+  }
+}
+
+FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
+  FrameResult r;
+  const ModeThresholds mt = params_.modeThresholds(&frame);
+  const DepthUnits u(mt, frame.K);
+  const double free_space = mt.sigma.enabled() ? params_.free_space_sigmas : mt.explained;
+  const bool adapt = params_.vertex_update != "none";
+  const bool ev = params_.evidence;
+  auto t0 = Clock::now();
+  expected_.fill_barycentrics = adapt;
+  expectedDepthBand(map_->rays(), frame, expected_, u, mt.explained, adapt || ev);
+  r.stage("expected", msSince(t0));
+  measureCracks(frame, r);
+
+  t0 = Clock::now();
+  AdaptiveClassification& ac = classification_;
+  // Without evidence (the thesis' rule) every pixel the map does not explain is novel: no blobs.
+  classifyBand(frame.depth, expected_.depth, u, mt.explained, free_space, ev ? params_.min_blob_px : 1,
+               ev ? params_.removal_erode_px : 0, ac);
+  const std::size_t n_support_px = ac.supporting, n_conflict_px = ac.removed, n_unseen_px = ac.unseen,
+                    n_new_px = ac.new_object;
+  r.stage("classify", msSince(t0));
+  // D_s first: removals rebuild patches, which renumbers the primitives E's rays hit.
+  adaptVertices(frame, r);
+
+  std::size_t removed = 0;
+  if (ev) {
+    t0 = Clock::now();
+    const EvidenceStats es = updateEvidence(*map_, frame, expected_, ac.set, u, mt.explained, params_.evidenceParams(),
+                                            frame_counter_, gone_);
+    r.stage("evidence", msSince(t0));
+    t0 = Clock::now();
+    removed = map_->removeMarked(gone_);
+    if (removed > 0) recastRemoved(frame, u, mt);
+    map_->collectGarbageIfDue();
+    r.stage("remove", msSince(t0));
+    r.counter("faces_supported", static_cast<double>(es.faces_supported));
+    r.counter("faces_conflicted", static_cast<double>(es.faces_conflicted));
+    r.counter("faces_trusted_now", static_cast<double>(es.faces_trusted_now));
+    r.counter("faces_condemned", static_cast<double>(es.faces_condemned));
+    r.counter("faces_expired", static_cast<double>(es.faces_expired));
+    r.counter("faces_provisional", static_cast<double>(es.faces_provisional));
+    r.counter("faces_trusted", static_cast<double>(es.faces_trusted));
+  } else {
+    // Without evidence the thesis' rule: every pixel the map does not explain is novel.
+    for (auto& v : ac.set)
+      if (v == PixelSet::kRemoved) v = PixelSet::kNew;
+    ac.new_object += ac.removed;
+    ac.removed = 0;
+  }
+
+  if (const char* dbg = std::getenv("MABDI_DEBUG_DIR")) {  // DEBUG (temporary)
+    std::vector<std::uint8_t> rgb(ac.set.size() * 3, 0);
+    for (std::size_t i = 0; i < ac.set.size(); ++i) {
+      const PixelSet v = ac.set[i];
+      const float z = frame.depth.depth_m[i];
+      std::uint8_t g = z > 0 ? static_cast<std::uint8_t>(std::min(255.0f, z * 60)) : 0;
+      std::uint8_t* p = &rgb[3 * i];
+      if (v == PixelSet::kSupporting) { p[0] = p[1] = p[2] = g / 2; }
+      else if (v == PixelSet::kUnseen) { p[0] = 255; p[1] = 255; }
+      else if (v == PixelSet::kNew) { p[0] = 255; p[2] = 255; }
+      else if (v == PixelSet::kRemoved) { p[0] = 255; }
+      else if (z > 0) { p[2] = 255; }
+      else if (frame_in_depth_ && isValidDepth(frame_in_depth_->depth_m[i])) { p[1] = 160; }
+    }
+    writePngRgb8(std::string(dbg) + "/cls_" + std::to_string(frame_counter_) + ".png", frame.K.width_px, frame.K.height_px, rgb);
+  }
+  t0 = Clock::now();
+  if (params_.triangulation == "grid") {
+    novelCorners(ac, frame.depth, u, mt.discontinuity, usable_);
+  } else {
+    novel_.resize(ac.set.size());
+    for (std::size_t i = 0; i < ac.set.size(); ++i) novel_[i] = ac.set[i] == PixelSet::kUnseen || ac.set[i] == PixelSet::kNew;
+  }
+  const TriangleMesh S = triangulate(frame, novel_, usable_, r);
+  r.stage("triangulate", msSince(t0));
+
+  t0 = Clock::now();
+  const std::size_t added = addSurface(frame, S);
+  map_->mergeIfDue(true);
+  r.stage("append", msSince(t0));
+
+  r.counter("valid_pixels", static_cast<double>(frame.depth.countValid()));
+  r.counter("pixels_unseen", static_cast<double>(n_unseen_px));
+  r.counter("pixels_supporting", static_cast<double>(n_support_px));
+  r.counter("pixels_conflict", static_cast<double>(n_conflict_px));
+  r.counter("pixels_new", static_cast<double>(n_new_px));
+  r.counter("novel_pixels", static_cast<double>(ac.unseen + ac.new_object));
+  r.counter("faces_added", static_cast<double>(added));
+  r.counter("faces_removed", static_cast<double>(removed));
+  r.counter("vertices_added", static_cast<double>(S.numVertices()));
+  r.counter("surfaces", static_cast<double>(map_->rays().numLiveObjects()));
+  ++frame_counter_;
+  return r;
+}
+
+FrameResult MabdiMapper::integrate(const Frame& frame_in) {
+  FrameResult clean_r;
+  frame_in_depth_ = &frame_in.depth;
+  const Frame& frame = cleanFrame(frame_in, clean_r);
+  const bool sigma = params_.sensor_model != "none";
+  FrameResult r = params_.evidence || (sigma && params_.mode != "adaptive") ? integrateEvidence(frame)
+                  : params_.mode == "adaptive"                            ? integrateAdaptive(frame)
+                                                                          : integrateThesis(frame);
+  r.stages_ms.insert(r.stages_ms.begin(), clean_r.stages_ms.begin(), clean_r.stages_ms.end());
+  r.counters.insert(r.counters.end(), clean_r.counters.begin(), clean_r.counters.end());
+  return r;
+}
+
+FrameResult MabdiMapper::integrateThesis(const Frame& frame) {
   FrameResult r;
   auto t0 = Clock::now();
   const ClassifyParams cp = params_.classifyParams();
-  const bool qem = params_.vertex_update == "qem";
+  const bool qem = params_.vertex_update != "none";
   expected_.fill_barycentrics = qem;  // qem: every supporting ray's face and where it hit it
   expectedDepth(map_->rays(), frame, expected_, qem, &cp);
   r.stage("expected", msSince(t0));

@@ -6,7 +6,10 @@
 #include <string>
 
 #include "core/mapper.hpp"
+#include "mabdi/clean_input.hpp"
+#include "mabdi/evidence.hpp"
 #include "mabdi/steps.hpp"
+#include "mabdi/vertex_filter.hpp"
 #include "mabdi/vertex_update.hpp"
 
 namespace mabdi {
@@ -73,6 +76,38 @@ struct MabdiParams {
   double qem_max_move_sigmas = 3.0; // a vertex stays within this many axial sigmas of its creation
   double qem_min_move_sigmas = 0.05;  // shorter moves are not made
   double qem_min_sigma_n = 1.0;     // the least normal sigma (rad) of a measurement's quadric
+  // ---- real sensors (the sensor's noise, input cleaning, evidence): every mode can use them ----
+  /// none: the thresholds above, in the mode's units. auto: the sensor model the frames come with
+  /// (a simulator's noise, a recording's camera.json or its fr1/fr2/fr3 preset); or a model by name
+  /// (zbuffer, kinect, kinect_nguyen, coefficients: core/sigma_model.hpp). With a model every
+  /// threshold is stated in its sigma(z) at each pixel: classification (classify_sigmas), free
+  /// space (free_space_sigmas), discontinuities (discontinuity_sigmas), the greedy tolerance
+  /// (max_error_sigmas) and the vertex move bounds (qem_*_move_sigmas).
+  std::string sensor_model = "none";
+  double sensor_c0_m = 0.0012;     // coefficients: sigma = c0 + c2 (z - z0)^2
+  double sensor_c2_per_m = 0.0019;
+  double sensor_z0_m = 0.4;
+  double pose_sigma_mm = -1;       // the poses' error, translation; -1: as the frames say
+  double pose_sigma_deg = -1;      // ... rotation; -1: as the frames say
+  double sigma_floor_mm = 0.5;     // the least sigma (a noise-free source: float rounding)
+  double classify_sigmas = 3;      // a measurement within this many sigmas of the map supports it
+  double free_space_sigmas = 3;    // one beyond the map by more sees through it (a conflict)
+  double discontinuity_sigmas = 4; // neighbours farther apart are two surfaces
+  /// Input cleaning (mabdi/clean_input.hpp), a stage before the expected depth.
+  bool clean_input = false;
+  double clean_max_angle_deg = 85;   // SurfelMeshing
+  double clean_edge_sigmas = 3;
+  double clean_edge_slope_deg = 75;
+  int clean_erode_px = 2;            // SurfelMeshing
+  int clean_min_neighbours = 5;
+  double clean_bilateral_px = 0;     // > 0: normals from a bilateral-smoothed copy (SurfelMeshing: 3)
+  double clean_periphery_px = 0;     // > 0: weights fall off past this radius (ScalableFusion: 300)
+  /// Evidence per face (mabdi/evidence.hpp): new faces provisional, removal by conflicts over frames.
+  bool evidence = false;
+  int trust_frames = 10;     // ElasticFusion
+  int expire_frames = 20;    // ElasticFusion
+  int conflict_frames = 2;
+  int evidence_stride_px = 2;
 
   template <class V>
   void forEachField(V&& v) {
@@ -114,16 +149,46 @@ struct MabdiParams {
     v("qem_max_move_sigmas", qem_max_move_sigmas);
     v("qem_min_move_sigmas", qem_min_move_sigmas);
     v("qem_min_sigma_n", qem_min_sigma_n);
+    v("sensor_model", sensor_model);
+    v("sensor_c0_m", sensor_c0_m);
+    v("sensor_c2_per_m", sensor_c2_per_m);
+    v("sensor_z0_m", sensor_z0_m);
+    v("pose_sigma_mm", pose_sigma_mm);
+    v("pose_sigma_deg", pose_sigma_deg);
+    v("sigma_floor_mm", sigma_floor_mm);
+    v("classify_sigmas", classify_sigmas);
+    v("free_space_sigmas", free_space_sigmas);
+    v("discontinuity_sigmas", discontinuity_sigmas);
+    v("clean_input", clean_input);
+    v("clean_max_angle_deg", clean_max_angle_deg);
+    v("clean_edge_sigmas", clean_edge_sigmas);
+    v("clean_edge_slope_deg", clean_edge_slope_deg);
+    v("clean_erode_px", clean_erode_px);
+    v("clean_min_neighbours", clean_min_neighbours);
+    v("clean_bilateral_px", clean_bilateral_px);
+    v("clean_periphery_px", clean_periphery_px);
+    v("evidence", evidence);
+    v("trust_frames", trust_frames);
+    v("expire_frames", expire_frames);
+    v("conflict_frames", conflict_frames);
+    v("evidence_stride_px", evidence_stride_px);
   }
   /// Throws ConfigError naming the field and the expected range.
   void validate() const;
   ClassifyParams classifyParams() const;
   AdaptiveParams adaptiveParams() const;
-  /// The units and thresholds of the mode, for the stages after classification.
-  ModeThresholds modeThresholds() const;
-  SampledParams sampledParams() const;
-  CrackParams crackParams() const;
-  VertexUpdateParams vertexUpdateParams() const;
+  /// The units and thresholds of the mode, for the stages after classification; with a sensor
+  /// model, in sigmas of the model for `frame` (sensorSigma).
+  ModeThresholds modeThresholds(const Frame* frame = nullptr) const;
+  /// The sensor model for a frame: none, the frame's own (auto) or the named one, with the pose
+  /// error given or the frame's; kNone without a sensor model.
+  SigmaModel sensorSigma(const Frame& frame) const;
+  SampledParams sampledParams(const Frame* frame = nullptr) const;
+  CrackParams crackParams(const Frame* frame = nullptr) const;
+  VertexUpdateParams vertexUpdateParams(const Frame* frame = nullptr) const;
+  VertexFilterParams vertexFilterParams(const Frame* frame = nullptr) const;
+  CleanParams cleanParams() const;
+  EvidenceParams evidenceParams() const;
 };
 
 class MabdiMapper : public Mapper {
@@ -138,6 +203,10 @@ class MabdiMapper : public Mapper {
   json params() const override { return paramsToJson(params_); }
   /// Its own rays (the map's Embree copy).
   bool renderExpected(const Intrinsics& K, const Isometry3d& T_W_C, DepthImage& out) override;
+  /// The map's own rays.
+  std::optional<double> layersAt(const Intrinsics& K, const Isometry3d& T_W_C, int stride_px, double window_m) override {
+    return map_->rays().layers(K, T_W_C, stride_px, static_cast<float>(window_m));
+  }
 
   const OmMesh& mesh() const { return map_->mesh(); }
   /// The map's ray-cast copy (per-patch Embree scenes under a top-level scene).
@@ -145,6 +214,15 @@ class MabdiMapper : public Mapper {
 
  private:
   FrameResult integrateAdaptive(const Frame& frame);
+  /// The thesis' pipeline (reference and metric modes without a sensor model).
+  FrameResult integrateThesis(const Frame& frame);
+  /// The pipeline with evidence (any mode): expected depth with bounded rays, the band's sets,
+  /// vertex update, evidence and its removals, triangulation, map update.
+  FrameResult integrateEvidence(const Frame& frame);
+  /// Stage 0 (clean_input): `frame` with its depth cleaned into cleaned_, counters into `r`.
+  const Frame& cleanFrame(const Frame& frame, FrameResult& r);
+  /// Re-casts the conflict pixels whose faces were removed and classifies them anew.
+  void recastRemoved(const Frame& frame, const DepthUnits& u, const ModeThresholds& mt);
   /// Step 3 for either triangulation, of the `novel` pixels (sampled) or the `usable` corners
   /// (grid); fills tri_pixel_ and the triangulation's counters.
   TriangleMesh triangulate(const Frame& frame, const PixelMask& novel, const PixelMask& usable, FrameResult& r);
@@ -164,6 +242,10 @@ class MabdiMapper : public Mapper {
   PixelMask novel_;                        // adaptive, sampled: reused from frame to frame
   std::vector<std::uint32_t> tri_pixel_;
   std::vector<std::uint32_t> vertex_pixel_;
+  const DepthImage* frame_in_depth_ = nullptr;  // DEBUG
+  Frame cleaned_;                          // clean_input: the frame as the stages see it
+  std::vector<float> weight_;              // clean_input with periphery weights
+  std::vector<std::vector<std::uint8_t>> gone_;  // evidence: the faces to remove, per map object
   int frame_counter_ = 0;  // frames integrated since reset
 };
 

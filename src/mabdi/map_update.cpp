@@ -130,11 +130,14 @@ MeshMap::~MeshMap() = default;
 
 void MeshMap::clear() {
   mesh_ = OmMesh();
-  if (params_.vertex_state) mesh_.add_property(vstate_);
+  if (params_.vertex_state) mesh_.add_property(vlink_);
+  if (params_.quadrics) mesh_.add_property(vstate_);
+  if (params_.filters) mesh_.add_property(vfilter_);
   // A removable map hides removed triangles from the rays instead of rebuilding their patches.
   rays_ = std::make_unique<RayScene>(RayScene::Layout::kInstanced, params_.quality, params_.removable);
   rays_->commit();
   patch_faces_.clear();
+  patch_evidence_.clear();
   obj_verts_.clear();
   siblings_.clear();
   obj_stamp_.clear();
@@ -180,6 +183,12 @@ std::size_t MeshMap::add(const TriangleMesh& S_in, const std::vector<std::uint32
       pf.reserve(patch.source_face.size());
       for (std::uint32_t f : patch.source_face) pf.push_back(handles[f]);
       setAt(patch_faces_, id, std::move(pf));
+      if (params_.evidence) {
+        // New faces are provisional, with the measurement that made them as their first support.
+        FaceEvidence fresh;
+        fresh.support = 1;
+        setAt(patch_evidence_, id, std::vector<FaceEvidence>(patch.source_face.size(), fresh));
+      }
     }
     if (!vstate) continue;
     std::vector<OmMesh::VertexHandle> ov;
@@ -202,14 +211,26 @@ std::size_t MeshMap::add(const TriangleMesh& S_in, const std::vector<std::uint32
   if (vstate) {
     const std::size_t n_orig = S_in.vertices_W.size();
     for (std::size_t v = 0; v < S.vertices_W.size(); ++v) {
+      VertexLink& ln = link(verts[v]);
+      ln = VertexLink{};
+      ln.home = home[v];
+      ln.home_local = home_local[v];
+      const std::size_t src = v < n_orig ? v : copy_of[v - n_orig];
+      const FirstObservation* fo_p = first && src < first->size() ? &(*first)[src] : nullptr;
+      if (params_.filters) {
+        VertexFilter& vf = filter(verts[v]);
+        vf = VertexFilter{};
+        if (fo_p) {
+          vf.sigma0_m = fo_p->sigma_z_m;
+          vf.var_m2 = fo_p->sigma_z_m * fo_p->sigma_z_m;
+        }
+      }
+      if (!params_.quadrics) continue;
       VertexState& st = state(verts[v]);
       st = VertexState{};
       for (int k = 0; k < 3; ++k) st.x0[k] = S.vertices_W[v][k];
-      st.home = home[v];
-      st.home_local = home_local[v];
-      const std::size_t src = v < n_orig ? v : copy_of[v - n_orig];
-      if (!first || src >= first->size()) continue;
-      const FirstObservation& fo = (*first)[src];
+      if (!fo_p) continue;
+      const FirstObservation& fo = *fo_p;
       st.sigma0_m = fo.sigma_z_m;
       // The first observation: the plane through the vertex with its normal. It adds to A only:
       // its anchor is x0 itself, so g stays 0 and the minimiser of the first quadric is x0.
@@ -223,8 +244,12 @@ std::size_t MeshMap::add(const TriangleMesh& S_in, const std::vector<std::uint32
 
 std::size_t MeshMap::bytes() const {
   std::size_t b = omMeshBytes(mesh_);
+  for (const auto& pf : patch_faces_) b += pf.capacity() * sizeof(OmMesh::FaceHandle);
+  for (const auto& pe : patch_evidence_) b += pe.capacity() * sizeof(FaceEvidence);
   if (!params_.vertex_state) return b;
-  b += mesh_.n_vertices() * sizeof(VertexState);  // OpenMesh cannot size a custom property
+  // OpenMesh cannot size a custom property.
+  b += mesh_.n_vertices() * (sizeof(VertexLink) + (params_.quadrics ? sizeof(VertexState) : 0) +
+                             (params_.filters ? sizeof(VertexFilter) : 0));
   for (const auto& ov : obj_verts_) b += ov.capacity() * sizeof(OmMesh::VertexHandle);
   for (const auto& s : siblings_) b += s.capacity() * sizeof(std::uint32_t);
   return b;
@@ -262,9 +287,12 @@ std::size_t MeshMap::moveVertices(const std::vector<Move>& moves, int frame_inde
   };
   for (const Move& m : moves) {
     mesh_.set_point(m.vh, OmMesh::Point(m.to_W.x(), m.to_W.y(), m.to_W.z()));
-    VertexState& st = state(m.vh);
+    VertexLink& st = link(m.vh);
     st.moved = frame_index;
-    for (int k = 0; k < 3; ++k) st.offset[k] = m.to_W[k] - st.x0[k];
+    if (params_.quadrics) {
+      VertexState& q = state(m.vh);
+      for (int k = 0; k < 3; ++k) q.offset[k] = m.to_W[k] - q.x0[k];
+    }
     if (st.home < obj_direct_.size() && obj_direct_[st.home])
       writes.push_back({st.home, st.home_local, m.to_W});
     else
@@ -276,7 +304,7 @@ std::size_t MeshMap::moveVertices(const std::vector<Move>& moves, int frame_inde
     const auto& ov = obj_verts_[obj];
     for (std::size_t l = 0; l < ov.size(); ++l) {
       const OmMesh::VertexHandle vh = ov[l];
-      if (vh.is_valid() && !isDeleted(vh) && state(vh).moved == frame_index)
+      if (vh.is_valid() && !isDeleted(vh) && link(vh).moved == frame_index)
         writes.push_back({obj, static_cast<std::uint32_t>(l), point(vh)});
     }
   }
@@ -310,6 +338,7 @@ bool MeshMap::mergeIfDue(bool allowed) {
   // mesh, with its faces' handles and its vertices' in the same order.
   TriangleMesh all;
   std::vector<OmMesh::FaceHandle> handles;
+  std::vector<FaceEvidence> evidence;
   std::vector<OmMesh::VertexHandle> verts;
   std::vector<std::uint32_t> merged;
   // With vertex state, every map vertex enters once (border vertices had a copy in each patch):
@@ -339,6 +368,7 @@ bool MeshMap::mergeIfDue(bool allowed) {
         const OmMesh::FaceHandle fh = prim < patch_faces_[obj].size() ? patch_faces_[obj][prim] : OmMesh::FaceHandle();
         if (!fh.is_valid()) continue;
         handles.push_back(fh);
+        if (params_.evidence) evidence.push_back(patch_evidence_[obj][prim]);
       }
       const std::uint32_t* t = mv.triangles + 3 * prim;
       all.triangles.push_back({remap[t[0]], remap[t[1]], remap[t[2]]});
@@ -347,6 +377,7 @@ bool MeshMap::mergeIfDue(bool allowed) {
   for (std::uint32_t obj : merged) {
     rays_->clearObject(obj);
     if (params_.removable) patch_faces_[obj].clear();
+    if (params_.evidence) std::vector<FaceEvidence>().swap(patch_evidence_[obj]);
     if (params_.vertex_state) {
       obj_verts_[obj].clear();
       siblings_[obj].clear();
@@ -354,11 +385,12 @@ bool MeshMap::mergeIfDue(bool allowed) {
   }
   const std::uint32_t id = rays_->addMesh(all);
   if (params_.removable) setAt(patch_faces_, id, std::move(handles));
+  if (params_.evidence) setAt(patch_evidence_, id, std::move(evidence));
   if (params_.vertex_state) {
     // Each vertex once now.
     for (std::size_t l = 0; l < verts.size(); ++l) {
       if (!verts[l].is_valid()) continue;
-      VertexState& st = state(verts[l]);
+      VertexLink& st = link(verts[l]);
       st.home = id;
       st.home_local = static_cast<std::uint32_t>(l);
     }
@@ -453,10 +485,12 @@ std::pair<std::size_t, std::size_t> MeshMap::deleteFaces(std::uint32_t obj, cons
   if (2 * rays_->numHidden(obj) > mv.num_triangles) {
     TriangleMesh rebuilt;
     std::vector<OmMesh::FaceHandle> kept;
+    std::vector<FaceEvidence> kept_evidence;
     std::vector<OmMesh::VertexHandle> kept_verts;  // vertex state: the rebuilt patch's vertices
     for (std::size_t prim = 0; prim < faces.size() && prim < mv.num_triangles; ++prim) {
       if (!faces[prim].is_valid()) continue;
       kept.push_back(faces[prim]);
+      if (params_.evidence) kept_evidence.push_back(patch_evidence_[obj][prim]);
       const auto base = static_cast<std::uint32_t>(rebuilt.vertices_W.size());
       for (int m = 0; m < 3; ++m) {
         const std::uint32_t l = mv.triangles[3 * prim + m];
@@ -469,6 +503,7 @@ std::pair<std::size_t, std::size_t> MeshMap::deleteFaces(std::uint32_t obj, cons
     rays_->replaceMesh(obj, rebuilt);
     ++rebuilds_;
     faces = std::move(kept);
+    if (params_.evidence) patch_evidence_[obj] = std::move(kept_evidence);
     if (params_.vertex_state) {
       obj_verts_[obj] = std::move(kept_verts);
       obj_direct_[obj] = 0;  // a vertex per triangle corner now: scanned
@@ -590,6 +625,17 @@ std::size_t MeshMap::removeHitFaces(const Frame& frame, AdaptiveClassification& 
   // Pixels still behind a stale layer after the last pass wait for the next frame.
   for (std::uint32_t i : dr)
     ac.set[i] = isValidDepth(frame.depth.depth_m[i]) ? PixelSet::kSupporting : PixelSet::kInvalid;
+  return removed;
+}
+
+std::size_t MeshMap::removeMarked(const std::vector<std::vector<std::uint8_t>>& gone) {
+  std::size_t removed = 0;
+  for (std::size_t obj = 0; obj < gone.size() && obj < patch_faces_.size(); ++obj) {
+    if (gone[obj].empty()) continue;
+    requestStatus();
+    removed += deleteFaces(static_cast<std::uint32_t>(obj), gone[obj]).first;
+  }
+  if (removed > 0) rays_->commit();
   return removed;
 }
 

@@ -39,20 +39,51 @@ std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::
 std::size_t appendSurfaceMirrored(OmMesh& M, TriangleMesh& S, std::vector<OmMesh::FaceHandle>& faces,
                                   std::vector<OmMesh::VertexHandle>& verts, std::vector<std::uint32_t>& copy_of);
 
-/// What a map vertex keeps for vertex adaptation (mabdi/vertex_update.hpp): its probabilistic
-/// quadric, accumulated relative to its position at creation x0 (Q(x) = (x-x0)^T A (x-x0) -
-/// 2 g^T (x-x0) + const, A symmetric: xx xy xz yy yz zz), the axial noise sigma at its creation
-/// depth, the map object that holds it, and the last frame it was touched or moved.
+/// Where a movable map vertex's Embree copies are (every vertex update keeps it): the map object
+/// that holds it and its index there, and the last frame it was moved.
+struct VertexLink {
+  std::uint32_t home = 0;        // its patch (its copies lie in that patch and the patch's siblings)
+  std::uint32_t home_local = 0;  // its index in the home patch's vertices
+  std::int32_t moved = -1;       // frame stamp
+};
+
+/// What a map vertex keeps for vertex adaptation by quadrics (vertex_update qem): its
+/// probabilistic quadric, accumulated relative to its position at creation x0 (Q(x) =
+/// (x-x0)^T A (x-x0) - 2 g^T (x-x0) + const, A symmetric: xx xy xz yy yz zz), the axial noise
+/// sigma at its creation depth, and the last frame it was touched.
 struct VertexState {
   float A[6] = {0, 0, 0, 0, 0, 0};
   float g[3] = {0, 0, 0};
   float x0[3] = {0, 0, 0};
   float offset[3] = {0, 0, 0};   // its position now, less x0 (kept by moveVertices)
   float sigma0_m = 0;
-  std::uint32_t home = 0;        // its patch (its copies lie in that patch and the patch's siblings)
-  std::uint32_t home_local = 0;  // its index in the home patch's vertices
-  std::int32_t touched = -1;     // frame stamps
-  std::int32_t moved = -1;
+  std::int32_t touched = -1;     // frame stamp
+};
+
+/// What a map vertex keeps for the 1-D Kalman filter along the ray (vertex_update kalman,
+/// mabdi/vertex_filter.hpp): its depth variance, how far it has moved from where it was made
+/// (along the rays, signed), the sigma it was made with, and this frame's sums.
+struct VertexFilter {
+  float var_m2 = 0;    // variance of its position along the ray
+  float moved_m = 0;   // signed sum of its moves
+  float sigma0_m = 0;  // sigma at its creation (the move bound's unit)
+  float sn = 0, swr = 0;  // this frame: barycentric mass and weighted residual sum
+  std::int32_t touched = -1;
+};
+
+/// The evidence of one map face (mabdi/evidence.hpp), 8 bytes: the frames in which measurements
+/// supported it and the frames since then in which they saw through it (saturating counts), the
+/// frames it was in view and unsupported while provisional, whether it is trusted, and this frame's
+/// pixel counts.
+struct FaceEvidence {
+  std::uint16_t stamp = 0xFFFF;  // the frame (mod 65536) whose pixels now_* count
+  std::uint8_t support = 0;
+  std::uint8_t conflict = 0;
+  std::uint8_t idle = 0;
+  std::uint8_t flags = 0;  // kTrusted
+  std::uint8_t now_support = 0, now_conflict = 0;
+  static constexpr std::uint8_t kTrusted = 1;
+  bool trusted() const { return flags & kTrusted; }
 };
 
 /// Adds w (n n^T + sigma_n^2 I), the matrix of a probabilistic plane quadric, to a symmetric 3x3
@@ -92,9 +123,13 @@ struct MeshMapParams {
   /// object costs about 5 kB of heap beyond what Embree's memory monitor counts (1.4 kB), and the
   /// process grows faster than that as their number rises (tools/memory_slope.py). 0: no bound.
   std::size_t max_patches = 0;
-  /// Vertex adaptation: each vertex keeps a VertexState, and each patch the vertices of its
+  /// Vertex adaptation: each vertex keeps a VertexLink, and each patch the vertices of its
   /// Embree copy, so that a vertex can be moved in both copies at once.
   bool vertex_state = false;
+  bool quadrics = false;  // and a VertexState (vertex_update qem)
+  bool filters = false;   // and a VertexFilter (vertex_update kalman)
+  /// Every face keeps a FaceEvidence (needs removable).
+  bool evidence = false;
 };
 
 /// What a removal needs to know of the classification.
@@ -152,6 +187,10 @@ class MeshMap {
   std::array<OmMesh::VertexHandle, 3> corners(std::uint32_t object_id, std::uint32_t prim,
                                               const std::vector<RayScene::MeshView>& views) const;
   VertexState& state(OmMesh::VertexHandle vh) { return mesh_.property(vstate_, vh); }
+  VertexLink& link(OmMesh::VertexHandle vh) { return mesh_.property(vlink_, vh); }
+  VertexFilter& filter(OmMesh::VertexHandle vh) { return mesh_.property(vfilter_, vh); }
+  bool hasQuadrics() const { return params_.quadrics; }
+  bool hasFilters() const { return params_.filters; }
   Vec3f point(OmMesh::VertexHandle vh) const {
     const auto& p = mesh_.point(vh);
     return {p[0], p[1], p[2]};
@@ -164,6 +203,18 @@ class MeshMap {
   /// Moves vertices in OpenMesh and in every Embree copy (the patches that hold them), refitting
   /// only those patches; `frame_index` stamps them. Returns the patches updated.
   std::size_t moveVertices(const std::vector<Move>& moves, int frame_index);
+
+  // ---- evidence (evidence) ----
+  /// Per map object, per primitive: its face's evidence (empty for cleared objects).
+  std::vector<FaceEvidence>& evidence(std::uint32_t object_id) { return patch_evidence_[object_id]; }
+  std::size_t numEvidenceObjects() const { return patch_evidence_.size(); }
+  /// Whether primitive `prim` of object `obj` is a live face of the map.
+  bool isLiveFace(std::uint32_t obj, std::uint32_t prim) const {
+    return obj < patch_faces_.size() && prim < patch_faces_[obj].size() && patch_faces_[obj][prim].is_valid();
+  }
+  /// Deletes the marked primitives of each object (`gone[obj]` empty: none) from OpenMesh and hides
+  /// them from the rays, and commits. Returns the faces removed.
+  std::size_t removeMarked(const std::vector<std::vector<std::uint8_t>>& gone);
 
   const OmMesh& mesh() const { return mesh_; }
   const RayScene& rays() const { return *rays_; }
@@ -203,6 +254,9 @@ class MeshMap {
   std::vector<int> removed_at_;  // per map object: the last frame it lost faces to a removal (-1: never)
   // vertex_state:
   OpenMesh::VPropHandleT<VertexState> vstate_;
+  OpenMesh::VPropHandleT<VertexLink> vlink_;
+  OpenMesh::VPropHandleT<VertexFilter> vfilter_;
+  std::vector<std::vector<FaceEvidence>> patch_evidence_;  // evidence: per map object, by primitive id
   std::vector<std::vector<OmMesh::VertexHandle>> obj_verts_;  // per map object, per local vertex
   std::vector<std::vector<std::uint32_t>> siblings_;           // per map object: patches sharing its vertices
   std::vector<std::int32_t> obj_stamp_;                         // per map object: scratch for moveVertices

@@ -565,7 +565,7 @@ TriangleMesh triangulateSampled(const DepthImage& D, const DepthImage& E, const 
                                 std::vector<std::uint32_t>* tri_pixel, SampledStats* stats,
                                 std::vector<std::uint32_t>* vertex_pixel) {
   thread_local Scratch scratch;
-  Ctx c{D, E, K, p, Units(p.zbuffer_units, p.scale_by_z2, K), D.width_px, D.height_px, D.size(), E.size() == D.size(), scratch};
+  Ctx c{D, E, K, p, Units(p, K), D.width_px, D.height_px, D.size(), E.size() == D.size(), scratch};
   SampledStats st;
   TriangleMesh S;
   if (tri_pixel) tri_pixel->clear();

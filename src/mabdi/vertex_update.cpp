@@ -16,6 +16,7 @@ namespace mabdi {
 namespace detail {
 
 double axialSigma(const VertexUpdateParams& p, const Intrinsics& K, double z_m) {
+  if (p.sigma.enabled()) return std::max(p.sigma.at(z_m), p.sigma_floor_m);
   if (p.zbuffer_units) {
     const double b = K.max_depth_m / (K.max_depth_m - K.min_depth_m) * K.min_depth_m;  // d = a - b / z
     return p.sensor_sigma * z_m * z_m / b;
@@ -62,7 +63,7 @@ bool depthNormalIn(const DepthImage& D, const Intrinsics& K, const DepthUnits& u
 
 bool depthNormal(const DepthImage& D, const Intrinsics& K, int col, int row, int r, const VertexUpdateParams& p,
                  double sigma_z, Vec3d& n_C, double& sigma_n2, const float* inv_z) {
-  return depthNormalIn(D, K, DepthUnits(p.zbuffer_units, p.scale_by_z2, K), col, row, r, p, sigma_z, n_C, sigma_n2, inv_z);
+  return depthNormalIn(D, K, DepthUnits(p, K), col, row, r, p, sigma_z, n_C, sigma_n2, inv_z);
 }
 
 void addPlane(VertexState& s, const Vec3d& n, const Vec3d& a_W, double sigma_n2, double w) {
@@ -150,7 +151,7 @@ using Bands = std::vector<std::vector<Contribution>>;
 std::size_t gatherMeasurements(const MeshMap& map, const Frame& frame, const RayHits& E, const VertexUpdateParams& p,
                                Bands& bands) {
   const int W = frame.K.width_px, H = frame.K.height_px;
-  const DepthUnits u(p.zbuffer_units, p.scale_by_z2, frame.K);
+  const DepthUnits u(p, frame.K);
   const Eigen::Matrix3d R = frame.T_W_C.linear();
   const int stride = std::max(p.stride_px, 1);
   const int n_rows = (H + stride - 1) / stride;
@@ -199,7 +200,7 @@ std::size_t gatherMeasurements(const MeshMap& map, const Frame& frame, const Ray
             corners = map.corners(cur_obj, cur_prim, views);
             for (int k = 0; k < 3; ++k) sums[k] = Contribution{corners[k], {0, 0, 0, 0, 0, 0}, {0, 0, 0}};
           }
-          const double sigma_z = sigma_per_z2 * static_cast<double>(z) * z + sigma_const;
+          const double sigma_z = u.sigma.enabled() ? u.sigmaM(z) : sigma_per_z2 * static_cast<double>(z) * z + sigma_const;
           Vec3d n_C;
           double sn2 = 0;
           if (!detail::depthNormalIn(frame.depth, frame.K, u, col, row, p.normal_px, p, sigma_z, n_C, sn2, inv_z.data())) continue;

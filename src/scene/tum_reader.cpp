@@ -50,10 +50,11 @@ int nearestPose(const std::vector<StampedPose>& poses, double t, double tol_s) {
   return best;
 }
 
-Intrinsics loadCameraFile(const std::string& path, double* scale) {
+Intrinsics loadCameraFile(const std::string& path, double* scale, SigmaModel* sensor) {
   const json j = readJsonFile(path);
   const JsonObject o(j, path, "");
-  o.allowOnly({"width_px", "height_px", "fx", "fy", "cx", "cy", "depth_scale", "min_depth_m", "max_depth_m"});
+  o.allowOnly({"width_px", "height_px", "fx", "fy", "cx", "cy", "depth_scale", "min_depth_m", "max_depth_m", "sensor_model",
+               "zbuffer_sigma", "sensor_c0_m", "sensor_c2_per_m", "sensor_z0_m", "pose_error"});
   Intrinsics K;
   K.width_px = o.integer("width_px");
   K.height_px = o.integer("height_px");
@@ -68,6 +69,19 @@ Intrinsics loadCameraFile(const std::string& path, double* scale) {
     *scale = o.number("depth_scale");
     if (!(*scale > 0)) o.fail("depth_scale", "a positive number of depth units per metre");
   }
+  SigmaModel m;
+  m.near_m = K.min_depth_m;
+  m.far_m = K.max_depth_m;
+  m.zbuffer_sigma = o.number("zbuffer_sigma", m.zbuffer_sigma);
+  if (!(m.zbuffer_sigma > 0 && m.zbuffer_sigma < 1)) o.fail("zbuffer_sigma", "a z-buffer sigma in (0, 1)");
+  m.c0_m = o.number("sensor_c0_m", m.c0_m);
+  m.c2_per_m = o.number("sensor_c2_per_m", m.c2_per_m);
+  m.z0_m = o.number("sensor_z0_m", m.z0_m);
+  if (!(m.c0_m >= 0 && m.c0_m < 1)) o.fail("sensor_c0_m", "a sigma in [0, 1) m");
+  if (!(m.c2_per_m >= 0 && m.c2_per_m < 1)) o.fail("sensor_c2_per_m", "a coefficient in [0, 1) per m");
+  if (!(m.z0_m >= 0 && m.z0_m < 100)) o.fail("sensor_z0_m", "a depth in [0, 100) m");
+  applySensorNames(m, o.string("sensor_model", ""), o.string("pose_error", ""), path);
+  if (sensor) *sensor = m;
   return K;
 }
 
@@ -77,12 +91,16 @@ TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(d
   // Intrinsics.
   if (opt.camera == "fr1" || opt.camera == "fr2" || opt.camera == "fr3") {
     K_ = tumSensorIntrinsics(opt.camera);
+    sensor_ = tumKinectSensor();
   } else {
     const std::string cam = opt.camera.empty() ? (fs::path(dir) / "camera.json").string() : opt.camera;
     if (!pathExists(cam))
       throw IoError(cam + ": camera file not found; expected camera.json in the sequence (as `simulate` writes it) or --camera FILE|fr1|fr2|fr3");
-    K_ = loadCameraFile(cam, &scale_);
+    K_ = loadCameraFile(cam, &scale_, &sensor_);
   }
+  applySensorNames(sensor_, opt.sensor_model, opt.pose_error, dir);
+  sensor_.near_m = K_.min_depth_m;
+  sensor_.far_m = K_.max_depth_m;
   // Depth listing.
   std::vector<std::pair<double, std::string>> listing;
   const fs::path list = fs::path(dir) / "depth.txt";
@@ -135,6 +153,15 @@ TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(d
     e.depth_file = listing[i].second;
     e.pose = poses[pi];
     e.pose_dt_s = std::abs(poses[pi].timestamp_s - e.timestamp_s);
+    // The motion there: the poses about a frame period (1/30 s) apart around it.
+    int a = pi, b = pi;
+    while (a > 0 && poses[pi].timestamp_s - poses[a].timestamp_s < 0.0167) --a;
+    while (b + 1 < static_cast<int>(poses.size()) && poses[b].timestamp_s - poses[pi].timestamp_s < 0.0167) ++b;
+    const double span = poses[b].timestamp_s - poses[a].timestamp_s;
+    if (span > 0) {
+      e.speed_mps = (poses[b].T_W_C.translation() - poses[a].T_W_C.translation()).norm() / span;
+      e.turn_radps = Eigen::AngleAxisd(poses[b].T_W_C.linear() * poses[a].T_W_C.linear().transpose()).angle() / span;
+    }
     frames_.push_back(e);
     ++kept;
   }
@@ -158,6 +185,7 @@ Frame TumSequence::read(int i) const {
   f.timestamp_s = e.timestamp_s;
   f.T_W_C = e.pose.T_W_C;
   f.K = K_;
+  f.sensor = withMotion(sensor_, e.speed_mps, e.turn_radps);
   f.depth = DepthImage(img.width_px, img.height_px);
   const double inv = 1.0 / scale_;
   for (std::size_t p = 0; p < img.pixels.size(); ++p) {

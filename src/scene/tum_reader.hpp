@@ -18,6 +18,10 @@ struct TumOptions {
   int first_frame = 0;
   int stride = 1;
   int max_frames = -1;                  // -1: all
+  /// The sensor's noise model and the poses' error (core/sigma_model.hpp), over what camera.json
+  /// or the fr1/fr2/fr3 preset says (kinect_nguyen and mocap); empty: as they say.
+  std::string sensor_model;
+  std::string pose_error;
 };
 
 struct TumFrameEntry {
@@ -25,6 +29,8 @@ struct TumFrameEntry {
   std::string depth_file;   // absolute path
   StampedPose pose;         // associated ground-truth pose
   double pose_dt_s = 0;     // |depth stamp - pose stamp|
+  double speed_mps = 0;     // the camera's speed and turn rate there, from the ground truth
+  double turn_radps = 0;
 };
 
 struct TumSkip {
@@ -40,6 +46,8 @@ class TumSequence {
   const std::string& dir() const { return dir_; }
   std::string name() const;
   const Intrinsics& intrinsics() const { return K_; }
+  /// The sensor's noise and the poses' error, as every frame carries them (Frame::sensor).
+  const SigmaModel& sensor() const { return sensor_; }
   double depthScale() const { return scale_; }
   const std::vector<TumFrameEntry>& frames() const { return frames_; }
   /// Depth frames dropped because no pose lay within the tolerance (counted, reported).
@@ -53,15 +61,19 @@ class TumSequence {
  private:
   std::string dir_;
   Intrinsics K_;
+  SigmaModel sensor_;
   double scale_ = 5000.0;
   std::vector<TumFrameEntry> frames_;
   std::vector<TumSkip> skipped_;
   std::vector<std::string> rejected_poses_;
 };
 
-/// camera.json: {"width_px","height_px","fx","fy","cx","cy","depth_scale","min_depth_m","max_depth_m"}
-/// (strict keys); `*scale` receives depth_scale when present.
-Intrinsics loadCameraFile(const std::string& path, double* scale);
+/// camera.json: {"width_px","height_px","fx","fy","cx","cy","depth_scale","min_depth_m","max_depth_m",
+/// and optionally the sensor: "sensor_model" (a name of core/sigma_model.hpp), "zbuffer_sigma",
+/// "sensor_c0_m", "sensor_c2_per_m", "sensor_z0_m" (coefficients), "pose_error" (a preset or
+/// "T_MM,ROT_DEG")} (strict keys); `*scale` receives depth_scale when present, `*sensor` (if given)
+/// the sensor it names (kNone when it names none).
+Intrinsics loadCameraFile(const std::string& path, double* scale, SigmaModel* sensor = nullptr);
 /// The TUM RGB-D benchmark's published intrinsics for its Kinect sensors (640x480), with the
 /// Kinect v1's useful range 0.5-4.0 m.
 Intrinsics tumSensorIntrinsics(const std::string& name);

@@ -17,6 +17,7 @@ Frame DepthSensor::capture(int index, const StampedPose& pose, std::vector<Vec3f
   f.timestamp_s = pose.timestamp_s;
   f.T_W_C = pose.T_W_C;
   f.K = K_;
+  f.sensor = sigmaModelOf(noise_, K_);
   RayHits hits;
   scene_.render(K_, pose.T_W_C, hits, false, /*clip_to_range=*/true);
   if (true_points_W) {

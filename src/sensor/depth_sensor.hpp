@@ -21,6 +21,8 @@ class DepthSensor {
 
   const Intrinsics& intrinsics() const { return K_; }
   const NoiseParams& noise() const { return noise_; }
+  /// The sigma model of its noise, as every frame carries it (Frame::sensor).
+  SigmaModel sigmaModel() const { return sigmaModelOf(noise_, K_); }
 
  private:
   const RayScene& scene_;

@@ -36,6 +36,24 @@ double noiseSigmaAt(const NoiseParams& p, const Intrinsics& K, double z_m) {
   }
 }
 
+SigmaModel sigmaModelOf(const NoiseParams& p, const Intrinsics& K) {
+  SigmaModel m;
+  m.near_m = K.min_depth_m;
+  m.far_m = K.max_depth_m;
+  switch (p.model) {
+    case NoiseModel::kZBuffer:
+      m.kind = SigmaModel::Kind::kZBuffer;
+      m.zbuffer_sigma = p.zbuffer_sigma;
+      break;
+    case NoiseModel::kKinect:
+      m.kind = SigmaModel::Kind::kKhoshelham;
+      m.khoshelham_per_m = p.kinect_coeff_per_m;
+      break;
+    default: break;
+  }
+  return m;
+}
+
 namespace detail {
 double gaussian(std::uint64_t seed, std::uint64_t frame, std::uint64_t pixel) {
   double a, b;

@@ -33,6 +33,9 @@ inline double metricFromZbuffer(double d, double n, double f) { return n / (1.0 
 
 /// Axial standard deviation of a model at depth z (first order for the z-buffer model).
 double noiseSigmaAt(const NoiseParams& p, const Intrinsics& K, double z_m);
+/// The sigma model of a noise model (core/sigma_model.hpp) with the sensor's range: what every
+/// simulated frame carries (Frame::sensor). kNone for noise "none".
+SigmaModel sigmaModelOf(const NoiseParams& p, const Intrinsics& K);
 
 namespace detail {
 /// SplitMix64 finaliser: the counter-based hash behind every deterministic draw.

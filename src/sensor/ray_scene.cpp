@@ -811,6 +811,50 @@ void RayScene::render(const Intrinsics& K, const Isometry3d& T_W_C, RayHits& out
   impl_->check("rtcIntersect16");
 }
 
+double RayScene::layers(const Intrinsics& K, const Isometry3d& T_W_C, int stride_px, float window_m, float min_gap_m,
+                        std::size_t* rays) const {
+  const int stride = std::max(1, stride_px);
+  std::vector<std::uint32_t> px;
+  for (int row = 0; row < K.height_px; row += stride)
+    for (int col = 0; col < K.width_px; col += stride) px.push_back(static_cast<std::uint32_t>(row * K.width_px + col));
+  PixelHits hits;
+  std::vector<float> t_near(px.size(), static_cast<float>(K.min_depth_m)), t_far(px.size(), static_cast<float>(K.max_depth_m));
+  castPixels(K, T_W_C, px, t_near, t_far, hits);
+  // The rays that hit, with the end of their window; then the next surface along each, until none.
+  std::vector<std::uint32_t> live, live_px;
+  std::vector<float> end;
+  for (std::size_t i = 0; i < px.size(); ++i) {
+    if (!isValidDepth(hits.depth_m[i])) continue;
+    live.push_back(static_cast<std::uint32_t>(i));
+    live_px.push_back(px[i]);
+    end.push_back(hits.depth_m[i] + window_m);
+  }
+  const std::size_t n_rays = live.size();
+  if (rays) *rays = n_rays;
+  if (n_rays == 0) return 0.0;
+  std::size_t surfaces = n_rays;
+  std::vector<float> from(n_rays);
+  for (std::size_t j = 0; j < n_rays; ++j) from[j] = hits.depth_m[live[j]];
+  for (int pass = 0; pass < 16 && !live_px.empty(); ++pass) {
+    std::vector<float> near(live_px.size());
+    for (std::size_t j = 0; j < live_px.size(); ++j) near[j] = from[j] + min_gap_m;
+    castPixels(K, T_W_C, live_px, near, end, hits);
+    std::vector<std::uint32_t> next_px;
+    std::vector<float> next_from, next_end;
+    for (std::size_t j = 0; j < live_px.size(); ++j) {
+      if (!isValidDepth(hits.depth_m[j])) continue;
+      ++surfaces;
+      next_px.push_back(live_px[j]);
+      next_from.push_back(hits.depth_m[j]);
+      next_end.push_back(end[j]);
+    }
+    live_px.swap(next_px);
+    from.swap(next_from);
+    end.swap(next_end);
+  }
+  return static_cast<double>(surfaces) / static_cast<double>(n_rays);
+}
+
 void RayScene::castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const std::vector<std::uint32_t>& pixels,
                           const std::vector<float>& t_near, const std::vector<float>& t_far, PixelHits& out) const {
   if (impl_->dirty)

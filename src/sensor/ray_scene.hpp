@@ -134,6 +134,15 @@ class RayScene {
   void castPixels(const Intrinsics& K, const Isometry3d& T_W_C, const std::vector<std::uint32_t>& pixels,
                   const std::vector<float>& t_near, const std::vector<float>& t_far, PixelHits& out) const;
 
+  /// Layers: over every stride_px-th pixel (of every stride_px-th row) whose ray hits the scene
+  /// within the camera's range, the mean number of surfaces the ray meets from its first hit to
+  /// `window_m` behind it (along the optical axis), the first included: 1 for a single surface.
+  /// Hits closer than `min_gap_m` to the one before count once (a ray through a shared edge, or
+  /// two triangles of one surface). `rays`, if given, receives the number of rays averaged.
+  /// 0 when no ray hits.
+  double layers(const Intrinsics& K, const Isometry3d& T_W_C, int stride_px, float window_m, float min_gap_m = 0.001f,
+                std::size_t* rays = nullptr) const;
+
   /// Line of sight: out[i] = 1 when nothing lies between `origin_W` and `targets_W[i]` (the segment
   /// minus its last `end_eps_m`, so a target on the surface does not hide itself), else 0. One
   /// incoherent ray per target, in parallel.

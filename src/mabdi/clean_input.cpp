@@ -1,0 +1,243 @@
+// Stage 0 of a MABDI frame on a real sensor: the input cleaning (mabdi/clean_input.hpp).
+#include "mabdi/clean_input.hpp"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+
+#include <algorithm>
+#include <cmath>
+
+namespace mabdi {
+namespace {
+
+constexpr double kDeg = 3.14159265358979323846 / 180.0;
+
+template <class F>
+void parallelRows(int H, F&& f) {
+  tbb::parallel_for(tbb::blocked_range<int>(0, H, 8), [&](const tbb::blocked_range<int>& r) {
+    for (int row = r.begin(); row < r.end(); ++row) f(row);
+  });
+}
+
+// The largest depth difference the edge test lets two 4-neighbours at depth z have.
+struct EdgeAllowance {
+  double slope;  // tan(edge_slope) / f
+  double k;      // edge_sigmas sqrt(2)
+  const SigmaModel& sigma;
+  float operator()(float z) const { return static_cast<float>(z * slope + k * sigma.axial(z)); }
+};
+
+EdgeAllowance allowanceOf(const Intrinsics& K, const SigmaModel& sigma, const CleanParams& p) {
+  return {std::tan(p.edge_slope_deg * kDeg) / std::min(K.fx, K.fy), p.edge_sigmas * std::sqrt(2.0), sigma};
+}
+
+// Chebyshev dilation of a mask by r pixels (a row pass, then a column pass).
+std::vector<std::uint8_t> dilate(const std::vector<std::uint8_t>& m, int W, int H, int r) {
+  if (r <= 0) return m;
+  std::vector<std::uint8_t> rows(m.size(), 0), out(m.size(), 0);
+  parallelRows(H, [&](int row) {
+    const std::uint8_t* in = m.data() + static_cast<std::size_t>(row) * W;
+    std::uint8_t* o = rows.data() + static_cast<std::size_t>(row) * W;
+    for (int col = 0; col < W; ++col) {
+      if (!in[col]) continue;
+      std::fill(o + std::max(0, col - r), o + std::min(W, col + r + 1), std::uint8_t{1});
+    }
+  });
+  parallelRows(H, [&](int row) {
+    std::uint8_t* o = out.data() + static_cast<std::size_t>(row) * W;
+    for (int rr = std::max(0, row - r); rr <= std::min(H - 1, row + r); ++rr) {
+      const std::uint8_t* in = rows.data() + static_cast<std::size_t>(rr) * W;
+      for (int col = 0; col < W; ++col) o[col] |= in[col];
+    }
+  });
+  return out;
+}
+
+}  // namespace
+
+namespace detail {
+
+std::vector<std::uint8_t> depthEdges(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma,
+                                     const CleanParams& p) {
+  const int W = D.width_px, H = D.height_px;
+  const EdgeAllowance allow = allowanceOf(K, sigma, p);
+  std::vector<std::uint8_t> edge(D.size(), 0);
+  // Right neighbours in one pass by row (a row's pairs touch its own bytes only); lower
+  // neighbours in two: mark each pixel that differs from the one below it, then each row takes its
+  // own marks and those of the row above.
+  parallelRows(H, [&](int row) {
+    const float* z = D.depth_m.data() + static_cast<std::size_t>(row) * W;
+    std::uint8_t* e = edge.data() + static_cast<std::size_t>(row) * W;
+    for (int col = 0; col + 1 < W; ++col) {
+      const float a = z[col], b = z[col + 1];
+      if (!(a > 0) || !(b > 0)) continue;
+      if (std::abs(a - b) > allow(std::min(a, b))) e[col] = e[col + 1] = 1;
+    }
+  });
+  std::vector<std::uint8_t> down(D.size(), 0);  // 1: the pixel differs from the one below it
+  parallelRows(H - 1, [&](int row) {
+    const float* z = D.depth_m.data() + static_cast<std::size_t>(row) * W;
+    std::uint8_t* d = down.data() + static_cast<std::size_t>(row) * W;
+    for (int col = 0; col < W; ++col) {
+      const float a = z[col], b = z[col + W];
+      if (a > 0 && b > 0 && std::abs(a - b) > allow(std::min(a, b))) d[col] = 1;
+    }
+  });
+  parallelRows(H, [&](int row) {
+    std::uint8_t* e = edge.data() + static_cast<std::size_t>(row) * W;
+    const std::uint8_t* d = down.data() + static_cast<std::size_t>(row) * W;
+    const std::uint8_t* up = row > 0 ? d - W : nullptr;
+    for (int col = 0; col < W; ++col) e[col] |= d[col] | (up ? up[col] : 0);
+  });
+  return edge;
+}
+
+float viewCosine(const DepthImage& Z, const Intrinsics& K, int col, int row, int r, float max_step_m) {
+  const int W = Z.width_px, H = Z.height_px;
+  const float z = Z.at(col, row);
+  if (!(z > 0)) return -1.0f;
+  auto point = [&](int c, int rr, float zz) {
+    return Vec3f(static_cast<float>((c - K.cx) / K.fx) * zz, static_cast<float>((rr - K.cy) / K.fy) * zz, zz);
+  };
+  const Vec3f p0 = point(col, row, z);
+  // A tangent from the two sides (either one where the other is off the surface or unmeasured).
+  auto tangent = [&](int dc, int dr, Vec3f& t) {
+    const int c1 = col + dc * r, r1 = row + dr * r, c0 = col - dc * r, r0 = row - dr * r;
+    const float lim = max_step_m * static_cast<float>(r);
+    const bool ok1 = c1 >= 0 && r1 >= 0 && c1 < W && r1 < H && Z.at(c1, r1) > 0 && std::abs(Z.at(c1, r1) - z) <= lim;
+    const bool ok0 = c0 >= 0 && r0 >= 0 && c0 < W && r0 < H && Z.at(c0, r0) > 0 && std::abs(Z.at(c0, r0) - z) <= lim;
+    if (ok1 && ok0)
+      t = point(c1, r1, Z.at(c1, r1)) - point(c0, r0, Z.at(c0, r0));
+    else if (ok1)
+      t = point(c1, r1, Z.at(c1, r1)) - p0;
+    else if (ok0)
+      t = p0 - point(c0, r0, Z.at(c0, r0));
+    else
+      return false;
+    return true;
+  };
+  Vec3f tu, tv;
+  if (!tangent(1, 0, tu) || !tangent(0, 1, tv)) return -1.0f;
+  const Vec3f n = tu.cross(tv);
+  const float nn = n.norm(), pn = p0.norm();
+  if (!(nn > 0) || !(pn > 0)) return -1.0f;
+  return std::abs(n.dot(p0)) / (nn * pn);
+}
+
+DepthImage bilateral(const DepthImage& D, double sigma_px) {
+  const int W = D.width_px, H = D.height_px;
+  const int r = std::max(1, static_cast<int>(std::ceil(2.0 * sigma_px)));
+  std::vector<float> ws(static_cast<std::size_t>(r) + 1);
+  for (int k = 0; k <= r; ++k) ws[k] = static_cast<float>(std::exp(-0.5 * k * k / (sigma_px * sigma_px)));
+  // One pass along rows (dc = 1) or columns (dc = W) of `in` into `out`.
+  auto pass = [&](const DepthImage& in, DepthImage& out, bool along_rows) {
+    parallelRows(H, [&](int row) {
+      for (int col = 0; col < W; ++col) {
+        const float z = in.at(col, row);
+        if (!(z > 0)) {
+          out.at(col, row) = kInvalidDepth;
+          continue;
+        }
+        const float inv_range = 1.0f / (2.0f * (0.05f * z) * (0.05f * z));
+        float sw = ws[0], sz = ws[0] * z;
+        for (int k = -r; k <= r; ++k) {
+          if (k == 0) continue;
+          const int c = along_rows ? col + k : col, rr = along_rows ? row : row + k;
+          if (c < 0 || rr < 0 || c >= W || rr >= H) continue;
+          const float zk = in.at(c, rr);
+          if (!(zk > 0)) continue;
+          const float w = ws[std::abs(k)] * std::exp(-(zk - z) * (zk - z) * inv_range);
+          sw += w;
+          sz += w * zk;
+        }
+        out.at(col, row) = sz / sw;
+      }
+    });
+  };
+  DepthImage tmp(W, H), out(W, H);
+  pass(D, tmp, true);
+  pass(tmp, out, false);
+  return out;
+}
+
+}  // namespace detail
+
+CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma, const CleanParams& p,
+                      DepthImage& out, std::vector<float>* weight) {
+  const int W = D.width_px, H = D.height_px;
+  CleanStats st;
+  const std::vector<std::uint8_t> edge = detail::depthEdges(D, K, sigma, p);
+  const std::vector<std::uint8_t> near_edge = dilate(edge, W, H, p.erode_px);
+  const EdgeAllowance allow = allowanceOf(K, sigma, p);
+  const DepthImage smoothed = p.bilateral_px > 0 ? detail::bilateral(D, p.bilateral_px) : DepthImage();
+  const DepthImage& Zn = p.bilateral_px > 0 ? smoothed : D;
+  const float min_cos = static_cast<float>(std::cos(std::min(p.max_angle_deg, 90.0) * kDeg));
+  const bool angle_test = p.max_angle_deg < 90.0;
+  out.width_px = W;
+  out.height_px = H;
+  out.depth_m.assign(D.size(), kInvalidDepth);
+  // Why each pixel goes: 1 edge, 2 eroded, 3 isolated, 4 grazing (the first that applies).
+  std::vector<std::uint8_t> why(D.size(), 0);
+  parallelRows(H, [&](int row) {
+    for (int col = 0; col < W; ++col) {
+      const std::size_t i = static_cast<std::size_t>(row) * W + col;
+      const float z = D.depth_m[i];
+      if (!(z > 0)) continue;
+      if (edge[i]) {
+        why[i] = 1;
+        continue;
+      }
+      if (near_edge[i]) {
+        why[i] = 2;
+        continue;
+      }
+      if (p.min_neighbours > 0) {
+        const float lim = allow(z);
+        int n = 0;
+        for (int dr = -1; dr <= 1; ++dr)
+          for (int dc = -1; dc <= 1; ++dc) {
+            if (!dr && !dc) continue;
+            const int c = col + dc, rr = row + dr;
+            if (c < 0 || rr < 0 || c >= W || rr >= H) continue;
+            const float zk = D.at(c, rr);
+            n += zk > 0 && std::abs(zk - z) <= (dr && dc ? 2.0f * lim : lim);
+          }
+        if (n < p.min_neighbours) {
+          why[i] = 3;
+          continue;
+        }
+      }
+      if (angle_test) {
+        const float c = detail::viewCosine(Zn, K, col, row, std::max(1, p.normal_px), allow(z));
+        if (c >= 0 && c < min_cos) {
+          why[i] = 4;
+          continue;
+        }
+      }
+      out.depth_m[i] = z;
+    }
+  });
+  for (std::size_t i = 0; i < why.size(); ++i) {
+    switch (why[i]) {
+      case 1: ++st.edge_px; break;
+      case 2: ++st.eroded_px; break;
+      case 3: ++st.isolated_px; break;
+      case 4: ++st.grazing_px; break;
+      default: st.kept_px += out.depth_m[i] > 0; break;
+    }
+  }
+  if (weight && p.periphery_px > 0) {
+    weight->resize(D.size());
+    parallelRows(H, [&](int row) {
+      for (int col = 0; col < W; ++col) {
+        const double r = std::hypot(col - K.cx, row - K.cy) / p.periphery_px;
+        const double g = 1.0 + std::pow(r, 10.0);
+        (*weight)[static_cast<std::size_t>(row) * W + col] = static_cast<float>(1.0 / (g * g));
+      }
+    });
+  }
+  return st;
+}
+
+}  // namespace mabdi

@@ -1,0 +1,147 @@
+// A stage of a MABDI frame on a real sensor: the faces' evidence over frames (mabdi/evidence.hpp).
+#include "mabdi/evidence.hpp"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+
+namespace mabdi {
+namespace detail {
+
+bool settleFace(FaceEvidence& ev, const EvidenceParams& p, std::size_t* trusted_now) {
+  if (ev.now_conflict > ev.now_support) {
+    if (ev.conflict < 255) ++ev.conflict;
+  } else if (ev.now_support > 0) {
+    if (ev.support < 255) ++ev.support;
+    ev.conflict = 0;
+    if (!ev.trusted() && ev.support >= p.trust_frames) {
+      ev.flags |= FaceEvidence::kTrusted;
+      ev.idle = 0;
+      if (trusted_now) ++*trusted_now;
+    }
+  }
+  return ev.conflict >= p.conflict_frames;
+}
+
+}  // namespace detail
+
+namespace {
+
+struct FaceRef {
+  std::uint32_t obj, prim;
+};
+
+// Whether a face whose centroid is `c_W` is in view: it projects into the image onto a measurement
+// that does not lie in front of it by more than the band (the face is not hidden behind what the
+// sensor sees).
+struct InView {
+  const Frame& frame;
+  const DepthUnits& u;
+  double explained;
+  Eigen::Matrix4f T_C_W;
+  bool operator()(const Vec3f& c_W) const {
+    const Eigen::Vector4f c = T_C_W * Eigen::Vector4f(c_W.x(), c_W.y(), c_W.z(), 1.0f);
+    if (!(c.z() > 0)) return false;
+    const Intrinsics& K = frame.K;
+    const int col = static_cast<int>(std::floor(K.fx * c.x() / c.z() + K.cx + 0.5));
+    const int row = static_cast<int>(std::floor(K.fy * c.y() / c.z() + K.cy + 0.5));
+    if (col < 0 || row < 0 || col >= K.width_px || row >= K.height_px) return false;
+    const float z = frame.depth.at(col, row);
+    return isValidDepth(z) && u.code(c.z()) <= u.code(z) + u.thr(explained, z);
+  }
+};
+
+}  // namespace
+
+EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
+                             const DepthUnits& u, double explained, const EvidenceParams& p, int stamp,
+                             std::vector<std::vector<std::uint8_t>>& gone) {
+  EvidenceStats st;
+  const int W = frame.K.width_px, H = frame.K.height_px;
+  const std::uint16_t now = static_cast<std::uint16_t>(stamp & 0xFFFF);
+  const std::size_t n_obj = map.numEvidenceObjects();
+  gone.assign(n_obj, {});
+  // 1. The pixels speak for the faces their rays meet first (serial: faces are shared by pixels).
+  std::vector<FaceRef> touched;
+  const int stride = std::max(1, p.stride_px);
+  if (E.object_id.size() == set.size() && E.prim_id.size() == set.size()) {
+    for (int row = 0; row < H; row += stride)
+      for (int col = 0; col < W; col += stride) {
+        const std::size_t i = static_cast<std::size_t>(row) * W + col;
+        const PixelSet s = set[i];
+        if (s != PixelSet::kSupporting && s != PixelSet::kRemoved) continue;
+        const std::uint32_t obj = E.object_id[i], prim = E.prim_id[i];
+        if (obj >= n_obj || !map.isLiveFace(obj, prim)) continue;
+        FaceEvidence& ev = map.evidence(obj)[prim];
+        if (ev.stamp != now) {
+          ev.stamp = now;
+          ev.now_support = ev.now_conflict = 0;
+          touched.push_back({obj, prim});
+        }
+        if (s == PixelSet::kSupporting) {
+          ++st.support_px;
+          if (ev.now_support < 255) ++ev.now_support;
+        } else {
+          ++st.conflict_px;
+          if (ev.now_conflict < 255) ++ev.now_conflict;
+        }
+      }
+  }
+  auto mark = [&](std::uint32_t obj, std::uint32_t prim) {
+    auto& g = gone[obj];
+    if (g.empty()) g.assign(map.evidence(obj).size(), 0);
+    g[prim] = 1;
+  };
+  // 2. Each face the pixels spoke for settles its frame.
+  for (const FaceRef& f : touched) {
+    FaceEvidence& ev = map.evidence(f.obj)[f.prim];
+    const bool supported = ev.now_support > 0 && ev.now_support >= ev.now_conflict;
+    st.faces_supported += supported;
+    st.faces_conflicted += ev.now_conflict > ev.now_support;
+    const bool condemned = detail::settleFace(ev, p, &st.faces_trusted_now);
+    const bool expired = !supported && detail::idleFace(ev, p);
+    if (condemned || expired) {
+      mark(f.obj, f.prim);
+      (condemned ? st.faces_condemned : st.faces_expired) += 1;
+    }
+  }
+  // 3. The provisional faces no pixel spoke for: idle where in view. In parallel over the objects
+  //    (each writes only its own faces' evidence and marks).
+  const InView in_view{frame, u, explained, frame.T_W_C.inverse().matrix().cast<float>()};
+  std::vector<std::size_t> expired_of(n_obj, 0), prov_of(n_obj, 0), trusted_of(n_obj, 0);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_obj, 4), [&](const tbb::blocked_range<std::size_t>& rg) {
+    for (std::size_t obj = rg.begin(); obj < rg.end(); ++obj) {
+      auto& evs = map.evidence(static_cast<std::uint32_t>(obj));
+      if (evs.empty()) continue;
+      const RayScene::MeshView mv = map.rays().meshView(static_cast<std::uint32_t>(obj));
+      for (std::size_t prim = 0; prim < evs.size() && prim < mv.num_triangles; ++prim) {
+        if (!map.isLiveFace(static_cast<std::uint32_t>(obj), static_cast<std::uint32_t>(prim))) continue;
+        FaceEvidence& ev = evs[prim];
+        if (ev.trusted()) {
+          ++trusted_of[obj];
+          continue;
+        }
+        ++prov_of[obj];
+        if (ev.stamp == now) continue;  // settled above
+        const std::uint32_t* t = mv.triangles + 3 * prim;
+        Vec3f c = Vec3f::Zero();
+        for (int k = 0; k < 3; ++k) c += Eigen::Map<const Vec3f>(mv.vertices_xyz + 3 * static_cast<std::size_t>(t[k])) / 3.0f;
+        if (!in_view(c) || !detail::idleFace(ev, p)) continue;
+        auto& g = gone[obj];
+        if (g.empty()) g.assign(evs.size(), 0);
+        g[prim] = 1;
+        ++expired_of[obj];
+      }
+    }
+  });
+  for (std::size_t obj = 0; obj < n_obj; ++obj) {
+    st.faces_expired += expired_of[obj];
+    st.faces_provisional += prov_of[obj];
+    st.faces_trusted += trusted_of[obj];
+  }
+  return st;
+}
+
+}  // namespace mabdi
