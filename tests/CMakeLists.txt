@@ -13,7 +13,8 @@ set(MABDI_TEST_SOURCES
   test_motion.cpp
   test_front_end.cpp
   test_render.cpp
-  test_cells.cpp)
+  test_cells.cpp
+  test_real_sensor.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})

@@ -284,10 +284,11 @@ json DepthConsistencyAccumulator::result() const {
                        {"in_front_ratio", ratio(fr)},
                        {"behind_ratio", ratio(both - ex - fr)}});
   }
+  json per_sigma = json::array();
   for (std::size_t t = 0; t < sigmas.size() && measured_s > 0; ++t) {
     const std::size_t ex = t < explained_s.size() ? explained_s[t] : 0, fr = t < in_front_s.size() ? in_front_s[t] : 0;
     const double m = static_cast<double>(measured_s);
-    per_tau.push_back({{"sigmas", sigmas[t]},
+    per_sigma.push_back({{"sigmas", sigmas[t]},
                        {"explained_ratio", static_cast<double>(ex) / m},
                        {"in_front_ratio", static_cast<double>(fr) / m},
                        {"behind_ratio", static_cast<double>(both_s - ex - fr) / m}});
@@ -296,6 +297,7 @@ json DepthConsistencyAccumulator::result() const {
           {"measured_pixels", measured},
           {"valid_in_both", both},
           {"missing_ratio", ratio(measured - both)},
+          {"per_sigma", per_sigma},
           {"depth_l1_m", both ? l1_sum / static_cast<double>(both) : 0.0},
           {"per_tau", per_tau}};
 }

@@ -98,8 +98,9 @@ json meshQuality(const TriangleMesh& recon, const RayScene& recon_rays, const Ra
 /// mesh occludes it) or behind it.
 struct DepthConsistencyAccumulator {
   std::vector<double> taus_m;
-  /// Thresholds of k sigma(D) per pixel (`sigma` of the frame, added to the per_tau list as
-  /// {"sigmas": k, ...}); skipped for frames whose sensor model is kNone.
+  /// Thresholds of k sigma(D) per pixel (`sigma` of the frame), in "per_sigma": [{"sigmas": k,
+  /// "explained_ratio", "in_front_ratio", "behind_ratio"}]; frames whose sensor model is kNone are
+  /// left out of it.
   std::vector<double> sigmas;
   std::vector<std::size_t> explained_s, in_front_s;
   std::size_t measured_s = 0, both_s = 0;

@@ -56,6 +56,16 @@ struct DepthUnits {
     }
     return static_cast<float>(zbuf || !scaled ? t : t * z * z);
   }
+  /// The same for a threshold within one image (discontinuities, the triangulation's tolerance,
+  /// the feature image's noise): with a sensor model, t sigmas of the sensor's own axial noise at
+  /// z, without the pose term (one image shares its pose).
+  float thrAxial(double t, float z) const {
+    if (sigma.enabled()) {
+      const float m = static_cast<float>(t) * std::max(static_cast<float>(sigma.axial(z)), sigma_floor);
+      return zbuf ? m * zb / (z * z) : m;
+    }
+    return thr(t, z);
+  }
 };
 
 }  // namespace mabdi

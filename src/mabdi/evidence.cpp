@@ -33,30 +33,42 @@ struct FaceRef {
   std::uint32_t obj, prim;
 };
 
-// Whether a face whose centroid is `c_W` is in view: it projects into the image onto a measurement
-// that does not lie in front of it by more than the band (the face is not hidden behind what the
-// sensor sees).
-struct InView {
+// What a face whose centroid is `c_W` sees at the pixel it projects to: nothing (outside the image,
+// no measurement there, or the face is hidden: the ray of that pixel meets another surface in front
+// of it, or the sensor sees something in front of it), support (the measurement lies within the
+// band of the face), a conflict (beyond it by more than the free-space threshold) or neither
+// (in view, between the two).
+enum class Look { kNone, kSupport, kConflict, kIdle };
+struct Projector {
   const Frame& frame;
+  const RayHits& E;
   const DepthUnits& u;
-  double explained;
+  double explained, free_space;
   Eigen::Matrix4f T_C_W;
-  bool operator()(const Vec3f& c_W) const {
+  Look operator()(const Vec3f& c_W) const {
     const Eigen::Vector4f c = T_C_W * Eigen::Vector4f(c_W.x(), c_W.y(), c_W.z(), 1.0f);
-    if (!(c.z() > 0)) return false;
+    if (!(c.z() > 0)) return Look::kNone;
     const Intrinsics& K = frame.K;
     const int col = static_cast<int>(std::floor(K.fx * c.x() / c.z() + K.cx + 0.5));
     const int row = static_cast<int>(std::floor(K.fy * c.y() / c.z() + K.cy + 0.5));
-    if (col < 0 || row < 0 || col >= K.width_px || row >= K.height_px) return false;
-    const float z = frame.depth.at(col, row);
-    return isValidDepth(z) && u.code(c.z()) <= u.code(z) + u.thr(explained, z);
+    if (col < 0 || row < 0 || col >= K.width_px || row >= K.height_px) return Look::kNone;
+    const std::size_t i = static_cast<std::size_t>(row) * K.width_px + col;
+    const float z = frame.depth.depth_m[i];
+    if (!isValidDepth(z)) return Look::kNone;
+    const float cf = u.code(c.z()), cz = u.code(z), band = u.thr(explained, z);
+    if (cf > cz + band) return Look::kNone;  // behind what the sensor sees there
+    // The front-most surface on that pixel's ray: no other map surface in front of the face.
+    const float e = i < E.depth.depth_m.size() ? E.depth.depth_m[i] : kInvalidDepth;
+    if (isValidDepth(e) && u.code(e) < cf - band) return Look::kNone;
+    if (std::abs(cf - cz) <= band) return Look::kSupport;
+    return cz - cf > u.thr(free_space, z) ? Look::kConflict : Look::kIdle;
   }
 };
 
 }  // namespace
 
 EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
-                             const DepthUnits& u, double explained, const EvidenceParams& p, int stamp,
+                             const DepthUnits& u, double explained, double free_space, const EvidenceParams& p, int stamp,
                              std::vector<std::vector<std::uint8_t>>& gone) {
   EvidenceStats st;
   const int W = frame.K.width_px, H = frame.K.height_px;
@@ -107,10 +119,12 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
       (condemned ? st.faces_condemned : st.faces_expired) += 1;
     }
   }
-  // 3. The provisional faces no pixel spoke for: idle where in view. In parallel over the objects
-  //    (each writes only its own faces' evidence and marks).
-  const InView in_view{frame, u, explained, frame.T_W_C.inverse().matrix().cast<float>()};
-  std::vector<std::size_t> expired_of(n_obj, 0), prov_of(n_obj, 0), trusted_of(n_obj, 0);
+  // 3. The faces no pixel ray met (small ones, or those the rays pass at their corners, as the grid's
+  //    are), by their centroid's pixel, when they are the front-most surface there. In parallel over
+  //    the objects (each writes only its own faces' evidence and marks).
+  const Projector look{frame, E, u, explained, free_space, frame.T_W_C.inverse().matrix().cast<float>()};
+  std::vector<std::size_t> expired_of(n_obj, 0), condemned_of(n_obj, 0), trusted_now_of(n_obj, 0), prov_of(n_obj, 0),
+      trusted_of(n_obj, 0), supported_of(n_obj, 0), conflicted_of(n_obj, 0);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_obj, 4), [&](const tbb::blocked_range<std::size_t>& rg) {
     for (std::size_t obj = rg.begin(); obj < rg.end(); ++obj) {
       auto& evs = map.evidence(static_cast<std::uint32_t>(obj));
@@ -119,25 +133,36 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
       for (std::size_t prim = 0; prim < evs.size() && prim < mv.num_triangles; ++prim) {
         if (!map.isLiveFace(static_cast<std::uint32_t>(obj), static_cast<std::uint32_t>(prim))) continue;
         FaceEvidence& ev = evs[prim];
-        if (ev.trusted()) {
-          ++trusted_of[obj];
-          continue;
+        if (ev.stamp != now) {  // settled above otherwise
+          const std::uint32_t* t = mv.triangles + 3 * prim;
+          Vec3f c = Vec3f::Zero();
+          for (int k = 0; k < 3; ++k) c += Eigen::Map<const Vec3f>(mv.vertices_xyz + 3 * static_cast<std::size_t>(t[k])) / 3.0f;
+          const Look l = look(c);
+          if (l != Look::kNone) {
+            ev.now_support = l == Look::kSupport;
+            ev.now_conflict = l == Look::kConflict;
+            supported_of[obj] += ev.now_support;
+            conflicted_of[obj] += ev.now_conflict;
+            const bool condemned = detail::settleFace(ev, p, &trusted_now_of[obj]);
+            const bool expired = l != Look::kSupport && detail::idleFace(ev, p);
+            if (condemned || expired) {
+              auto& g = gone[obj];
+              if (g.empty()) g.assign(evs.size(), 0);
+              g[prim] = 1;
+              (condemned ? condemned_of[obj] : expired_of[obj]) += 1;
+            }
+          }
         }
-        ++prov_of[obj];
-        if (ev.stamp == now) continue;  // settled above
-        const std::uint32_t* t = mv.triangles + 3 * prim;
-        Vec3f c = Vec3f::Zero();
-        for (int k = 0; k < 3; ++k) c += Eigen::Map<const Vec3f>(mv.vertices_xyz + 3 * static_cast<std::size_t>(t[k])) / 3.0f;
-        if (!in_view(c) || !detail::idleFace(ev, p)) continue;
-        auto& g = gone[obj];
-        if (g.empty()) g.assign(evs.size(), 0);
-        g[prim] = 1;
-        ++expired_of[obj];
+        (ev.trusted() ? trusted_of[obj] : prov_of[obj]) += 1;
       }
     }
   });
   for (std::size_t obj = 0; obj < n_obj; ++obj) {
     st.faces_expired += expired_of[obj];
+    st.faces_condemned += condemned_of[obj];
+    st.faces_supported += supported_of[obj];
+    st.faces_conflicted += conflicted_of[obj];
+    st.faces_trusted_now += trusted_now_of[obj];
     st.faces_provisional += prov_of[obj];
     st.faces_trusted += trusted_of[obj];
   }

@@ -8,6 +8,8 @@
 //   * support: the measurement lies within the supporting band of the face (|D - E| <= explained);
 //   * conflict: it lies beyond the face by more than the free-space threshold (the face is in
 //     free space: the sensor sees through it).
+// A face no pixel ray met (smaller than a pixel, or met only at its corners, as the grid's faces
+// are) speaks through the pixel its centroid projects to, when it is the front-most surface there.
 // Per face and frame the majority decides: a frame in which more of its pixels conflict than
 // support is a conflict frame, otherwise a frame with support is a support frame, which clears the
 // face's conflicts. Then:
@@ -65,7 +67,7 @@ inline bool idleFace(FaceEvidence& ev, const EvidenceParams& p) {
 /// receives, per map object, the faces to remove (1), empty for objects with none. `stamp` tells
 /// this frame from the last (the mapper's frame counter).
 EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
-                             const DepthUnits& u, double explained, const EvidenceParams& p, int stamp,
+                             const DepthUnits& u, double explained, double free_space, const EvidenceParams& p, int stamp,
                              std::vector<std::vector<std::uint8_t>>& gone);
 
 }  // namespace mabdi

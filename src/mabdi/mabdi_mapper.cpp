@@ -175,6 +175,7 @@ SampledParams MabdiParams::sampledParams(const Frame* frame) const {
   s.smooth_vertices = smooth_vertices;
   s.min_region_px = min_region_px;
   s.join_borders = join_borders;
+  s.prune_contours = prune_contours;
   s.seed = static_cast<std::uint64_t>(seed);
   return s;
 }
@@ -189,6 +190,7 @@ VertexFilterParams MabdiParams::vertexFilterParams(const Frame* frame) const {
   VertexFilterParams v;
   static_cast<ModeThresholds&>(v) = modeThresholds(frame);
   v.stride_px = qem_stride_px;
+  v.refine_band = v.sigma.enabled() ? free_space_sigmas : 0.0;
   v.max_move_sigmas = qem_max_move_sigmas;
   v.min_move_sigmas = qem_min_move_sigmas;
   return v;
@@ -239,6 +241,7 @@ void MabdiMapper::reset() {
   mp.quality = params_.bvh_quality == "high"     ? RayScene::BuildQuality::kHigh
                : params_.bvh_quality == "medium" ? RayScene::BuildQuality::kMedium
                                                  : RayScene::BuildQuality::kLow;
+  mp.compact = params_.bvh_compact;
   mp.removable = params_.mode == "adaptive" || params_.evidence;  // only these remove faces
   mp.evidence = params_.evidence;
   mp.gc_fraction = params_.gc_fraction;
@@ -484,8 +487,8 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
   std::size_t removed = 0;
   if (ev) {
     t0 = Clock::now();
-    const EvidenceStats es = updateEvidence(*map_, frame, expected_, ac.set, u, mt.explained, params_.evidenceParams(),
-                                            frame_counter_, gone_);
+    const EvidenceStats es = updateEvidence(*map_, frame, expected_, ac.set, u, mt.explained, free_space,
+                                            params_.evidenceParams(), frame_counter_, gone_);
     r.stage("evidence", msSince(t0));
     t0 = Clock::now();
     removed = map_->removeMarked(gone_);

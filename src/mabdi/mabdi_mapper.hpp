@@ -26,6 +26,7 @@ struct MabdiParams {
   bool scale_by_z2 = true;
   int patch_px = 64;   // novel surfaces enter the map's BVH as patches of patch_px^2 image pixels
   std::string bvh_quality = "medium";  // Embree build quality of the patches: low | medium | high
+  bool bvh_compact = false;            // compact patch BVHs: less memory, somewhat slower rays
   int min_blob_px = 100;      // adaptive: smaller D_n / D_r regions count as supporting
   int removal_erode_px = 2;   // adaptive: D_r is opened by this many pixels before blob analysis
   /// adaptive: D_r candidates that overhang a supporting pixel on a foreground edge of D at most
@@ -60,6 +61,7 @@ struct MabdiParams {
   bool smooth_vertices = true;       // vertex depth: symmetric mean of D over its surface's 8-neighbours
   int min_region_px = 4;             // smaller novel regions (8-connected) are not meshed
   bool join_borders = true;          // new regions start on the map's surface (no cracks)
+  bool prune_contours = false;       // straight runs of a region's outline are no vertices
   int seed = 1;                      // of the vertex sampling
   /// The map's patches are merged into one BVH once those added since the last merge hold this
   /// share of its triangles (MeshMapParams::merge_ratio); 0: never; -1: 0.25 for sampled, never
@@ -120,6 +122,7 @@ struct MabdiParams {
     v("scale_by_z2", scale_by_z2);
     v("patch_px", patch_px);
     v("bvh_quality", bvh_quality);
+    v("bvh_compact", bvh_compact);
     v("min_blob_px", min_blob_px);
     v("removal_erode_px", removal_erode_px);
     v("removal_edge_guard_px", removal_edge_guard_px);
@@ -140,6 +143,7 @@ struct MabdiParams {
     v("smooth_vertices", smooth_vertices);
     v("min_region_px", min_region_px);
     v("join_borders", join_borders);
+    v("prune_contours", prune_contours);
     v("seed", seed);
     v("merge_ratio", merge_ratio);
     v("max_patches", max_patches);

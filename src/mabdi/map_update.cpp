@@ -135,6 +135,7 @@ void MeshMap::clear() {
   if (params_.filters) mesh_.add_property(vfilter_);
   // A removable map hides removed triangles from the rays instead of rebuilding their patches.
   rays_ = std::make_unique<RayScene>(RayScene::Layout::kInstanced, params_.quality, params_.removable);
+  rays_->setCompact(params_.compact);
   rays_->commit();
   patch_faces_.clear();
   patch_evidence_.clear();

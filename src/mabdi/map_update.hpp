@@ -109,6 +109,7 @@ struct FirstObservation {
 struct MeshMapParams {
   int patch_px = 64;  // surfaces enter the BVH as patches of patch_px^2 image pixels
   RayScene::BuildQuality quality = RayScene::BuildQuality::kMedium;
+  bool compact = false;  // compact BVHs (RayScene::setCompact)
   /// Faces can be removed (adaptive MABDI): each patch keeps its faces' handles, and removed
   /// triangles are hidden from the rays.
   bool removable = false;

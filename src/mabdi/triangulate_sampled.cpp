@@ -97,7 +97,7 @@ std::size_t dropSilhouettes(const DepthImage& D, const DepthImage& E, const Dept
   };
   const std::size_t candidates = forNovel([&](int col, int row) -> std::size_t {
     const std::size_t i = static_cast<std::size_t>(row) * W + col;
-    const float c = u.code(z[i]), t = u.thr(p.discontinuity, z[i]);
+    const float c = u.code(z[i]), t = u.thrAxial(p.discontinuity, z[i]);
     auto edge = [&](bool inside, std::size_t j) {
       return !inside || !isValidDepth(z[j]) || z[j] >= z_far || std::abs(u.code(z[j]) - c) > t;
     };
@@ -154,7 +154,7 @@ struct Domain {
   std::vector<float> w;  // the affine value of z (see Units)
 
   float codeAt(std::size_t i) const { return u->zbuf ? w[i] : z[i]; }
-  float tolAt(std::size_t i) const { return u->thr(p->max_error_sigmas * p->sensor_sigma, z[i]); }
+  float tolAt(std::size_t i) const { return u->thrAxial(p->max_error_sigmas * p->sensor_sigma, z[i]); }
 
   struct Scan {
     bool valid = true;         // every pixel strictly inside is in the domain, and no edge spans a discontinuity
@@ -175,7 +175,7 @@ struct Domain {
       const std::int64_t x = x0 + floorDiv(2 * k * dx + steps, 2 * steps), y = y0 + floorDiv(2 * k * dy + steps, 2 * steps);
       const std::size_t i = static_cast<std::size_t>(y) * W + x;
       if (!(flags[i] & kOmega)) return false;
-      const float t = u->thr(p->discontinuity, z[prev]) * static_cast<float>(std::abs(x - px) + std::abs(y - py));
+      const float t = u->thrAxial(p->discontinuity, z[prev]) * static_cast<float>(std::abs(x - px) + std::abs(y - py));
       if (std::abs(codeAt(i) - codeAt(prev)) > t) return false;
       prev = i;
       px = x;
@@ -285,7 +285,7 @@ float smoothedAffine(const DepthImage& D, const Units& u, double disc, int col, 
   const std::size_t i = static_cast<std::size_t>(row) * W + col;
   const float z0 = D.depth_m[i];
   const float c0 = u.code(z0), w0 = u.affine(z0);
-  const float t = u.thr(disc, z0);
+  const float t = u.thrAxial(disc, z0);
   float sum = w0;
   int n = 1;
   static constexpr int kPairs[4][2] = {{1, 0}, {0, 1}, {1, 1}, {1, -1}};
@@ -313,6 +313,7 @@ using PointList = std::vector<std::pair<Kernel::Point_2, std::uint32_t>>;
 // Buffers reused from call to call (each thread its own; bound to references before parallel code).
 struct Scratch {
   PixelMask novel, sil, inner;
+  std::vector<std::uint8_t> side;  // prune_contours: the sides of each contour pixel that are apart
   std::vector<std::uint8_t> covered, row_used;
   std::vector<std::uint32_t> vid;
   detail::FeatureWork fw;
@@ -393,6 +394,32 @@ bool joinsTheRing(const Ctx& c, std::size_t i, int col, int row) {
   return false;
 }
 
+// Contour pruning: a contour pixel in the middle of a straight run of the contour (its two
+// neighbours along a row, a column or a diagonal are contour pixels of its surface with the same
+// sides apart) is no vertex: the chord between the run's ends covers the same pixels. The greedy
+// refinement puts back whichever the depths need, and splits any face that leaves the domain.
+void pruneStraightContours(Ctx& c) {
+  Domain& dom = c.s.dom;
+  std::vector<std::uint8_t>& flags = dom.flags;
+  const std::vector<std::uint8_t>& side = c.s.side;
+  std::vector<std::uint8_t> straight(c.n, 0);
+  forUsedRows(c, [&](std::size_t i, int col, int row) {
+    if (!(flags[i] & kContour)) return;
+    const float cd = dom.codeAt(i), t = c.u.thrAxial(c.p.discontinuity, dom.z[i]);
+    auto same = [&](int dc, int dr) {
+      const int c1 = col + dc, r1 = row + dr, c0 = col - dc, r0 = row - dr;
+      if (c1 < 0 || c0 < 0 || r1 < 0 || r0 < 0 || c1 >= c.W || c0 >= c.W || r1 >= c.H || r0 >= c.H) return false;
+      const std::size_t a = static_cast<std::size_t>(r1) * c.W + c1, b = static_cast<std::size_t>(r0) * c.W + c0;
+      return (flags[a] & kContour) && (flags[b] & kContour) && side[a] == side[i] && side[b] == side[i] &&
+             std::abs(dom.codeAt(a) - cd) <= t && std::abs(dom.codeAt(b) - cd) <= t;
+    };
+    straight[i] = same(1, 0) || same(0, 1) || same(1, 1) || same(1, -1);
+  });
+  forUsedRows(c, [&](std::size_t i, int, int) {
+    if (straight[i]) flags[i] &= static_cast<std::uint8_t>(~kVertex);
+  });
+}
+
 // The domain: the novel pixels with their vertex depths, the ring, and the contour.
 void buildDomain(Ctx& c) {
   Domain& dom = c.s.dom;
@@ -423,13 +450,19 @@ void buildDomain(Ctx& c) {
   // The contour: domain pixels with a 4-neighbour outside the domain or the image, or across a
   // discontinuity. All of them are vertices, so every pixel strictly inside a Delaunay triangle
   // is an inner domain pixel.
+  std::vector<std::uint8_t>& side = c.s.side;  // per contour pixel: which 4-neighbours are apart
+  if (c.p.prune_contours) side.assign(c.n, 0);
   forUsedRows(c, [&](std::size_t i, int col, int row) {
     if (!(flags[i] & kOmega)) return;
-    const float cd = dom.codeAt(i), t = c.u.thr(c.p.discontinuity, dom.z[i]);
+    const float cd = dom.codeAt(i), t = c.u.thrAxial(c.p.discontinuity, dom.z[i]);
     auto apart = [&](bool inside, std::size_t q) { return !inside || !(flags[q] & kOmega) || std::abs(dom.codeAt(q) - cd) > t; };
-    if (apart(col > 0, i - 1) || apart(col + 1 < c.W, i + 1) || apart(row > 0, i - c.W) || apart(row + 1 < c.H, i + c.W))
-      flags[i] |= kContour | kVertex;
+    const std::uint8_t sides = static_cast<std::uint8_t>((apart(col > 0, i - 1) ? 1 : 0) | (apart(col + 1 < c.W, i + 1) ? 2 : 0) |
+                                                         (apart(row > 0, i - c.W) ? 4 : 0) | (apart(row + 1 < c.H, i + c.W) ? 8 : 0));
+    if (!sides) return;
+    flags[i] |= kContour | kVertex;
+    if (c.p.prune_contours) side[i] = sides;
   });
+  if (c.p.prune_contours) pruneStraightContours(c);
 }
 
 // The feature image F at the inner novel pixels (those a draw can make vertices).
@@ -451,7 +484,7 @@ PointList drawVertices(Ctx& c, int frame_index, SampledStats& st) {
   const double noise_unit = detail::featureNoiseFloor(c.p, 1.0);
   forUsedRows(c, [&](std::size_t i, int, int) {
     if ((flags[i] & (kNovel | kContour)) != kNovel) return;
-    const double f_noise = noise_unit * c.u.thr(c.p.sensor_sigma, c.D.depth_m[i]);
+    const double f_noise = noise_unit * c.u.thrAxial(c.p.sensor_sigma, c.D.depth_m[i]);
     const double excess = f_noise > 0 ? F[i] / f_noise - 1.5 : (F[i] > 0 ? 1e9 : 0.0);
     const double prob = std::min(1.0, c.p.sample_floor + c.p.sample_gain * std::max(0.0, excess));
     const double draw = static_cast<double>(pixelHash(c.p.seed, frame_index, i) >> 11) * 0x1.0p-53;

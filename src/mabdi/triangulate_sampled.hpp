@@ -53,6 +53,9 @@ struct SampledParams : ModeThresholds {
   int min_region_px = 4;
   /// Join new regions to the map: the ring of known pixels around them enters the domain.
   bool join_borders = true;
+  /// Contour pixels in the middle of a straight run of their region's outline are no vertices
+  /// (the refinement puts back what the depths need): a thin strip costs a few faces, not one a pixel.
+  bool prune_contours = false;
   std::uint64_t seed = 1;
 };
 

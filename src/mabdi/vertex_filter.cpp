@@ -72,7 +72,10 @@ std::size_t gather(const MeshMap& map, const Frame& frame, const RayHits& E, con
           const std::size_t i = static_cast<std::size_t>(row) * W + col;
           const float z = frame.depth.depth_m[i], e = E.depth.depth_m[i];
           if (!isValidDepth(z) || !isValidDepth(e) || E.object_id[i] == RayHits::kNoHit) continue;
-          if (std::abs(u.code(z) - u.code(e)) > u.thr(p.explained, z)) continue;  // not supporting
+          const float dc = std::abs(u.code(z) - u.code(e)), t_s = u.thr(p.explained, z);
+          const float t_r = p.refine_band > p.explained ? u.thr(p.refine_band, z) : t_s;
+          if (dc > t_r) continue;  // too far off to speak for this surface
+          const float huber = dc > t_s ? t_s / dc : 1.0f;
           if (E.object_id[i] != cur_obj || E.prim_id[i] != cur_prim) {
             flush();
             cur_obj = E.object_id[i];
@@ -80,7 +83,7 @@ std::size_t gather(const MeshMap& map, const Frame& frame, const RayHits& E, con
             corners = map.corners(cur_obj, cur_prim, views);
             for (int k = 0; k < 3; ++k) sums[k] = Contribution{corners[k], 0.0f, 0.0f};
           }
-          const float wpx = weight ? (*weight)[i] : 1.0f;
+          const float wpx = (weight ? (*weight)[i] : 1.0f) * huber;
           const float lambda[3] = {1.0f - E.bary_u[i] - E.bary_v[i], E.bary_u[i], E.bary_v[i]};
           const float r = z - e;
           ++counts[band];

@@ -179,6 +179,7 @@ struct RayScene::Impl {
   Layout layout;
   BuildQuality quality;
   bool hideable = false;
+  bool compact = false;
   RTCDevice device = nullptr;
   RTCScene scene = nullptr;
   std::vector<Object> objects;
@@ -304,7 +305,7 @@ struct RayScene::Impl {
       obj.child = rtcNewScene(device);
       // Watertight intersection: MABDI's rays pass exactly through the map's own vertices when a
       // pose repeats, and must not slip between the triangles that share them.
-      rtcSetSceneFlags(obj.child, RTC_SCENE_FLAG_ROBUST);
+      rtcSetSceneFlags(obj.child, compact ? RTC_SCENE_FLAG_ROBUST | RTC_SCENE_FLAG_COMPACT : RTC_SCENE_FLAG_ROBUST);
       rtcSetSceneBuildQuality(obj.child, rtcQuality());
       rtcAttachGeometry(obj.child, obj.geom);
       rtcCommitScene(obj.child);
@@ -360,6 +361,8 @@ struct RayScene::Impl {
     check("clear");
   }
 };
+
+void RayScene::setCompact(bool compact) { impl_->compact = compact; }
 
 RayScene::RayScene(Layout layout, BuildQuality quality, bool hideable) : impl_(std::make_unique<Impl>()) {
   impl_->layout = layout;
@@ -509,7 +512,7 @@ void RayScene::updateVertices(std::uint32_t object_id, const std::vector<std::ui
     rtcSetGeometryBuildQuality(obj.geom, RTC_BUILD_QUALITY_REFIT);
     if (obj.child) {
       rtcSetSceneBuildQuality(obj.child, RTC_BUILD_QUALITY_LOW);
-      rtcSetSceneFlags(obj.child, RTC_SCENE_FLAG_ROBUST | RTC_SCENE_FLAG_DYNAMIC);
+      rtcSetSceneFlags(obj.child, RTC_SCENE_FLAG_ROBUST | RTC_SCENE_FLAG_DYNAMIC | (impl_->compact ? RTC_SCENE_FLAG_COMPACT : RTC_SCENE_FLAG_NONE));
     }
     obj.refit = true;
   }

@@ -53,6 +53,9 @@ class RayScene {
   /// call on every hit candidate).
   explicit RayScene(Layout layout = Layout::kFlat, BuildQuality quality = BuildQuality::kMedium,
                     bool hideable = false);
+  /// Compact BVHs for the objects built from now on (Embree's RTC_SCENE_FLAG_COMPACT: less memory,
+  /// somewhat slower rays).
+  void setCompact(bool compact);
   ~RayScene();
   RayScene(const RayScene&) = delete;
   RayScene& operator=(const RayScene&) = delete;
