@@ -39,6 +39,7 @@ class SimFrameSource : public FrameSource {
   const SceneSpec* scene() const override { return &spec_; }
   std::vector<int> eventFrames() const override { return scene_->eventFrames(); }
   bool simulated() const override { return true; }
+  SigmaModel sensor() const override { return sensor_->sigmaModel(); }
   TriangleMesh surfaceAt(int k) const override { return scene_->surfaceAt(k); }
   std::vector<Isometry3d> poses() const override {
     std::vector<Isometry3d> out;
@@ -66,6 +67,7 @@ class TumFrameSource : public FrameSource {
     return out;
   }
   const Intrinsics& intrinsics() const override { return seq_.intrinsics(); }
+  SigmaModel sensor() const override { return seq_.sensor(); }
   json describe() const override {
     json skipped = json::array();
     for (const auto& s : seq_.skipped()) skipped.push_back({{"timestamp_s", s.timestamp_s}, {"file", s.depth_file}, {"reason", s.reason}});

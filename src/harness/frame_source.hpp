@@ -32,6 +32,8 @@ class FrameSource {
   virtual std::vector<Isometry3d> poses() const = 0;
   /// The scene of a simulated source (its objects, events and motions); null otherwise.
   virtual const SceneSpec* scene() const { return nullptr; }
+  /// The sensor model and pose error its frames carry (Frame::sensor; the first frame's motion).
+  virtual SigmaModel sensor() const = 0;
 };
 
 /// Builds the source of a run: throws (IoError / ConfigError) on a bad scene or dataset.

@@ -322,6 +322,8 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   if (stale || missing) {
     SceneTruthParams tp;
     tp.distance_m = run.stale_distance_m;
+    tp.distance_sigmas = run.stale_distance_sigmas;
+    tp.sigma = source->sensor();
     tp.max_faces = run.stale_max_samples;
     tp.spacing_m = run.missing_spacing_m;
     tp.max_samples = run.missing_max_samples;
@@ -514,6 +516,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   run_block["seed"] = run.seed;
   run_block["events"] = source->eventFrames();
   run_block["stale_faces"] = {{"enabled", stale}, {"distance_m", run.stale_distance_m}, {"max_samples", run.stale_max_samples}};
+  if (run.stale_distance_sigmas > 0) run_block["stale_faces"]["distance_sigmas"] = run.stale_distance_sigmas;
   run_block["missing_surface"] = {{"enabled", missing}, {"distance_m", run.stale_distance_m},
                                   {"spacing_m", run.missing_spacing_m}, {"max_samples", run.missing_max_samples},
                                   {"surface_samples", scene_truth && missing ? json(scene_truth->numSamples()) : json(nullptr)},

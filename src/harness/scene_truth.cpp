@@ -144,6 +144,12 @@ void SceneTruth::observe(const Intrinsics& K, const Isometry3d& T_W_C) {
     if (vis[i]) seen_version_[cand[i]] = version_[sample_obj_[cand[i]]];
 }
 
+float SceneTruth::toleranceAt(const Vec3f& p_W, float fixed_m) const {
+  if (!(p_.distance_sigmas > 0) || !p_.sigma.enabled()) return fixed_m;
+  const double range = (p_W.cast<double>() - T_W_C_.translation()).norm();
+  return static_cast<float>(std::max(1e-3, p_.distance_sigmas * p_.sigma.at(range)));
+}
+
 void SceneTruth::measureFaces(const TriangleMesh& map, SceneTruthFigures& out) const {
   const float dist = static_cast<float>(p_.distance_m);
   const std::size_t F = map.numFaces();
@@ -156,8 +162,9 @@ void SceneTruth::measureFaces(const TriangleMesh& map, SceneTruthFigures& out) c
         for (std::size_t i = r.begin(); i < r.end(); ++i) {
           const auto& t = map.triangles[i * step];
           const Vec3f c = (map.vertices_W[t[0]] + map.vertices_W[t[1]] + map.vertices_W[t[2]]) / 3.0f;
-          stale[i] = !surface_->closestPoint(c, dist).found;
-          if (moving_ && moving_->closestPoint(c, dist).found) acc += 1;
+          const float d = toleranceAt(c, dist);
+          stale[i] = !surface_->closestPoint(c, d).found;
+          if (moving_ && moving_->closestPoint(c, d).found) acc += 1;
         }
         return acc;
       },
@@ -207,7 +214,7 @@ void SceneTruth::measureSurface(const TriangleMesh& map, SceneTruthFigures& out)
   std::vector<std::uint8_t> uncovered(n_test, 0);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_test, 256), [&](const tbb::blocked_range<std::size_t>& r) {
     for (std::size_t i = r.begin(); i < r.end(); ++i)
-      uncovered[i] = !(map_rays && map_rays->closestPoint(sample_W_[seen[i * step]], dist).found);
+      uncovered[i] = !(map_rays && map_rays->closestPoint(sample_W_[seen[i * step]], toleranceAt(sample_W_[seen[i * step]], dist)).found);
   });
   Pair missing(0, 0);
   std::vector<double> missing_obj(spec_.objects.size(), 0.0), tested_obj(spec_.objects.size(), 0.0),

@@ -23,6 +23,10 @@ namespace mabdi {
 
 struct SceneTruthParams {
   double distance_m = 0.02;        // a face or sample within this of the other side is matched
+  /// > 0: the tolerance is this many sigmas of `sigma` at the point's distance from the camera of
+  /// the frame instead (the run's sensor model, core/sigma_model.hpp), never below 1 mm.
+  double distance_sigmas = 0;
+  SigmaModel sigma;
   double spacing_m = 0.02;         // surface samples: pieces no longer than this
   int max_faces = 200000;          // map faces tested per frame (uniform stride; exact below this)
   int max_samples = 200000;        // seen samples tested per frame (uniform stride; exact below this)
@@ -67,6 +71,8 @@ class SceneTruth {
   std::size_t numSamples() const { return sample_pos_.size(); }
 
  private:
+  /// The match tolerance at a point: fixed_m, or distance_sigmas sigmas at its range.
+  float toleranceAt(const Vec3f& p_W, float fixed_m) const;
   void measureFaces(const TriangleMesh& map_W, SceneTruthFigures& out) const;
   void measureSurface(const TriangleMesh& map_W, SceneTruthFigures& out) const;
 

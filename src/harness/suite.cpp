@@ -241,10 +241,13 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
         run.stale_faces = sf.get<bool>();
       } else {
         const JsonObject so = r.object("stale_faces");
-        so.allowOnly({"enabled", "distance_m", "max_samples"});
+        so.allowOnly({"enabled", "distance_m", "distance_sigmas", "max_samples"});
         run.stale_faces = so.boolean("enabled", true);
         run.stale_distance_m = so.number("distance_m", run.stale_distance_m);
         if (!(run.stale_distance_m > 0)) so.fail("distance_m", "a positive distance in metres");
+        run.stale_distance_sigmas = so.number("distance_sigmas", 0.0);
+        if (!(run.stale_distance_sigmas >= 0 && run.stale_distance_sigmas <= 100))
+          so.fail("distance_sigmas", "a tolerance in [0, 100] sigmas of the run's sensor model (0: distance_m)");
         run.stale_max_samples = so.integer("max_samples", run.stale_max_samples);
         if (run.stale_max_samples < 1000) so.fail("max_samples", "an integer >= 1000");
       }

@@ -44,6 +44,7 @@ struct RunSpec {
   // counted every frame (simulated runs). Off unless the suite asks for it.
   bool stale_faces = false;
   double stale_distance_m = 0.02;
+  double stale_distance_sigmas = 0;  // > 0: the tolerance in sigmas of the run's sensor model instead
   int stale_max_samples = 200000;  // faces tested per frame (uniform stride; exact below this)
   // Missing surface: the area of the surface seen so far, where it is now, that the map does not
   // cover within stale_distance_m (results/README.md), every frame (simulated runs).

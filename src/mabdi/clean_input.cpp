@@ -163,6 +163,36 @@ DepthImage bilateral(const DepthImage& D, double sigma_px) {
 
 }  // namespace detail
 
+std::size_t keepAgreeing(const DepthImage& D, const Intrinsics& K, const Isometry3d& T_W_C, const DepthImage& prev_D,
+                         const Intrinsics& prev_K, const Isometry3d& prev_T_W_C, double tolerance, std::vector<std::uint8_t>& mask) {
+  const Isometry3d T_P_C = prev_T_W_C.inverse() * T_W_C;  // this camera into the previous one
+  const int W = D.width_px, H = D.height_px;
+  std::size_t cleared = 0;
+  for (int row = 0; row < H; ++row)
+    for (int col = 0; col < W; ++col) {
+      const std::size_t i = static_cast<std::size_t>(row) * W + col;
+      if (!mask[i]) continue;
+      const float z = D.depth_m[i];
+      bool agrees = false;
+      if (z > 0) {
+        const Vec3d p = T_P_C * (K.ray_C(col, row) * static_cast<double>(z));
+        if (p.z() > 0) {
+          const int c = static_cast<int>(std::floor(prev_K.fx * p.x() / p.z() + prev_K.cx + 0.5));
+          const int r = static_cast<int>(std::floor(prev_K.fy * p.y() / p.z() + prev_K.cy + 0.5));
+          if (c >= 0 && r >= 0 && c < prev_D.width_px && r < prev_D.height_px) {
+            const float zp = prev_D.at(c, r);
+            agrees = zp > 0 && std::abs(zp - p.z()) <= tolerance * p.z();
+          }
+        }
+      }
+      if (!agrees) {
+        mask[i] = 0;
+        ++cleared;
+      }
+    }
+  return cleared;
+}
+
 CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma, const CleanParams& p,
                       DepthImage& out, std::vector<float>* weight) {
   const int W = D.width_px, H = D.height_px;

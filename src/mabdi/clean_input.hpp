@@ -60,6 +60,13 @@ float viewCosine(const DepthImage& Z, const Intrinsics& K, int col, int row, int
 DepthImage bilateral(const DepthImage& D, double sigma_px);
 }  // namespace detail
 
+/// Temporal agreement (SurfelMeshing keeps a pixel only where the neighbouring frames agree within
+/// 2% of its depth; this is the causal half, the frame before): every pixel set in `mask` whose
+/// measurement, seen from the previous frame's camera, does not land on a measurement of the
+/// previous frame within `tolerance` (a fraction of the depth) is cleared. Returns how many.
+std::size_t keepAgreeing(const DepthImage& D, const Intrinsics& K, const Isometry3d& T_W_C, const DepthImage& prev_D,
+                         const Intrinsics& prev_K, const Isometry3d& prev_T_W_C, double tolerance, std::vector<std::uint8_t>& mask);
+
 /// Cleans `D` into `out` (same size; dropped pixels unmeasured). `weight`, when periphery_px > 0
 /// and given, receives one weight per pixel.
 CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma, const CleanParams& p,

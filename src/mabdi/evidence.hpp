@@ -35,7 +35,7 @@ namespace mabdi {
 
 struct EvidenceParams {
   int trust_frames = 10;   // ElasticFusion: unstable until confidence 10
-  int expire_frames = 20;  // ElasticFusion: deleted if still unstable after 20 frames
+  int expire_frames = 20;  // ElasticFusion: deleted if still unstable after 20 frames; 0: never
   int conflict_frames = 2;
   int stride_px = 2;       // every stride-th pixel of every stride-th row speaks
 };
@@ -56,7 +56,7 @@ namespace detail {
 bool settleFace(FaceEvidence& ev, const EvidenceParams& p, std::size_t* trusted_now = nullptr);
 /// A provisional face in view without support this frame: one idle frame more; true when it expires.
 inline bool idleFace(FaceEvidence& ev, const EvidenceParams& p) {
-  if (ev.trusted()) return false;
+  if (ev.trusted() || p.expire_frames <= 0) return false;
   if (ev.idle < 255) ++ev.idle;
   return ev.idle >= p.expire_frames;
 }

@@ -81,6 +81,8 @@ void MabdiParams::validate() const {
   if (clean_erode_px < 0 || clean_erode_px > 16) bad("clean_erode_px", clean_erode_px, "an integer in [0, 16] pixels");
   if (clean_min_neighbours < 0 || clean_min_neighbours > 8) bad("clean_min_neighbours", clean_min_neighbours, "a count in [0, 8]");
   if (!(clean_bilateral_px >= 0 && clean_bilateral_px <= 10)) bad("clean_bilateral_px", clean_bilateral_px, "a sigma in [0, 10] pixels (0: none)");
+  if (!(temporal_agreement >= 0 && temporal_agreement <= 1))
+    bad("temporal_agreement", temporal_agreement, "a share of the depth in [0, 1] (0: no test)");
   if (!(clean_periphery_px >= 0 && clean_periphery_px <= 10000)) bad("clean_periphery_px", clean_periphery_px, "a radius in [0, 10000] pixels (0: none)");
   if (trust_frames < 1 || trust_frames > 255) bad("trust_frames", trust_frames, "a number of frames in [1, 255]");
   if (expire_frames < 1 || expire_frames > 255) bad("expire_frames", expire_frames, "a number of frames in [1, 255]");
@@ -243,7 +245,9 @@ void MabdiMapper::reset() {
                                                  : RayScene::BuildQuality::kLow;
   mp.compact = params_.bvh_compact;
   mp.removable = params_.mode == "adaptive" || params_.evidence;  // only these remove faces
-  mp.evidence = params_.evidence;
+  // The band pipeline's removals go through the faces' evidence: with evidence on, over frames; in
+  // the adaptive mode without it, at the first conflict (the proposal's D_r rule, in sigmas).
+  mp.evidence = params_.evidence || (params_.mode == "adaptive" && params_.sensor_model != "none");
   mp.gc_fraction = params_.gc_fraction;
   mp.vertex_state = params_.vertex_update != "none";
   mp.quadrics = params_.vertex_update == "qem";
@@ -252,6 +256,8 @@ void MabdiMapper::reset() {
   mp.max_patches = static_cast<std::size_t>(params_.max_patches);
   map_ = std::make_unique<MeshMap>(mp);
   frame_counter_ = 0;
+  has_previous_ = false;
+  previous_.depth = DepthImage();
 }
 
 void MabdiMapper::measureCracks(const Frame& frame, FrameResult& r) const {
@@ -466,7 +472,14 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
   const DepthUnits u(mt, frame.K);
   const double free_space = mt.sigma.enabled() ? params_.free_space_sigmas : mt.explained;
   const bool adapt = params_.vertex_update != "none";
-  const bool ev = params_.evidence;
+  // Removal by evidence: over frames (evidence), or at the first conflict (the adaptive mode with a
+  // sensor model and no evidence: the proposal's D_r rule); none in the thesis' modes without it.
+  const bool ev = params_.evidence || params_.mode == "adaptive";
+  EvidenceParams evp = params_.evidenceParams();
+  if (!params_.evidence) {
+    evp.conflict_frames = 1;
+    evp.expire_frames = 0;  // nothing expires
+  }
   auto t0 = Clock::now();
   expected_.fill_barycentrics = adapt;
   expectedDepthBand(map_->rays(), frame, expected_, u, mt.explained, adapt || ev);
@@ -487,8 +500,8 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
   std::size_t removed = 0;
   if (ev) {
     t0 = Clock::now();
-    const EvidenceStats es = updateEvidence(*map_, frame, expected_, ac.set, u, mt.explained, free_space,
-                                            params_.evidenceParams(), frame_counter_, gone_);
+    const EvidenceStats es = updateEvidence(*map_, frame, expected_, ac.set, u, mt.explained, free_space, evp,
+                                            frame_counter_, gone_);
     r.stage("evidence", msSince(t0));
     t0 = Clock::now();
     removed = map_->removeMarked(gone_);
@@ -510,6 +523,27 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
     ac.removed = 0;
   }
 
+  std::size_t deferred = 0;
+  if (params_.temporal_agreement > 0) {
+    // New geometry only where the frame before agrees: a pixel that flickers waits.
+    if (has_previous_) {
+      PixelMask novel(ac.set.size(), 0);
+      for (std::size_t i = 0; i < ac.set.size(); ++i) novel[i] = ac.set[i] == PixelSet::kUnseen || ac.set[i] == PixelSet::kNew;
+      const PixelMask before = novel;
+      deferred = keepAgreeing(frame.depth, frame.K, frame.T_W_C, previous_.depth, previous_.K, previous_.T_W_C,
+                              params_.temporal_agreement, novel);
+      for (std::size_t i = 0; i < ac.set.size(); ++i) {
+        if (!before[i] || novel[i]) continue;
+        (ac.set[i] == PixelSet::kUnseen ? ac.unseen : ac.new_object) -= 1;
+        ac.set[i] = PixelSet::kInvalid;
+      }
+    }
+    previous_.K = frame.K;
+    previous_.T_W_C = frame.T_W_C;
+    previous_.depth = frame.depth;
+    has_previous_ = true;
+  }
+  r.counter("novel_deferred_px", static_cast<double>(deferred));
   if (const char* dbg = std::getenv("MABDI_DEBUG_DIR")) {  // DEBUG (temporary)
     std::vector<std::uint8_t> rgb(ac.set.size() * 3, 0);
     for (std::size_t i = 0; i < ac.set.size(); ++i) {
@@ -560,7 +594,7 @@ FrameResult MabdiMapper::integrate(const Frame& frame_in) {
   frame_in_depth_ = &frame_in.depth;
   const Frame& frame = cleanFrame(frame_in, clean_r);
   const bool sigma = params_.sensor_model != "none";
-  FrameResult r = params_.evidence || (sigma && params_.mode != "adaptive") ? integrateEvidence(frame)
+  FrameResult r = params_.evidence || sigma ? integrateEvidence(frame)
                   : params_.mode == "adaptive"                            ? integrateAdaptive(frame)
                                                                           : integrateThesis(frame);
   r.stages_ms.insert(r.stages_ms.begin(), clean_r.stages_ms.begin(), clean_r.stages_ms.end());
@@ -607,7 +641,7 @@ MapStats MabdiMapper::stats() const {
   MapStats s;
   s.vertices = map_->numVertices();
   s.faces = map_->numFaces();
-  s.map_bytes = map_->bytes();
+  s.map_bytes = map_->bytes() + previous_.depth.depth_m.capacity() * sizeof(float);
   s.index_bytes = map_->rays().embreeBytes();
   return s;
 }

@@ -104,6 +104,9 @@ struct MabdiParams {
   int clean_min_neighbours = 5;
   double clean_bilateral_px = 0;     // > 0: normals from a bilateral-smoothed copy (SurfelMeshing: 3)
   double clean_periphery_px = 0;     // > 0: weights fall off past this radius (ScalableFusion: 300)
+  /// > 0: a novel pixel is meshed only where the frame before measured the same within this share
+  /// of its depth (SurfelMeshing: 2%, over its neighbouring frames); it waits a frame otherwise.
+  double temporal_agreement = 0;
   /// Evidence per face (mabdi/evidence.hpp): new faces provisional, removal by conflicts over frames.
   bool evidence = false;
   int trust_frames = 10;     // ElasticFusion
@@ -171,6 +174,7 @@ struct MabdiParams {
     v("clean_min_neighbours", clean_min_neighbours);
     v("clean_bilateral_px", clean_bilateral_px);
     v("clean_periphery_px", clean_periphery_px);
+    v("temporal_agreement", temporal_agreement);
     v("evidence", evidence);
     v("trust_frames", trust_frames);
     v("expire_frames", expire_frames);
@@ -248,6 +252,8 @@ class MabdiMapper : public Mapper {
   std::vector<std::uint32_t> vertex_pixel_;
   const DepthImage* frame_in_depth_ = nullptr;  // DEBUG
   Frame cleaned_;                          // clean_input: the frame as the stages see it
+  Frame previous_;                         // temporal_agreement: the frame before, as the stages saw it
+  bool has_previous_ = false;
   std::vector<float> weight_;              // clean_input with periphery weights
   std::vector<std::vector<std::uint8_t>> gone_;  // evidence: the faces to remove, per map object
   int frame_counter_ = 0;  // frames integrated since reset
