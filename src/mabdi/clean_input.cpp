@@ -63,32 +63,36 @@ std::vector<std::uint8_t> depthEdges(const DepthImage& D, const Intrinsics& K, c
   const int W = D.width_px, H = D.height_px;
   const EdgeAllowance allow = allowanceOf(K, sigma, p);
   std::vector<std::uint8_t> edge(D.size(), 0);
-  // Right neighbours in one pass by row (a row's pairs touch its own bytes only); lower
-  // neighbours in two: mark each pixel that differs from the one below it, then each row takes its
-  // own marks and those of the row above.
+  // The side of a jump each pixel is on: kNearSide for the nearer pixel of the pair, kFarSide for the
+  // farther. Right neighbours in one pass by row (a row's pairs touch its own bytes only); lower
+  // neighbours in two: mark each pixel by how it differs from the one below it, then each row takes
+  // its own marks and those of the row above.
+  auto sides = [&](float a, float b, std::uint8_t& sa, std::uint8_t& sb) {
+    if (!(a > 0) || !(b > 0) || !(std::abs(a - b) > allow(std::min(a, b)))) return;
+    sa |= a < b ? kNearSide : kFarSide;
+    sb |= a < b ? kFarSide : kNearSide;
+  };
   parallelRows(H, [&](int row) {
     const float* z = D.depth_m.data() + static_cast<std::size_t>(row) * W;
     std::uint8_t* e = edge.data() + static_cast<std::size_t>(row) * W;
-    for (int col = 0; col + 1 < W; ++col) {
-      const float a = z[col], b = z[col + 1];
-      if (!(a > 0) || !(b > 0)) continue;
-      if (std::abs(a - b) > allow(std::min(a, b))) e[col] = e[col + 1] = 1;
-    }
+    for (int col = 0; col + 1 < W; ++col) sides(z[col], z[col + 1], e[col], e[col + 1]);
   });
-  std::vector<std::uint8_t> down(D.size(), 0);  // 1: the pixel differs from the one below it
+  // down[i]: the sides of pixel i against the one below it (low bits) and of the one below against it.
+  std::vector<std::uint8_t> down(D.size(), 0);
   parallelRows(H - 1, [&](int row) {
     const float* z = D.depth_m.data() + static_cast<std::size_t>(row) * W;
     std::uint8_t* d = down.data() + static_cast<std::size_t>(row) * W;
     for (int col = 0; col < W; ++col) {
-      const float a = z[col], b = z[col + W];
-      if (a > 0 && b > 0 && std::abs(a - b) > allow(std::min(a, b))) d[col] = 1;
+      std::uint8_t sa = 0, sb = 0;
+      sides(z[col], z[col + W], sa, sb);
+      d[col] = static_cast<std::uint8_t>(sa | (sb << 4));
     }
   });
   parallelRows(H, [&](int row) {
     std::uint8_t* e = edge.data() + static_cast<std::size_t>(row) * W;
     const std::uint8_t* d = down.data() + static_cast<std::size_t>(row) * W;
     const std::uint8_t* up = row > 0 ? d - W : nullptr;
-    for (int col = 0; col < W; ++col) e[col] |= d[col] | (up ? up[col] : 0);
+    for (int col = 0; col < W; ++col) e[col] |= static_cast<std::uint8_t>((d[col] & 0x0F) | (up ? up[col] >> 4 : 0));
   });
   return edge;
 }
@@ -197,9 +201,35 @@ CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel
                       DepthImage& out, std::vector<float>* weight) {
   const int W = D.width_px, H = D.height_px;
   CleanStats st;
-  const std::vector<std::uint8_t> edge = detail::depthEdges(D, K, sigma, p);
-  const std::vector<std::uint8_t> near_edge = dilate(edge, W, H, p.erode_px);
+  const std::vector<std::uint8_t> sides = detail::depthEdges(D, K, sigma, p);
   const EdgeAllowance allow = allowanceOf(K, sigma, p);
+  // The pixels dropped as the edge itself: the far side of every jump (a mixed pixel is farther than
+  // the surface in front of it), or both sides. Then those within erode_px of them, on their surface
+  // (far side), or all of them.
+  const std::uint8_t drop_sides = p.erode_both_sides ? (detail::kNearSide | detail::kFarSide) : detail::kFarSide;
+  std::vector<std::uint8_t> edge(D.size(), 0);
+  for (std::size_t i = 0; i < D.size(); ++i) edge[i] = (sides[i] & drop_sides) != 0;
+  std::vector<std::uint8_t> near_edge = dilate(edge, W, H, p.erode_px);
+  if (!p.erode_both_sides && p.erode_px > 0) {
+    // Only the far surface is eroded: a candidate stays unless a dropped edge pixel within reach
+    // lies on its surface (within the allowance per pixel step).
+    parallelRows(H, [&](int row) {
+      for (int col = 0; col < W; ++col) {
+        const std::size_t i = static_cast<std::size_t>(row) * W + col;
+        if (!near_edge[i] || edge[i]) continue;
+        const float z = D.depth_m[i];
+        bool on_far = false;
+        for (int dr = -p.erode_px; dr <= p.erode_px && !on_far; ++dr)
+          for (int dc = -p.erode_px; dc <= p.erode_px && !on_far; ++dc) {
+            const int c = col + dc, rr = row + dr;
+            if (c < 0 || rr < 0 || c >= W || rr >= H) continue;
+            const std::size_t q = static_cast<std::size_t>(rr) * W + c;
+            on_far = edge[q] && std::abs(D.depth_m[q] - z) <= allow(z) * static_cast<float>(std::max(std::abs(dr), std::abs(dc)));
+          }
+        near_edge[i] = on_far;
+      }
+    });
+  }
   const DepthImage smoothed = p.bilateral_px > 0 ? detail::bilateral(D, p.bilateral_px) : DepthImage();
   const DepthImage& Zn = p.bilateral_px > 0 ? smoothed : D;
   const float min_cos = static_cast<float>(std::cos(std::min(p.max_angle_deg, 90.0) * kDeg));

@@ -2,8 +2,9 @@
 // Stage 0 of a MABDI frame on a real sensor: clean the depth image before anything is classified
 // or meshed (SurfelMeshing's and ElasticFusion's input stages, ../shared/MABDI.md):
 //   * depth edges: neighbours whose depths differ by more than a surface at the steepest kept angle
-//     and the noise can explain are on two surfaces; the pixels there (the mixed, "flying" ones
-//     between them) and within `erode_px` of them are dropped;
+//     and the noise can explain are on two surfaces; the far pixel of each such pair (the mixed,
+//     "flying" ones between them lie behind the nearer surface) and those within `erode_px` of it on
+//     its surface are dropped (or both sides, with erode_both_sides);
 //   * isolated pixels: fewer than `min_neighbours` of the 8 neighbours measured on the same surface;
 //   * grazing views: the angle between the ray and the surface normal (from the depth gradient,
 //     optionally of a bilateral-smoothed copy) above `max_angle_deg`;
@@ -28,6 +29,9 @@ struct CleanParams {
   /// pixel at depth z on a surface at angle a lies (z / f) tan(a) deeper).
   double edge_slope_deg = 75.0;
   int erode_px = 2;          // drop pixels within this many pixels (Chebyshev) of a depth edge
+  /// Drop and erode both sides of an edge; false: only its far side (the mixed pixels and the
+  /// background next to an object; the object's own rim, the nearer side, is kept).
+  bool erode_both_sides = false;
   int min_neighbours = 5;    // of the 8 neighbours measured on the same surface; 0: no test
   /// Normals for the grazing test from a bilateral-smoothed copy of the depth with this spatial
   /// sigma in pixels (and a range sigma of 5% of the depth); 0: from the raw depth.
@@ -47,8 +51,9 @@ struct CleanStats {
 };
 
 namespace detail {
-/// 1 where a measured pixel differs from a measured 4-neighbour by more than the edge test
-/// allows (both pixels of the pair are marked).
+constexpr std::uint8_t kNearSide = 1, kFarSide = 2;
+/// Where a measured pixel differs from a measured 4-neighbour by more than the edge test allows:
+/// kNearSide if it is the nearer of such a pair, kFarSide if the farther (both may be set).
 std::vector<std::uint8_t> depthEdges(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma,
                                      const CleanParams& p);
 /// The cosine of the angle between pixel (col, row)'s ray and the surface normal from the depth

@@ -67,9 +67,44 @@ struct Projector {
 
 }  // namespace
 
+PixelMask confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
+                             const DepthUnits& u, double explained, int stride_px) {
+  const int W = frame.K.width_px, H = frame.K.height_px;
+  const int stride = std::max(1, stride_px);
+  std::vector<std::uint32_t> px;
+  std::vector<float> t_near, t_far;
+  for (int row = 0; row < H; row += stride)
+    for (int col = 0; col < W; col += stride) {
+      const std::size_t i = static_cast<std::size_t>(row) * W + col;
+      const float z = frame.depth.depth_m[i], e0 = E.depth.depth_m[i];
+      // A conflict, or a measurement behind the face beyond the band but within the free-space
+      // threshold: confirmed, either counts.
+      const bool behind = set[i] == PixelSet::kRemoved ||
+                          (set[i] == PixelSet::kInvalid && isValidDepth(z) && isValidDepth(e0) && u.code(e0) < u.code(z) - u.thr(explained, z));
+      if (!behind || !isValidDepth(e0)) continue;
+      const float d_end = u.code(z) + u.thr(explained, z);
+      const float end = u.zbuf ? (d_end < u.za ? u.zb / (u.za - d_end) : 1e30f) : d_end;
+      px.push_back(static_cast<std::uint32_t>(i));
+      t_near.push_back(E.depth.depth_m[i] * 1.0001f + 1e-4f);  // just past the face it sees through
+      t_far.push_back(std::min(end * 1.0001f + 1e-4f, 1e30f));
+    }
+  PixelMask confirmed;
+  if (px.empty()) return confirmed;
+  RayScene::PixelHits behind;
+  map.rays().castPixels(frame.K, frame.T_W_C, px, t_near, t_far, behind);
+  confirmed.assign(set.size(), 0);
+  for (std::size_t j = 0; j < px.size(); ++j) {
+    const float e = behind.depth_m[j], z = frame.depth.depth_m[px[j]];
+    if (!isValidDepth(e) || std::abs(u.code(e) - u.code(z)) > u.thr(explained, z)) continue;
+    const std::uint32_t obj = behind.object_id[j], prim = behind.prim_id[j];
+    if (obj < map.numEvidenceObjects() && map.isLiveFace(obj, prim) && map.evidenceOf(obj)[prim].trusted()) confirmed[px[j]] = 1;
+  }
+  return confirmed;
+}
+
 EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
-                             const DepthUnits& u, double explained, double free_space, const EvidenceParams& p, int stamp,
-                             std::vector<std::vector<std::uint8_t>>& gone) {
+                             const PixelMask& confirmed, const DepthUnits& u, double explained, double free_space,
+                             const EvidenceParams& p, int stamp, std::vector<std::vector<std::uint8_t>>& gone) {
   EvidenceStats st;
   const int W = frame.K.width_px, H = frame.K.height_px;
   const std::uint16_t now = static_cast<std::uint16_t>(stamp & 0xFFFF);
@@ -90,6 +125,7 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
         if (ev.stamp != now) {
           ev.stamp = now;
           ev.now_support = ev.now_conflict = 0;
+          ev.flags &= static_cast<std::uint8_t>(~FaceEvidence::kConfirmedNow);
           touched.push_back({obj, prim});
         }
         if (s == PixelSet::kSupporting) {
@@ -98,6 +134,7 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
         } else {
           ++st.conflict_px;
           if (ev.now_conflict < 255) ++ev.now_conflict;
+          if (!confirmed.empty() && confirmed[i]) ev.flags |= FaceEvidence::kConfirmedNow;
         }
       }
   }
@@ -112,11 +149,13 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
     const bool supported = ev.now_support > 0 && ev.now_support >= ev.now_conflict;
     st.faces_supported += supported;
     st.faces_conflicted += ev.now_conflict > ev.now_support;
-    const bool condemned = detail::settleFace(ev, p, &st.faces_trusted_now);
+    const bool confirmed_now = (ev.flags & FaceEvidence::kConfirmedNow) && ev.now_conflict > ev.now_support;
+    const bool condemned = detail::settleFace(ev, p, &st.faces_trusted_now) || confirmed_now;
     const bool expired = !supported && detail::idleFace(ev, p);
     if (condemned || expired) {
       mark(f.obj, f.prim);
       (condemned ? st.faces_condemned : st.faces_expired) += 1;
+      st.faces_confirmed += confirmed_now;
     }
   }
   // 3. The faces no pixel ray met (small ones, or those the rays pass at their corners, as the grid's

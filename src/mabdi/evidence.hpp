@@ -14,7 +14,9 @@
 // support is a conflict frame, otherwise a frame with support is a support frame, which clears the
 // face's conflicts. Then:
 //   * a face seen through in conflict_frames frames with no support in between is removed, so a
-//     face seen through once stays and removal never follows one frame;
+//     face seen through once stays and removal never follows one frame's evidence alone;
+//   * only trusted geometry removes other geometry at once: a conflict frame whose measurements
+//     land on a trusted face behind (a surface that frames before established) removes the face;
 //   * new faces are provisional (their making measurement is their first support); support in
 //     trust_frames frames makes a face trusted;
 //   * a provisional face that is in view (its centroid projects onto a measurement not in front of
@@ -46,6 +48,7 @@ struct EvidenceStats {
   std::size_t faces_trusted_now = 0;            // became trusted this frame
   std::size_t faces_condemned = 0;              // marked: seen through in conflict_frames frames
   std::size_t faces_expired = 0;                // marked: provisional, idle for expire_frames frames
+  std::size_t faces_confirmed = 0;              // of the condemned: seen through onto trusted geometry
   std::size_t faces_provisional = 0, faces_trusted = 0;  // after the frame, before the removal
 };
 
@@ -63,11 +66,20 @@ inline bool idleFace(FaceEvidence& ev, const EvidenceParams& p) {
 }  // namespace detail
 
 /// The evidence of one frame: the pixels of `set` (kSupporting: support; kRemoved: conflict) speak
-/// for the faces their rays hit (E with ids); faces settle; provisional faces in view idle. `gone`
+/// for the faces their rays hit (E with ids); faces settle; provisional faces in view idle.
+/// `confirmed`, if not empty, marks the conflict pixels whose measurement lands on a trusted face
+/// behind the one they see through (MeshMap-side recast by the caller). `gone`
 /// receives, per map object, the faces to remove (1), empty for objects with none. `stamp` tells
 /// this frame from the last (the mapper's frame counter).
 EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
-                             const DepthUnits& u, double explained, double free_space, const EvidenceParams& p, int stamp,
-                             std::vector<std::vector<std::uint8_t>>& gone);
+                             const PixelMask& confirmed, const DepthUnits& u, double explained, double free_space,
+                             const EvidenceParams& p, int stamp, std::vector<std::vector<std::uint8_t>>& gone);
+/// The pixels whose measurement lies behind the face their ray meets by more than the band (the
+/// conflicts of `set`, and the kInvalid pixels short of the free-space threshold) and whose ray,
+/// past that face, meets a trusted face of the map within the band of the measurement
+/// (|D - E| <= explained): the free space in front of a surface that frames before established,
+/// which the caller counts as a conflict whatever its depth. One more cast for those pixels only.
+PixelMask confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
+                             const DepthUnits& u, double explained, int stride_px);
 
 }  // namespace mabdi

@@ -204,6 +204,7 @@ CleanParams MabdiParams::cleanParams() const {
   c.edge_sigmas = clean_edge_sigmas;
   c.edge_slope_deg = clean_edge_slope_deg;
   c.erode_px = clean_erode_px;
+  c.erode_both_sides = clean_erode_both_sides;
   c.min_neighbours = clean_min_neighbours;
   c.bilateral_px = clean_bilateral_px;
   c.periphery_px = clean_periphery_px;
@@ -491,8 +492,8 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
   // Without evidence (the thesis' rule) every pixel the map does not explain is novel: no blobs.
   classifyBand(frame.depth, expected_.depth, u, mt.explained, free_space, ev ? params_.min_blob_px : 1,
                ev ? params_.removal_erode_px : 0, ac);
-  const std::size_t n_support_px = ac.supporting, n_conflict_px = ac.removed, n_unseen_px = ac.unseen,
-                    n_new_px = ac.new_object;
+  const std::size_t n_support_px = ac.supporting, n_unseen_px = ac.unseen, n_new_px = ac.new_object;
+  std::size_t n_conflict_px = ac.removed;
   r.stage("classify", msSince(t0));
   // D_s first: removals rebuild patches, which renumbers the primitives E's rays hit.
   adaptVertices(frame, r);
@@ -500,9 +501,18 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
   std::size_t removed = 0;
   if (ev) {
     t0 = Clock::now();
-    const EvidenceStats es = updateEvidence(*map_, frame, expected_, ac.set, u, mt.explained, free_space, evp,
+    const PixelMask confirmed = confirmedConflicts(*map_, frame, expected_, ac.set, u, mt.explained, evp.stride_px);
+    // Only trusted geometry removes other geometry at once: seen through onto it, beyond the band
+    // is enough (an unconfirmed conflict needs the free-space threshold).
+    for (std::size_t i = 0; i < confirmed.size(); ++i)
+      if (confirmed[i] && ac.set[i] == PixelSet::kInvalid) {
+        ac.set[i] = PixelSet::kRemoved;
+        ++ac.removed;
+      }
+    const EvidenceStats es = updateEvidence(*map_, frame, expected_, ac.set, confirmed, u, mt.explained, free_space, evp,
                                             frame_counter_, gone_);
     r.stage("evidence", msSince(t0));
+    n_conflict_px = ac.removed;
     t0 = Clock::now();
     removed = map_->removeMarked(gone_);
     if (removed > 0) recastRemoved(frame, u, mt);
@@ -512,6 +522,7 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
     r.counter("faces_conflicted", static_cast<double>(es.faces_conflicted));
     r.counter("faces_trusted_now", static_cast<double>(es.faces_trusted_now));
     r.counter("faces_condemned", static_cast<double>(es.faces_condemned));
+    r.counter("faces_confirmed", static_cast<double>(es.faces_confirmed));
     r.counter("faces_expired", static_cast<double>(es.faces_expired));
     r.counter("faces_provisional", static_cast<double>(es.faces_provisional));
     r.counter("faces_trusted", static_cast<double>(es.faces_trusted));

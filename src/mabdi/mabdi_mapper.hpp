@@ -92,15 +92,18 @@ struct MabdiParams {
   double pose_sigma_mm = -1;       // the poses' error, translation; -1: as the frames say
   double pose_sigma_deg = -1;      // ... rotation; -1: as the frames say
   double sigma_floor_mm = 0.5;     // the least sigma (a noise-free source: float rounding)
-  double classify_sigmas = 3;      // a measurement within this many sigmas of the map supports it
-  double free_space_sigmas = 3;    // one beyond the map by more sees through it (a conflict)
-  double discontinuity_sigmas = 4; // neighbours farther apart are two surfaces
+  /// A measurement within this many sigmas of the map supports it: 5, the 2016 reference's ratio of
+  /// its threshold to its noise (0.01 / 0.002 in z-buffer units).
+  double classify_sigmas = 5;
+  double free_space_sigmas = 5;    // one beyond the map by more sees through it (a conflict)
+  double discontinuity_sigmas = 5; // neighbours farther apart (in the sensor's own noise) are two surfaces
   /// Input cleaning (mabdi/clean_input.hpp), a stage before the expected depth.
   bool clean_input = false;
   double clean_max_angle_deg = 85;   // SurfelMeshing
   double clean_edge_sigmas = 3;
   double clean_edge_slope_deg = 75;
   int clean_erode_px = 2;            // SurfelMeshing
+  bool clean_erode_both_sides = false;  // false: only the far side of an edge is dropped and eroded
   int clean_min_neighbours = 5;
   double clean_bilateral_px = 0;     // > 0: normals from a bilateral-smoothed copy (SurfelMeshing: 3)
   double clean_periphery_px = 0;     // > 0: weights fall off past this radius (ScalableFusion: 300)
@@ -171,6 +174,7 @@ struct MabdiParams {
     v("clean_edge_sigmas", clean_edge_sigmas);
     v("clean_edge_slope_deg", clean_edge_slope_deg);
     v("clean_erode_px", clean_erode_px);
+    v("clean_erode_both_sides", clean_erode_both_sides);
     v("clean_min_neighbours", clean_min_neighbours);
     v("clean_bilateral_px", clean_bilateral_px);
     v("clean_periphery_px", clean_periphery_px);

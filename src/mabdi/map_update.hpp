@@ -80,9 +80,11 @@ struct FaceEvidence {
   std::uint8_t support = 0;
   std::uint8_t conflict = 0;
   std::uint8_t idle = 0;
-  std::uint8_t flags = 0;  // kTrusted
+  std::uint8_t flags = 0;  // kTrusted, kConfirmedNow
   std::uint8_t now_support = 0, now_conflict = 0;
   static constexpr std::uint8_t kTrusted = 1;
+  /// This frame, a conflict of it lands on trusted geometry behind it (the free space is confirmed).
+  static constexpr std::uint8_t kConfirmedNow = 2;
   bool trusted() const { return flags & kTrusted; }
 };
 
@@ -208,6 +210,7 @@ class MeshMap {
   // ---- evidence (evidence) ----
   /// Per map object, per primitive: its face's evidence (empty for cleared objects).
   std::vector<FaceEvidence>& evidence(std::uint32_t object_id) { return patch_evidence_[object_id]; }
+  const std::vector<FaceEvidence>& evidenceOf(std::uint32_t object_id) const { return patch_evidence_[object_id]; }
   std::size_t numEvidenceObjects() const { return patch_evidence_.size(); }
   /// Whether primitive `prim` of object `obj` is a live face of the map.
   bool isLiveFace(std::uint32_t obj, std::uint32_t prim) const {
