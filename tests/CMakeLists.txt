@@ -14,7 +14,8 @@ set(MABDI_TEST_SOURCES
   test_front_end.cpp
   test_render.cpp
   test_cells.cpp
-  test_real_sensor.cpp)
+  test_real_sensor.cpp
+  test_structured_light.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})

@@ -23,6 +23,7 @@
 #include "core/process.hpp"
 #include "harness/compare.hpp"
 #include "harness/export.hpp"
+#include "harness/frame_source.hpp"
 #include "harness/merge.hpp"
 #include "harness/pictures.hpp"
 #include "harness/registry.hpp"
@@ -48,27 +49,43 @@ std::vector<std::string> splitCsv(const std::string& s) {
 }
 
 int simulate(const std::string& scene_name, int frames, const std::string& noise, std::uint64_t seed,
-             const std::string& out) {
-  const SceneSpec spec = loadScene(scene_name);
-  const int n = frames > 0 ? frames : spec.frames;
-  const auto poses = spec.poses(n);
-  SimScene scene(spec, static_cast<int>(poses.size()));
-  NoiseParams np;
-  np.model = parseNoiseModel(noise, "--noise");
-  DepthSensor sensor(scene.rays(), spec.K, np, seed);
-  TumWriter writer(out, spec.K);
-  const int preview = static_cast<int>(poses.size()) / 2;
-  for (int k = 0; k < static_cast<int>(poses.size()); ++k) {
-    scene.setFrame(k);
-    const Frame f = sensor.capture(k, poses[k]);
+             const std::string& pose_error, bool pose_walk, const std::string& out) {
+  // The run as a suite would give it (the same checks, the same frames as `run`).
+  json run = {{"name", "simulate"}, {"scene", scene_name}, {"noise", noise}, {"seed", seed}};
+  if (frames > 0) run["frames"] = frames;
+  if (!pose_error.empty()) {
+    if (pose_walk) {
+      SigmaModel m;
+      applySensorNames(m, "", pose_error, "--pose-error");
+      run["pose_error"] = {{"model", "walk"}, {"t_mm", m.pose_t_m * 1000.0}, {"rot_deg", m.pose_rot_rad * 180.0 / SigmaModel::kPi}};
+    } else {
+      run["pose_error"] = pose_error;
+    }
+  }
+  const SuiteSpec suite = parseSuite({{"name", "simulate"}, {"methods", {{"append", json::object()}}}, {"runs", {run}}}, "simulate");
+  std::unique_ptr<FrameSource> source = makeFrameSource(suite.runs.at(0));
+  const Intrinsics K = source->intrinsics();
+  TumWriter writer(out, K);
+  const int n = source->numFrames();
+  const int preview = n / 2;
+  for (int k = 0; k < n; ++k) {
+    const Frame f = source->frame(k, nullptr);
     writer.write(f);
     if (k == preview)
       writePngRgb8((fs::path(out) / "preview.png").string(), f.depth.width_px, f.depth.height_px,
-                   depthPreviewRgb(f.depth, spec.K.min_depth_m, spec.K.max_depth_m));
+                   depthPreviewRgb(f.depth, K.min_depth_m, K.max_depth_m));
   }
   writer.close();
-  std::cout << "wrote " << poses.size() << " frames of scene '" << spec.name << "' (noise " << noise << ") to " << out
-            << "\n";
+  // groundtruth.txt holds the poses handed over (what a reader of the sequence gets); with a pose
+  // error, the true ones go to groundtruth_true.txt.
+  const std::vector<Isometry3d> truth = source->truePoses();
+  if (suite.runs[0].pose_noise.enabled()) {
+    std::vector<StampedPose> true_poses;
+    for (int k = 0; k < n; ++k) true_poses.push_back({writer.timestamp(k), truth[k]});
+    writeTumTrajectory((fs::path(out) / "groundtruth_true.txt").string(), true_poses);
+  }
+  std::cout << "wrote " << n << " frames of scene '" << scene_name << "' (noise " << noise
+            << (pose_error.empty() ? "" : ", pose error " + pose_error + (pose_walk ? " (walk)" : "")) << ") to " << out << "\n";
   return 0;
 }
 
@@ -228,8 +245,13 @@ int main(int argc, char** argv) {
   std::uint64_t sim_seed = 1;
   sim->add_option("scene", scene_name, "Scene JSON file or built-in scene name")->required();
   sim->add_option("--frames", sim_frames, "Number of frames (default: the scene's)")->check(CLI::Range(1, 1000000));
-  sim->add_option("--noise", noise, "none | zbuffer | kinect")->capture_default_str();
+  sim->add_option("--noise", noise, "none | zbuffer | kinect | structured_light")->capture_default_str();
   sim->add_option("--seed", sim_seed, "Noise seed")->capture_default_str();
+  std::string sim_pose_error;
+  bool sim_pose_walk = false;
+  sim->add_option("--pose-error", sim_pose_error,
+                  "Pose error of the written poses: a preset (exact, mocap) or \"T_MM,ROT_DEG\" (white noise per axis and frame)");
+  sim->add_flag("--pose-walk", sim_pose_walk, "The pose error as a random walk (its steps of --pose-error)");
   sim->add_option("--out", sim_out, "Output folder")->required();
 
   // ---- plot ----
@@ -269,7 +291,7 @@ int main(int argc, char** argv) {
   }
 
   try {
-    if (*sim) return simulate(scene_name, sim_frames, noise, sim_seed, sim_out);
+    if (*sim) return simulate(scene_name, sim_frames, noise, sim_seed, sim_pose_error, sim_pose_walk, sim_out);
     if (*plot) {
       if (!fs::is_directory(plot_dir)) throw IoError(plot_dir + ": results folder not found");
       return drawPlots(plot_dir) ? 0 : 1;

@@ -45,6 +45,9 @@ json cellConfig(const RunSpec& run, const MethodSpec& m) {
     r["layers"] = {{"every", run.layers_every}, {"stride_px", run.layers_stride_px}, {"window_m", run.layers_window_m}};
   if (!run.sensor_model.empty()) r["sensor_model"] = run.sensor_model;
   if (!run.pose_error.empty()) r["pose_error"] = run.pose_error;
+  if (run.pose_noise.enabled())
+    r["pose_noise"] = {{"model", run.pose_noise.model}, {"t_m", run.pose_noise.t_m}, {"rot_rad", run.pose_noise.rot_rad}};
+  if (!run.structured_light.empty()) r["structured_light"] = run.structured_light;
   if (run.stale_distance_sigmas > 0) r["stale_faces"]["distance_sigmas"] = run.stale_distance_sigmas;
   return {{"run", r}, {"label", m.label}, {"method", m.method}, {"params", m.params}};
 }

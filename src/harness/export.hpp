@@ -24,6 +24,8 @@ class TumWriter {
   /// Creates `dir` and `dir/depth`.
   TumWriter(const std::string& dir, const Intrinsics& K, double depth_scale = kTumDepthScale);
   void write(const Frame& f);
+  /// The timestamp of the k-th frame written.
+  double timestamp(int k) const { return poses_.at(static_cast<std::size_t>(k)).timestamp_s; }
   /// Writes depth.txt, groundtruth.txt and camera.json (atomically).
   void close();
 

@@ -19,20 +19,36 @@ class SimFrameSource : public FrameSource {
     scene_ = std::make_unique<SimScene>(spec_, frames_);
     NoiseParams np;
     np.model = parseNoiseModel(run.noise, run.name);
+    paramsFromJson(np.structured_light, run.structured_light, run.name + ": structured_light");
+    np.structured_light.validate(run.name + ": structured_light");
+    sl_ = np.structured_light;
     noise_name_ = run.noise;
     sensor_ = std::make_unique<DepthSensor>(scene_->rays(), spec_.K, np, run.seed);
+    pose_noise_ = run.pose_noise;
+    std::vector<Isometry3d> truth;
+    for (const auto& p : poses_) truth.push_back(p.T_W_C);
+    handed_ = perturbPoses(truth, pose_noise_, run.seed);
   }
   int numFrames() const override { return frames_; }
   Frame frame(int k, std::vector<Vec3f>* true_points_W) override {
     scene_->setFrame(k);
-    return sensor_->capture(k, poses_[k], true_points_W);
+    // Rendered from the true pose, handed over with the perturbed one (and its error's sigma).
+    Frame f = sensor_->capture(k, poses_[k], true_points_W);
+    f.T_W_C = handed_[k];
+    f.sensor.pose_t_m = poseErrorSigma(pose_noise_, pose_noise_.t_m, k);
+    f.sensor.pose_rot_rad = poseErrorSigma(pose_noise_, pose_noise_.rot_rad, k);
+    return f;
   }
   const Intrinsics& intrinsics() const override { return spec_.K; }
   json describe() const override {
     json motions = json::array();
     for (const auto& m : scene_->motionSpans())
       motions.push_back({{"object", m.object}, {"first_frame", m.first_frame}, {"last_frame", m.last_frame}});
+    json noise_params = nullptr;
+    if (noise_name_ == "structured_light") noise_params = paramsToJson(sl_);
     return {{"scene", spec_.name}, {"scene_file", spec_.file}, {"dataset", nullptr}, {"noise", noise_name_},
+            {"noise_params", noise_params},
+            {"pose_error", poseErrorJson()},
             {"sensor", sigmaModelJson(sensor_->sigmaModel())},
             {"camera", cameraJson(spec_.K, kTumDepthScale)}, {"trajectory", spec_.trajectory.type}, {"motions", motions}};
   }
@@ -41,19 +57,35 @@ class SimFrameSource : public FrameSource {
   bool simulated() const override { return true; }
   SigmaModel sensor() const override { return sensor_->sigmaModel(); }
   TriangleMesh surfaceAt(int k) const override { return scene_->surfaceAt(k); }
-  std::vector<Isometry3d> poses() const override {
+  std::vector<Isometry3d> poses() const override { return handed_; }
+  std::vector<Isometry3d> truePoses() const override {
     std::vector<Isometry3d> out;
     for (const auto& p : poses_) out.push_back(p.T_W_C);
     return out;
   }
 
  private:
+  // The pose error's model and, per frame, how far the handed-over pose is from the true one.
+  json poseErrorJson() const {
+    if (!pose_noise_.enabled()) return nullptr;
+    json off = json::array();
+    for (std::size_t k = 0; k < handed_.size(); ++k) {
+      const Isometry3d d = poses_[k].T_W_C.inverse() * handed_[k];
+      off.push_back({{"t_mm", d.translation().norm() * 1000.0},
+                     {"rot_deg", Eigen::AngleAxisd(d.linear()).angle() * 180.0 / SigmaModel::kPi}});
+    }
+    return {{"model", pose_noise_.model}, {"t_mm", pose_noise_.t_m * 1000.0},
+            {"rot_deg", pose_noise_.rot_rad * 180.0 / SigmaModel::kPi}, {"frames", off}};
+  }
   SceneSpec spec_;
+  PoseErrorParams pose_noise_;
+  std::vector<Isometry3d> handed_;
   int frames_ = 0;
   std::vector<StampedPose> poses_;
   std::unique_ptr<SimScene> scene_;
   std::unique_ptr<DepthSensor> sensor_;
   std::string noise_name_;
+  StructuredLightParams sl_;
 };
 
 class TumFrameSource : public FrameSource {
@@ -66,6 +98,7 @@ class TumFrameSource : public FrameSource {
     for (const auto& f : seq_.frames()) out.push_back(f.pose.T_W_C);
     return out;
   }
+  std::vector<Isometry3d> truePoses() const override { return poses(); }
   const Intrinsics& intrinsics() const override { return seq_.intrinsics(); }
   SigmaModel sensor() const override { return seq_.sensor(); }
   json describe() const override {

@@ -28,8 +28,11 @@ class FrameSource {
   virtual bool simulated() const { return false; }
   /// The true surface present at frame k (simulated sources; empty otherwise).
   virtual TriangleMesh surfaceAt(int k) const { return {}; }
-  /// The camera-to-world pose of every frame, known before the frames are read.
+  /// The camera-to-world pose of every frame as the mappers get it, known before the frames are read.
   virtual std::vector<Isometry3d> poses() const = 0;
+  /// The poses the frames were taken from: a simulation with pose error renders from these and
+  /// hands over poses(); otherwise the same.
+  virtual std::vector<Isometry3d> truePoses() const = 0;
   /// The scene of a simulated source (its objects, events and motions); null otherwise.
   virtual const SceneSpec* scene() const { return nullptr; }
   /// The sensor model and pose error its frames carry (Frame::sensor; the first frame's motion).

@@ -289,6 +289,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   const auto wall0 = Clock::now();
   std::unique_ptr<FrameSource> source = makeFrameSource(run);
   const int n = source->numFrames();
+  const std::vector<Isometry3d> true_poses = source->truePoses();
   const std::size_t budget = opt.max_map_bytes ? opt.max_map_bytes : totalMemoryBytes() / 4;
 
   std::vector<MethodRun> methods;
@@ -367,7 +368,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     if (scene_truth) {
       const auto t0t = Clock::now();
       scene_truth->setFrame(k);
-      scene_truth->observe(frame.K, frame.T_W_C);
+      scene_truth->observe(frame.K, true_poses.at(static_cast<std::size_t>(k)));  // what the sensor saw
       truth_observe_ms += msSince(t0t);
     }
     for (auto& mr : methods) {

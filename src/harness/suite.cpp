@@ -8,6 +8,7 @@
 #include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "harness/registry.hpp"
+#include "sensor/noise.hpp"
 
 namespace mabdi {
 namespace fs = std::filesystem;
@@ -147,10 +148,32 @@ void parseRunSensing(const JsonObject& r, RunSpec& run) {
     }
   }
   run.sensor_model = r.string("sensor_model", "");
+  const bool simulated = r.has("scene");
+  if (r.has("pose_error") && r.raw("pose_error").is_object()) {
+    // Simulated runs: the error model of the handed-over poses.
+    if (!simulated) r.fail("pose_error", "a preset or \"T_MM,ROT_DEG[,TIME_MS]\" (a recording's poses carry their own error)");
+    const JsonObject po = r.object("pose_error");
+    po.allowOnly({"model", "t_mm", "rot_deg"});
+    run.pose_noise.model = po.string("model", "white");
+    if (run.pose_noise.model != "white" && run.pose_noise.model != "walk") po.fail("model", "one of: white, walk");
+    const double t_mm = po.number("t_mm", 0), deg = po.number("rot_deg", 0);
+    if (!(t_mm >= 0 && t_mm <= 1000)) po.fail("t_mm", "a sigma in [0, 1000] mm");
+    if (!(deg >= 0 && deg <= 90)) po.fail("rot_deg", "a sigma in [0, 90] degrees");
+    run.pose_noise.t_m = t_mm / 1000.0;
+    run.pose_noise.rot_rad = deg * SigmaModel::kPi / 180.0;
+    run.pose_error = "";
+    return;
+  }
   run.pose_error = r.string("pose_error", "");
   // Checked now, so that a bad name fails the suite, not its run.
   SigmaModel check;
-  applySensorNames(check, run.sensor_model, run.pose_error, r.file() + ": " + r.fieldPath("sensor_model"));
+  applySensorNames(check, run.sensor_model, run.pose_error, r.file() + ": " + r.fieldPath("pose_error"));
+  if (simulated && !run.pose_error.empty()) {
+    // A preset or "T_MM,ROT_DEG": white noise of that size (a simulation's clock is exact).
+    run.pose_noise.model = check.pose_t_m > 0 || check.pose_rot_rad > 0 ? "white" : "none";
+    run.pose_noise.t_m = check.pose_t_m;
+    run.pose_noise.rot_rad = check.pose_rot_rad;
+  }
 }
 
 QualityParams parseQuality(const JsonObject& q, QualityParams p) {
@@ -212,7 +235,7 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
   for (std::size_t ri = 0; ri < runs.size(); ++ri) {
     const JsonObject& r0 = runs[ri];
     r0.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "only",
-                  "quality", "render", "stale_faces", "missing_surface", "repetitions", "layers", "sensor_model", "pose_error"});
+                  "quality", "render", "stale_faces", "missing_surface", "repetitions", "layers", "sensor_model", "pose_error", "structured_light"});
     const int reps = r0.integer("repetitions", suite_reps);
     if (reps < 1 || reps > 1000) r0.fail("repetitions", "a repetition count in [1, 1000]");
     const auto grid = expandRunGrid(r0, top.raw("runs")[ri]);
@@ -278,7 +301,14 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
     run.stride = r.integer("stride", 1);
     if (run.stride < 1) r.fail("stride", "an integer >= 1");
     run.noise = r.string("noise", "none");
-    if (run.noise != "none" && run.noise != "zbuffer" && run.noise != "kinect") r.fail("noise", "one of: none, zbuffer, kinect (or a list of them)");
+    if (run.noise != "none" && run.noise != "zbuffer" && run.noise != "kinect" && run.noise != "structured_light")
+      r.fail("noise", "one of: none, zbuffer, kinect, structured_light (or a list of them)");
+    if (r.has("structured_light")) {
+      run.structured_light = r.raw("structured_light");
+      StructuredLightParams sl;
+      paramsFromJson(sl, run.structured_light, r.file() + ": " + r.fieldPath("structured_light"));
+      sl.validate(r.file() + ": " + r.fieldPath("structured_light"));
+    }
     if (r.has("seed") && (!r.raw("seed").is_number_unsigned())) r.fail("seed", "a non-negative integer (or a list of them)");
     run.seed = r.has("seed") ? r.raw("seed").get<std::uint64_t>() : 1;
     // Methods: the suite's, with this run's overrides merged in.

@@ -12,6 +12,7 @@
 #include "core/json_util.hpp"
 #include "harness/quality.hpp"
 #include "harness/render.hpp"
+#include "sensor/trajectory.hpp"
 
 namespace mabdi {
 
@@ -34,6 +35,7 @@ struct RunSpec {
   int first_frame = 0;       // datasets: first frame and stride
   int stride = 1;
   std::string noise = "none";
+  json structured_light = json::object();  // the structured_light model's parameters over its defaults
   std::uint64_t seed = 1;
   int rep = 0;                  // repetition index (seed = the suite's seed + rep)
   json swept = json::object();  // the grid's run-field values of this run (field -> value)
@@ -61,6 +63,9 @@ struct RunSpec {
   /// a model name; a preset or "T_MM,ROT_DEG[,TIME_MS]"); empty: as it says.
   std::string sensor_model;
   std::string pose_error;
+  /// Simulated runs: the error of the poses handed to the mappers (sensor/trajectory.hpp), from
+  /// "pose_error" (a preset, "T_MM,ROT_DEG", or {"model": "white"|"walk", "t_mm", "rot_deg"}).
+  PoseErrorParams pose_noise;
 };
 
 struct SuiteSpec {

@@ -29,7 +29,10 @@ Frame DepthSensor::capture(int index, const StampedPose& pose, std::vector<Vec3f
       }
   }
   f.depth = std::move(hits.depth);
-  if (noise_.model != NoiseModel::kNone) applyNoise(f.depth, K_, noise_, seed_, index);
+  if (noise_.model == NoiseModel::kStructuredLight)
+    applyStructuredLight(f.depth, K_, pose.T_W_C, scene_, noise_.structured_light, seed_, index);
+  else if (noise_.model != NoiseModel::kNone)
+    applyNoise(f.depth, K_, noise_, seed_, index);
   return f;
 }
 

@@ -3,9 +3,11 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "core/errors.hpp"
+#include "sensor/ray_scene.hpp"
 
 namespace mabdi {
 
@@ -13,13 +15,15 @@ NoiseModel parseNoiseModel(const std::string& name, const std::string& context) 
   if (name == "none") return NoiseModel::kNone;
   if (name == "zbuffer") return NoiseModel::kZBuffer;
   if (name == "kinect") return NoiseModel::kKinect;
-  throw ConfigError(context, "noise", "\"" + name + "\"", "one of: none, zbuffer, kinect");
+  if (name == "structured_light") return NoiseModel::kStructuredLight;
+  throw ConfigError(context, "noise", "\"" + name + "\"", "one of: none, zbuffer, kinect, structured_light");
 }
 
 std::string noiseModelName(NoiseModel m) {
   switch (m) {
     case NoiseModel::kZBuffer: return "zbuffer";
     case NoiseModel::kKinect: return "kinect";
+    case NoiseModel::kStructuredLight: return "structured_light";
     default: return "none";
   }
 }
@@ -32,6 +36,11 @@ double noiseSigmaAt(const NoiseParams& p, const Intrinsics& K, double z_m) {
       return p.zbuffer_sigma * z_m * z_m * (f - n) / (f * n);
     }
     case NoiseModel::kKinect: return p.kinect_coeff_per_m * z_m * z_m;
+    case NoiseModel::kStructuredLight: {
+      SigmaModel m;
+      m.kind = SigmaModel::Kind::kNguyen;
+      return m.axial(z_m);
+    }
     default: return 0.0;
   }
 }
@@ -49,6 +58,7 @@ SigmaModel sigmaModelOf(const NoiseParams& p, const Intrinsics& K) {
       m.kind = SigmaModel::Kind::kKhoshelham;
       m.khoshelham_per_m = p.kinect_coeff_per_m;
       break;
+    case NoiseModel::kStructuredLight: m.kind = SigmaModel::Kind::kNguyen; break;
     default: break;
   }
   return m;
@@ -99,6 +109,147 @@ void applyNoise(DepthImage& depth, const Intrinsics& K, const NoiseParams& p, st
         z = (zn >= n && zn <= f) ? static_cast<float>(zn) : kInvalidDepth;
       }
     }
+  });
+}
+
+void StructuredLightParams::validate(const std::string& context) const {
+  auto bad = [&](const char* field, double v, const char* expected) {
+    throw ConfigError(context, field, std::to_string(v), expected);
+  };
+  if (!(disparity_constant > 0 && disparity_constant < 1e9)) bad("disparity_constant", disparity_constant, "a positive constant (subpixel f_px baseline_cm)");
+  if (!(disparity_sigma == -1 || (disparity_sigma >= 0 && disparity_sigma <= 100)))
+    bad("disparity_sigma", disparity_sigma, "-1 (Nguyen's sigma) or a sigma in [0, 100] disparity steps");
+  if (!(lateral_sigma_px == -1 || (lateral_sigma_px >= 0 && lateral_sigma_px <= 10)))
+    bad("lateral_sigma_px", lateral_sigma_px, "-1 (Nguyen's lateral sigma) or a sigma in [0, 10] pixels");
+  if (!(max_angle_deg > 0 && max_angle_deg <= 90)) bad("max_angle_deg", max_angle_deg, "an angle in (0, 90] degrees");
+  if (!(std::abs(projector_x_m) <= 1)) bad("projector_x_m", projector_x_m, "an offset in [-1, 1] metres");
+  if (!(mixed_prob >= 0 && mixed_prob <= 1)) bad("mixed_prob", mixed_prob, "a probability in [0, 1]");
+  if (!(mixed_edge_frac > 0 && mixed_edge_frac <= 1)) bad("mixed_edge_frac", mixed_edge_frac, "a share of the depth in (0, 1]");
+}
+
+namespace detail {
+
+double uniform01(std::uint64_t seed, std::uint64_t frame, std::uint64_t pixel, std::uint64_t stream) {
+  const std::uint64_t h = splitmix64(splitmix64(splitmix64(seed ^ (stream * 0xD1B54A32D192ED03ull)) ^ frame) ^ pixel);
+  return static_cast<double>(h >> 11) * 0x1.0p-53;
+}
+
+float rayNormalCosine(const DepthImage& Z, const Intrinsics& K, int col, int row, float max_step_frac) {
+  const int W = Z.width_px, H = Z.height_px;
+  const float z = Z.at(col, row);
+  if (!(z > 0)) return -1.0f;
+  auto point = [&](int c, int r, float zz) {
+    return Vec3f(static_cast<float>((c - K.cx) / K.fx) * zz, static_cast<float>((r - K.cy) / K.fy) * zz, zz);
+  };
+  const Vec3f p0 = point(col, row, z);
+  auto ok = [&](int c, int r) {
+    if (c < 0 || r < 0 || c >= W || r >= H) return false;
+    const float q = Z.at(c, r);
+    return q > 0 && std::abs(q - z) <= max_step_frac * z;
+  };
+  auto tangent = [&](int dc, int dr, Vec3f& t) {
+    const bool a = ok(col + dc, row + dr), b = ok(col - dc, row - dr);
+    if (a && b)
+      t = point(col + dc, row + dr, Z.at(col + dc, row + dr)) - point(col - dc, row - dr, Z.at(col - dc, row - dr));
+    else if (a)
+      t = point(col + dc, row + dr, Z.at(col + dc, row + dr)) - p0;
+    else if (b)
+      t = p0 - point(col - dc, row - dr, Z.at(col - dc, row - dr));
+    else
+      return false;
+    return true;
+  };
+  Vec3f tu, tv;
+  if (!tangent(1, 0, tu) || !tangent(0, 1, tv)) return -1.0f;
+  const Vec3f n = tu.cross(tv);
+  const float nn = n.norm(), pn = p0.norm();
+  if (!(nn > 0) || !(pn > 0)) return -1.0f;
+  return std::abs(n.dot(p0)) / (nn * pn);
+}
+
+}  // namespace detail
+
+void applyStructuredLight(DepthImage& depth, const Intrinsics& K, const Isometry3d& T_W_C, const RayScene& scene,
+                          const StructuredLightParams& p, std::uint64_t seed, int frame_index) {
+  const int W = depth.width_px, H = depth.height_px;
+  const std::size_t n = depth.size();
+  const DepthImage Z0 = depth;  // the noise-free render
+  const std::uint64_t frame = static_cast<std::uint64_t>(frame_index);
+  // Streams of the deterministic draws.
+  enum : std::uint64_t { kShift = 1, kMixed = 2, kMixedAt = 3, kDisparity = 4 };
+  // 1. Per source pixel: the angle to its surface, and whether the projector sees its point. The
+  //    normal takes neighbours as steep as a surface at 89 degrees can put them.
+  const float normal_step = static_cast<float>(std::tan(89.0 * SigmaModel::kPi / 180.0) / std::min(K.fx, K.fy));
+  std::vector<float> cosine(n, -1.0f);
+  tbb::parallel_for(tbb::blocked_range<int>(0, H, 8), [&](const tbb::blocked_range<int>& r) {
+    for (int row = r.begin(); row < r.end(); ++row)
+      for (int col = 0; col < W; ++col)
+        cosine[static_cast<std::size_t>(row) * W + col] = detail::rayNormalCosine(Z0, K, col, row, normal_step);
+  });
+  std::vector<std::uint8_t> lit(n, 1);
+  if (p.projector_x_m != 0) {
+    std::vector<Vec3f> targets;
+    std::vector<std::uint32_t> which;
+    for (std::size_t i = 0; i < n; ++i) {
+      const float z = Z0.depth_m[i];
+      if (!(z > 0)) continue;
+      targets.push_back(backProject_W(K, T_W_C, static_cast<int>(i % W), static_cast<int>(i / W), z).cast<float>());
+      which.push_back(static_cast<std::uint32_t>(i));
+    }
+    std::vector<std::uint8_t> vis;
+    const Vec3d projector_W = T_W_C * Vec3d(p.projector_x_m, 0, 0);
+    scene.visibleFrom(projector_W, targets, 1e-3f, vis);
+    for (std::size_t k = 0; k < which.size(); ++k) lit[which[k]] = vis[k];
+  }
+  SigmaModel nguyen;
+  nguyen.kind = SigmaModel::Kind::kNguyen;
+  const float min_cos = static_cast<float>(std::cos(p.max_angle_deg * SigmaModel::kPi / 180.0));
+  const double C = p.disparity_constant;
+  // 2. Per output pixel: the shifted source pixel, its validity, its mixing, its disparity noise.
+  tbb::parallel_for(tbb::blocked_range<int>(0, H, 8), [&](const tbb::blocked_range<int>& r) {
+    for (int row = r.begin(); row < r.end(); ++row)
+      for (int col = 0; col < W; ++col) {
+        const std::size_t i = static_cast<std::size_t>(row) * W + col;
+        // The lateral shift: both coordinates, one Box-Muller pair per pixel.
+        double gu, gv;
+        detail::gaussianPair(seed ^ kShift, frame, i, gu, gv);
+        const float c0 = cosine[i];
+        const double theta0 = c0 >= 0 ? std::acos(std::min(1.0f, c0)) : 0.0;
+        const double s_lat = p.lateral_sigma_px >= 0 ? p.lateral_sigma_px : SigmaModel::lateralPx(theta0);
+        const int sc = std::clamp(static_cast<int>(std::lround(col + s_lat * gu)), 0, W - 1);
+        const int sr = std::clamp(static_cast<int>(std::lround(row + s_lat * gv)), 0, H - 1);
+        const std::size_t j = static_cast<std::size_t>(sr) * W + sc;
+        float z = Z0.depth_m[j];
+        if (!(z > 0) || !lit[j] || (cosine[j] >= 0 && cosine[j] < min_cos)) {
+          depth.depth_m[i] = kInvalidDepth;
+          continue;
+        }
+        // A mixed pixel on a depth edge: between its depth and a farther 4-neighbour's.
+        if (p.mixed_prob > 0) {
+          float far = z;
+          const int nc[4] = {sc - 1, sc + 1, sc, sc}, nr[4] = {sr, sr, sr - 1, sr + 1};
+          for (int k = 0; k < 4; ++k) {
+            if (nc[k] < 0 || nr[k] < 0 || nc[k] >= W || nr[k] >= H) continue;
+            const float q = Z0.at(nc[k], nr[k]);
+            if (q > far) far = q;
+          }
+          if (far > z * (1.0 + p.mixed_edge_frac) && detail::uniform01(seed, frame, i, kMixed) < p.mixed_prob)
+            z += static_cast<float>(detail::uniform01(seed, frame, i, kMixedAt)) * (far - z);
+        }
+        // Disparity noise and quantisation, z in cm.
+        const double z_cm = 100.0 * z;
+        const double d = C / z_cm;
+        double s = p.disparity_sigma;
+        if (s < 0) {
+          const double step_cm = z_cm * z_cm / C;  // one disparity step in depth
+          const double theta = cosine[j] >= 0 ? std::acos(std::min(1.0f, cosine[j])) : 0.0;
+          const double sigma_cm = 100.0 * nguyen.axialAt(z, theta);
+          s = std::sqrt(std::max(0.0, sigma_cm * sigma_cm / (step_cm * step_cm) - 1.0 / 12.0));
+        }
+        const double dq = std::round(d + s * detail::gaussian(seed ^ kDisparity, frame, i));
+        const double zq = dq > 0 ? C / dq / 100.0 : 0.0;
+        depth.depth_m[i] = zq >= K.min_depth_m && zq <= K.max_depth_m ? static_cast<float>(zq) : kInvalidDepth;
+      }
   });
 }
 

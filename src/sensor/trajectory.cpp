@@ -9,6 +9,7 @@
 
 #include "core/atomic_file.hpp"
 #include "core/errors.hpp"
+#include "sensor/noise.hpp"
 
 namespace mabdi {
 
@@ -129,6 +130,31 @@ void writeTumTrajectory(const std::string& path, const std::vector<StampedPose>&
         << "# timestamp tx ty tz qx qy qz qw\n";
     for (const auto& p : poses) out << tumRow(p) << '\n';
   });
+}
+
+std::vector<Isometry3d> perturbPoses(const std::vector<Isometry3d>& poses_W_C, const PoseErrorParams& p, std::uint64_t seed) {
+  std::vector<Isometry3d> out = poses_W_C;
+  if (!p.enabled()) return out;
+  const bool walk = p.model == "walk";
+  Isometry3d drift = Isometry3d::Identity();  // walk: the steps so far, in the camera frame
+  for (std::size_t k = 0; k < out.size(); ++k) {
+    // Six normals per frame from three Box-Muller pairs of the frame's own hash.
+    double g[6];
+    for (int j = 0; j < 3; ++j) {
+      const std::uint64_t h = detail::splitmix64(detail::splitmix64(detail::splitmix64(seed ^ 0x5EEDu) ^ k) ^ static_cast<std::uint64_t>(j));
+      const double u1 = (static_cast<double>(h >> 11) + 1.0) * 0x1.0p-53, u2 = static_cast<double>((h >> 1) & 0xFFFFFu) / 1048576.0;
+      const double r = std::sqrt(-2.0 * std::log(u1)), t = 6.283185307179586 * u2;
+      g[2 * j] = r * std::cos(t);
+      g[2 * j + 1] = r * std::sin(t);
+    }
+    const Vec3d w(g[0] * p.rot_rad, g[1] * p.rot_rad, g[2] * p.rot_rad);
+    Isometry3d step = Isometry3d::Identity();
+    if (w.norm() > 0) step.linear() = Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
+    step.translation() = Vec3d(g[3], g[4], g[5]) * p.t_m;
+    drift = walk ? drift * step : step;
+    out[k] = poses_W_C[k] * drift;
+  }
+  return out;
 }
 
 }  // namespace mabdi
