@@ -138,7 +138,8 @@ add_library(mabdi_harness
   src/harness/quality.cpp
   src/harness/render.cpp
   src/harness/pictures.cpp
-  src/harness/scene_truth.cpp)
+  src/harness/scene_truth.cpp
+  src/harness/twin.cpp)
 target_link_libraries(mabdi_harness PUBLIC mabdi_scene mabdi_baselines PRIVATE mabdi_warnings)
 target_compile_definitions(mabdi_harness PUBLIC
   MABDI_GIT_SHA="${MABDI_GIT_SHA}"

@@ -1,6 +1,7 @@
 // mabdi-bench: the command line.
 //   run [SUITE] ...          run a benchmark suite (default: thesis) or a recorded --dataset
 //   simulate SCENE ...       export a simulated sequence in the TUM RGB-D layout
+//   twin DATASET ...         the twin of a recorded clip (its TSDF mesh, poses, camera) and the comparison
 //   plot DIR                 redraw the plots from the reports under DIR
 //   render DIR ...           draw the pictures of the meshes again from the PLY files under DIR
 //   cells [SUITE] ...        list the suite's cells (id, run, method; their state with --out)
@@ -30,6 +31,7 @@
 #include "harness/runner.hpp"
 #include "harness/slurm.hpp"
 #include "harness/suite.hpp"
+#include "harness/twin.hpp"
 #include "scene/scene.hpp"
 #include "scene/tum_reader.hpp"
 #include "sensor/depth_sensor.hpp"
@@ -254,6 +256,24 @@ int main(int argc, char** argv) {
   sim->add_flag("--pose-walk", sim_pose_walk, "The pose error as a random walk (its steps of --pose-error)");
   sim->add_option("--out", sim_out, "Output folder")->required();
 
+  // ---- twin ----
+  auto* twin = app.add_subcommand("twin", "Build the twin of a recorded clip (its TSDF mesh, poses and camera) and compare them");
+  TwinOptions tw;
+  twin->add_option("dataset", tw.dataset, "A recorded sequence folder (TUM RGB-D layout)")->required();
+  twin->add_option("--camera", tw.camera, "Intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
+  twin->add_option("--name", tw.name, "The clip's name in the results (default: its folder's)");
+  twin->add_option("--noise", tw.noises, "The twins' noise models (repeatable; default structured_light and kinect)")
+      ->check(CLI::IsMember({"none", "zbuffer", "kinect", "structured_light"}));
+  twin->add_option("--pose-error", tw.pose_error, "The twins' pose error: a preset (exact, mocap) or \"T_MM,ROT_DEG\"")
+      ->capture_default_str();
+  twin->add_option("--voxel-size", tw.voxel_size_m, "The reconstruction's TSDF voxel size (m)")->capture_default_str()->check(CLI::Range(0.002, 0.2));
+  twin->add_option("--frames", tw.frames, "Frames of the clip (default: all)")->check(CLI::Range(1, 1000000));
+  twin->add_option("--seed", tw.seed, "The twins' noise seed")->capture_default_str();
+  twin->add_option("--threads", tw.threads, "Worker threads (default: all cores)")->check(CLI::Range(1, 1024));
+  twin->add_option("--out", tw.out_dir, "Output folder")->required();
+  bool twin_no_plots = false;
+  twin->add_flag("--no-plots", twin_no_plots, "Skip the plots");
+
   // ---- plot ----
   auto* plot = app.add_subcommand("plot", "Redraw the plots from the reports under DIR");
   std::string plot_dir;
@@ -272,10 +292,10 @@ int main(int argc, char** argv) {
   ren->add_flag("--no-plots", render_no_plots, "Only the panels (renders/), not meshes.png, error.png, progression.png");
 
   // An unknown subcommand is named, with the valid ones (CLI11 would only say one is required).
-  const std::vector<std::string> subcommands = {"run", "simulate", "plot", "render", "cells", "merge", "compare", "slurm"};
+  const std::vector<std::string> subcommands = {"run", "simulate", "twin", "plot", "render", "cells", "merge", "compare", "slurm"};
   if (argc < 2 || (argv[1][0] != '-' && std::find(subcommands.begin(), subcommands.end(), argv[1]) == subcommands.end())) {
     std::cerr << "error: " << (argc < 2 ? std::string("a subcommand is required") : "unknown subcommand '" + std::string(argv[1]) + "'")
-              << "; expected one of: run, simulate, plot, render, cells, merge, compare, slurm (mabdi-bench --help)\n";
+              << "; expected one of: run, simulate, twin, plot, render, cells, merge, compare, slurm (mabdi-bench --help)\n";
     return 2;
   }
   try {
@@ -292,6 +312,10 @@ int main(int argc, char** argv) {
 
   try {
     if (*sim) return simulate(scene_name, sim_frames, noise, sim_seed, sim_pose_error, sim_pose_walk, sim_out);
+    if (*twin) {
+      tw.plots = !twin_no_plots;
+      return runTwin(tw);
+    }
     if (*plot) {
       if (!fs::is_directory(plot_dir)) throw IoError(plot_dir + ": results folder not found");
       return drawPlots(plot_dir) ? 0 : 1;

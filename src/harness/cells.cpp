@@ -41,6 +41,7 @@ json cellConfig(const RunSpec& run, const MethodSpec& m) {
              {{"enabled", run.missing_surface}, {"spacing_m", run.missing_spacing_m}, {"max_samples", run.missing_max_samples}}}};
   // Added only when set, so that the ids of cells that do not use them stay as they were.
   if (!q.sigmas.empty()) r["quality"]["sigmas"] = q.sigmas;
+  if (q.depth_consistency) r["quality"]["depth_consistency"] = true;
   if (run.layers)
     r["layers"] = {{"every", run.layers_every}, {"stride_px", run.layers_stride_px}, {"window_m", run.layers_window_m}};
   if (!run.sensor_model.empty()) r["sensor_model"] = run.sensor_model;

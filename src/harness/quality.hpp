@@ -26,6 +26,9 @@ struct QualityParams {
   /// Recorded runs: depth consistency also within k sigma(z) of the frames' sensor model, per pixel
   /// (core/sigma_model.hpp), for each k here; empty: none.
   std::vector<double> sigmas;
+  /// Simulated runs: depth consistency too (the final mesh against the simulated measurements, as
+  /// for a recording), in the quality block's "depth_consistency".
+  bool depth_consistency = false;
   int every = 0;                   // also sample quality every K frames (0: final mesh only)
   std::size_t max_samples = 1000000;  // cap on reconstruction samples (uniformly thinned beyond)
   /// Completeness is measured from at most this many reference points: a uniform subset, drawn

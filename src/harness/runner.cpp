@@ -273,6 +273,8 @@ void finishMethod(MethodRun& mr, const RunEnd& e, EndTimes& t) {
     mr.quality = e.sim_quality ? meshQuality(mesh, meshRays(), *e.truth_rays, e.reference, e.qp)
                                : depthConsistency(meshRays(), e.source, e.n_read, e.qp, mr.spec.label);
     mr.quality["kind"] = e.sim_quality ? "ground_truth" : "depth_consistency";
+    if (e.sim_quality && e.qp.depth_consistency)
+      mr.quality["depth_consistency"] = depthConsistency(meshRays(), e.source, e.n_read, e.qp, mr.spec.label);
     mr.quality["time_s"] = msSince(t0) / 1000.0;
     t.quality_s += mr.quality["time_s"].get<double>();
     if (e.sim_quality) mr.quality["stage_s"]["bvh"] = bvh_ms / 1000.0;

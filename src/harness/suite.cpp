@@ -177,7 +177,8 @@ void parseRunSensing(const JsonObject& r, RunSpec& run) {
 }
 
 QualityParams parseQuality(const JsonObject& q, QualityParams p) {
-  q.allowOnly({"taus_m", "sigmas", "every", "max_samples", "max_reference", "seed", "enabled"});
+  q.allowOnly({"taus_m", "sigmas", "every", "max_samples", "max_reference", "seed", "enabled", "depth_consistency"});
+  p.depth_consistency = q.boolean("depth_consistency", p.depth_consistency);
   if (q.has("sigmas")) {
     const json& t = q.raw("sigmas");
     if (!t.is_array()) q.fail("sigmas", "an array of positive multiples of the sensor's sigma(z)");
