@@ -59,7 +59,10 @@ int simulate(const std::string& scene_name, int frames, const std::string& noise
     if (pose_walk) {
       SigmaModel m;
       applySensorNames(m, "", pose_error, "--pose-error");
-      run["pose_error"] = {{"model", "walk"}, {"t_mm", m.pose_t_m * 1000.0}, {"rot_deg", m.pose_rot_rad * 180.0 / SigmaModel::kPi}};
+      run["pose_error"] = {{"model", "walk"},
+                           {"t_mm", m.pose_t_m * 1000.0},
+                           {"rot_deg", m.pose_rot_rad * 180.0 / SigmaModel::kPi},
+                           {"time_ms", m.pose_time_s * 1000.0}};
     } else {
       run["pose_error"] = pose_error;
     }
@@ -266,6 +269,10 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"none", "zbuffer", "kinect", "structured_light"}));
   twin->add_option("--pose-error", tw.pose_error, "The twins' pose error: a preset (exact, mocap) or \"T_MM,ROT_DEG\"")
       ->capture_default_str();
+  twin->add_option("--depth-camera-focal", tw.depth_camera_focal_px,
+                   "structured_light: the IR camera's focal length (px) when the clip's depth is registered to a wider camera; "
+                   "-1: 585.5 (the Kinect v1's) for the fr1/fr2/fr3 presets (TUM registers depth to colour), else 0")
+      ->capture_default_str()->check(CLI::Range(-1.0, 1e5));
   twin->add_option("--voxel-size", tw.voxel_size_m, "The reconstruction's TSDF voxel size (m)")->capture_default_str()->check(CLI::Range(0.002, 0.2));
   twin->add_option("--frames", tw.frames, "Frames of the clip (default: all)")->check(CLI::Range(1, 1000000));
   twin->add_option("--seed", tw.seed, "The twins' noise seed")->capture_default_str();

@@ -47,7 +47,8 @@ json cellConfig(const RunSpec& run, const MethodSpec& m) {
   if (!run.sensor_model.empty()) r["sensor_model"] = run.sensor_model;
   if (!run.pose_error.empty()) r["pose_error"] = run.pose_error;
   if (run.pose_noise.enabled())
-    r["pose_noise"] = {{"model", run.pose_noise.model}, {"t_m", run.pose_noise.t_m}, {"rot_rad", run.pose_noise.rot_rad}};
+    r["pose_noise"] = {{"model", run.pose_noise.model}, {"t_m", run.pose_noise.t_m}, {"rot_rad", run.pose_noise.rot_rad},
+                       {"time_s", run.pose_noise.time_s}};
   if (!run.structured_light.empty()) r["structured_light"] = run.structured_light;
   if (run.stale_distance_sigmas > 0) r["stale_faces"]["distance_sigmas"] = run.stale_distance_sigmas;
   return {{"run", r}, {"label", m.label}, {"method", m.method}, {"params", m.params}};

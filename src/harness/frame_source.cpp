@@ -25,9 +25,7 @@ class SimFrameSource : public FrameSource {
     noise_name_ = run.noise;
     sensor_ = std::make_unique<DepthSensor>(scene_->rays(), spec_.K, np, run.seed);
     pose_noise_ = run.pose_noise;
-    std::vector<Isometry3d> truth;
-    for (const auto& p : poses_) truth.push_back(p.T_W_C);
-    handed_ = perturbPoses(truth, pose_noise_, run.seed);
+    handed_ = perturbPoses(poses_, pose_noise_, run.seed);
   }
   int numFrames() const override { return frames_; }
   Frame frame(int k, std::vector<Vec3f>* true_points_W) override {
@@ -37,6 +35,13 @@ class SimFrameSource : public FrameSource {
     f.T_W_C = handed_[k];
     f.sensor.pose_t_m = poseErrorSigma(pose_noise_, pose_noise_.t_m, k);
     f.sensor.pose_rot_rad = poseErrorSigma(pose_noise_, pose_noise_.rot_rad, k);
+    f.sensor.pose_time_s = pose_noise_.time_s;
+    if (pose_noise_.time_s > 0 && k > 0 && k + 1 < static_cast<int>(poses_.size())) {
+      // The clock's share, as a recording's: the camera's motion times the time's sigma.
+      const Isometry3d rel = poses_[k - 1].T_W_C.inverse() * poses_[k + 1].T_W_C;
+      const double span = poses_[k + 1].timestamp_s - poses_[k - 1].timestamp_s;
+      if (span > 0) f.sensor = withMotion(f.sensor, rel.translation().norm() / span, Eigen::AngleAxisd(rel.linear()).angle() / span);
+    }
     return f;
   }
   const Intrinsics& intrinsics() const override { return spec_.K; }
@@ -75,7 +80,7 @@ class SimFrameSource : public FrameSource {
                      {"rot_deg", Eigen::AngleAxisd(d.linear()).angle() * 180.0 / SigmaModel::kPi}});
     }
     return {{"model", pose_noise_.model}, {"t_mm", pose_noise_.t_m * 1000.0},
-            {"rot_deg", pose_noise_.rot_rad * 180.0 / SigmaModel::kPi}, {"frames", off}};
+            {"rot_deg", pose_noise_.rot_rad * 180.0 / SigmaModel::kPi}, {"time_ms", pose_noise_.time_s * 1000.0}, {"frames", off}};
   }
   SceneSpec spec_;
   PoseErrorParams pose_noise_;

@@ -153,7 +153,7 @@ void parseRunSensing(const JsonObject& r, RunSpec& run) {
     // Simulated runs: the error model of the handed-over poses.
     if (!simulated) r.fail("pose_error", "a preset or \"T_MM,ROT_DEG[,TIME_MS]\" (a recording's poses carry their own error)");
     const JsonObject po = r.object("pose_error");
-    po.allowOnly({"model", "t_mm", "rot_deg"});
+    po.allowOnly({"model", "t_mm", "rot_deg", "time_ms"});
     run.pose_noise.model = po.string("model", "white");
     if (run.pose_noise.model != "white" && run.pose_noise.model != "walk") po.fail("model", "one of: white, walk");
     const double t_mm = po.number("t_mm", 0), deg = po.number("rot_deg", 0);
@@ -161,6 +161,9 @@ void parseRunSensing(const JsonObject& r, RunSpec& run) {
     if (!(deg >= 0 && deg <= 90)) po.fail("rot_deg", "a sigma in [0, 90] degrees");
     run.pose_noise.t_m = t_mm / 1000.0;
     run.pose_noise.rot_rad = deg * SigmaModel::kPi / 180.0;
+    const double ms = po.number("time_ms", 0);
+    if (!(ms >= 0 && ms <= 1000)) po.fail("time_ms", "a sigma in [0, 1000] ms");
+    run.pose_noise.time_s = ms / 1000.0;
     run.pose_error = "";
     return;
   }
@@ -170,9 +173,10 @@ void parseRunSensing(const JsonObject& r, RunSpec& run) {
   applySensorNames(check, run.sensor_model, run.pose_error, r.file() + ": " + r.fieldPath("pose_error"));
   if (simulated && !run.pose_error.empty()) {
     // A preset or "T_MM,ROT_DEG": white noise of that size (a simulation's clock is exact).
-    run.pose_noise.model = check.pose_t_m > 0 || check.pose_rot_rad > 0 ? "white" : "none";
+    run.pose_noise.model = check.pose_t_m > 0 || check.pose_rot_rad > 0 || check.pose_time_s > 0 ? "white" : "none";
     run.pose_noise.t_m = check.pose_t_m;
     run.pose_noise.rot_rad = check.pose_rot_rad;
+    run.pose_noise.time_s = check.pose_time_s;
   }
 }
 

@@ -182,6 +182,9 @@ int runTwin(const TwinOptions& opt) {
               {"seed", opt.seed},
               {"quality", {{"taus_m", {0.01, 0.05}}, {"depth_consistency", true}}}};
     if (!opt.pose_error.empty()) r["pose_error"] = opt.pose_error;
+    const bool tum_preset = opt.camera == "fr1" || opt.camera == "fr2" || opt.camera == "fr3";
+    const double ir_f = opt.depth_camera_focal_px >= 0 ? opt.depth_camera_focal_px : (tum_preset ? 585.5 : 0.0);
+    if (noise == "structured_light" && ir_f > 0) r["structured_light"] = {{"depth_camera_focal_px", ir_f}};
     runs.push_back(r);
     run_names.push_back(r["name"].get<std::string>());
   }

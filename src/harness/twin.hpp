@@ -23,6 +23,9 @@ struct TwinOptions {
   std::vector<std::string> noises = {"structured_light", "kinect"};  // one twin per model
   std::string pose_error = "mocap";    // the twins' pose error (a preset or "T_MM,ROT_DEG"; empty: none)
   double voxel_size_m = 0.01;          // the reconstruction's TSDF
+  /// structured_light's depth_camera_focal_px; -1: 585.5 for the TUM presets (their depth is
+  /// registered to the colour camera), 0 otherwise.
+  double depth_camera_focal_px = -1;
   int frames = -1;                     // -1: the whole clip
   std::uint64_t seed = 1;
   std::string out_dir;

@@ -125,6 +125,8 @@ void StructuredLightParams::validate(const std::string& context) const {
   if (!(std::abs(projector_x_m) <= 1)) bad("projector_x_m", projector_x_m, "an offset in [-1, 1] metres");
   if (!(mixed_prob >= 0 && mixed_prob <= 1)) bad("mixed_prob", mixed_prob, "a probability in [0, 1]");
   if (!(mixed_edge_frac > 0 && mixed_edge_frac <= 1)) bad("mixed_edge_frac", mixed_edge_frac, "a share of the depth in (0, 1]");
+  if (!(depth_camera_focal_px >= 0 && depth_camera_focal_px <= 1e5))
+    bad("depth_camera_focal_px", depth_camera_focal_px, "0 (the image is the IR camera's) or a focal length in pixels");
 }
 
 namespace detail {
@@ -210,6 +212,11 @@ void applyStructuredLight(DepthImage& depth, const Intrinsics& K, const Isometry
     for (int row = r.begin(); row < r.end(); ++row)
       for (int col = 0; col < W; ++col) {
         const std::size_t i = static_cast<std::size_t>(row) * W + col;
+        if (p.depth_camera_focal_px > 0 && (std::abs(col - K.cx) / K.fx > 0.5 * W / p.depth_camera_focal_px ||
+                                            std::abs(row - K.cy) / K.fy > 0.5 * H / p.depth_camera_focal_px)) {
+          depth.depth_m[i] = kInvalidDepth;  // outside the IR camera's view
+          continue;
+        }
         // The lateral shift: both coordinates, one Box-Muller pair per pixel.
         double gu, gv;
         detail::gaussianPair(seed ^ kShift, frame, i, gu, gv);

@@ -41,6 +41,11 @@ struct StructuredLightParams {
   double projector_x_m = 0.075;     // the projector in the camera frame (x right): the Kinect v1's 7.5 cm baseline; 0: no shadows
   double mixed_prob = 0.5;          // a pixel on a depth edge is a mixed (flying) pixel with this probability
   double mixed_edge_frac = 0.05;    // a 4-neighbour farther by more than this share of the depth is across an edge
+  /// > 0: the depth image is registered to a camera of a wider view (as a recording's depth, aligned
+  /// to its colour camera): the IR camera that measures it has this focal length at the image's
+  /// size, and a pixel outside its view has no measurement. The Kinect v1's IR camera: 585.5 px at
+  /// 640 x 480 (57 x 43 degrees; the same f as disparity_constant's). 0: the image is the IR camera's own.
+  double depth_camera_focal_px = 0;
   template <class V>
   void forEachField(V&& v) {
     v("disparity_constant", disparity_constant);
@@ -50,6 +55,7 @@ struct StructuredLightParams {
     v("projector_x_m", projector_x_m);
     v("mixed_prob", mixed_prob);
     v("mixed_edge_frac", mixed_edge_frac);
+    v("depth_camera_focal_px", depth_camera_focal_px);
   }
   /// Throws ConfigError naming `context` and the field.
   void validate(const std::string& context) const;

@@ -132,9 +132,11 @@ void writeTumTrajectory(const std::string& path, const std::vector<StampedPose>&
   });
 }
 
-std::vector<Isometry3d> perturbPoses(const std::vector<Isometry3d>& poses_W_C, const PoseErrorParams& p, std::uint64_t seed) {
-  std::vector<Isometry3d> out = poses_W_C;
+std::vector<Isometry3d> perturbPoses(const std::vector<StampedPose>& poses, const PoseErrorParams& p, std::uint64_t seed) {
+  std::vector<Isometry3d> out;
+  for (const auto& sp : poses) out.push_back(sp.T_W_C);
   if (!p.enabled()) return out;
+  const std::vector<Isometry3d> poses_W_C = out;
   const bool walk = p.model == "walk";
   Isometry3d drift = Isometry3d::Identity();  // walk: the steps so far, in the camera frame
   for (std::size_t k = 0; k < out.size(); ++k) {
@@ -152,7 +154,24 @@ std::vector<Isometry3d> perturbPoses(const std::vector<Isometry3d>& poses_W_C, c
     if (w.norm() > 0) step.linear() = Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
     step.translation() = Vec3d(g[3], g[4], g[5]) * p.t_m;
     drift = walk ? drift * step : step;
-    out[k] = poses_W_C[k] * drift;
+    Isometry3d at = poses_W_C[k];
+    if (p.time_s > 0 && poses.size() > 1) {
+      // The pose at t + dt: the motion over the neighbouring poses, per second, times dt.
+      const std::size_t a = k > 0 ? k - 1 : k, b = k + 1 < poses.size() ? k + 1 : k;
+      const double span = poses[b].timestamp_s - poses[a].timestamp_s;
+      double u1 = 0, u2 = 0;
+      detail::gaussianPair(seed ^ 0x7157u, 0, 0, u1, u2);  // one offset for the run
+      if (span > 0) {
+        const double dt = p.time_s * u1;
+        const Isometry3d rel = poses_W_C[a].inverse() * poses_W_C[b];  // camera frame
+        const Eigen::AngleAxisd aa(rel.linear());
+        Isometry3d move = Isometry3d::Identity();
+        move.linear() = Eigen::AngleAxisd(aa.angle() * dt / span, aa.axis()).toRotationMatrix();
+        move.translation() = rel.translation() * (dt / span);
+        at = at * move;
+      }
+    }
+    out[k] = at * drift;
   }
   return out;
 }

@@ -43,16 +43,20 @@ std::vector<StampedPose> lineTrajectory(const Vec3d& start_W, const Vec3d& end_W
 /// Pose error of a simulated run: the frames are rendered from the true poses and handed to the
 /// mappers with perturbed ones, T_W_C' = T_W_C * [R(w) | t] in the camera frame, with every
 /// component of t ~ N(0, t_m) and of the rotation vector w ~ N(0, rot_rad) per frame ("white"), or
-/// those steps summed from frame 0 on ("walk": a drift whose sigma grows as sqrt(k + 1)).
-/// Deterministic per (seed, frame).
+/// those steps summed from frame 0 on ("walk": a drift whose sigma grows as sqrt(k + 1)). With
+/// time_s, every pose is also taken at its time plus one offset drawn from N(0, time_s) for the run
+/// (the camera's motion between the two instants, from the neighbouring poses): the clock offset
+/// between a recording's depth and its poses, the same for all its frames. Deterministic per
+/// (seed, frame).
 struct PoseErrorParams {
   std::string model = "none";  // none | white | walk
   double t_m = 0;              // per axis, per frame (or per step)
   double rot_rad = 0;
-  bool enabled() const { return model != "none" && (t_m > 0 || rot_rad > 0); }
+  double time_s = 0;           // the frame time's sigma
+  bool enabled() const { return model != "none" && (t_m > 0 || rot_rad > 0 || time_s > 0); }
 };
 /// The handed-over poses; out[k] = poses[k] without an error model.
-std::vector<Isometry3d> perturbPoses(const std::vector<Isometry3d>& poses_W_C, const PoseErrorParams& p, std::uint64_t seed);
+std::vector<Isometry3d> perturbPoses(const std::vector<StampedPose>& poses, const PoseErrorParams& p, std::uint64_t seed);
 /// The sigma of frame k's error per axis (white: the step's; walk: sqrt(k + 1) steps').
 inline double poseErrorSigma(const PoseErrorParams& p, double step_sigma, int k) {
   return p.model == "walk" ? step_sigma * std::sqrt(static_cast<double>(k) + 1.0) : step_sigma;
