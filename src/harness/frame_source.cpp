@@ -25,6 +25,10 @@ class SimFrameSource : public FrameSource {
     noise_name_ = run.noise;
     sensor_ = std::make_unique<DepthSensor>(scene_->rays(), spec_.K, np, run.seed);
     pose_noise_ = run.pose_noise;
+    // A clock offset needs real time: a synthetic trajectory's stamps (frame / 30 s) say nothing of
+    // how fast a camera would move, so it carries none (a twin's recorded trajectory does).
+    if (spec_.trajectory.type != "tum") pose_noise_.time_s = 0;
+    if (!pose_noise_.enabled()) pose_noise_.model = "none";
     handed_ = perturbPoses(poses_, pose_noise_, run.seed);
   }
   int numFrames() const override { return frames_; }
