@@ -54,7 +54,8 @@ th, td { border: 1px solid #ccc; padding: 3px 7px; text-align: right; }
 th { background: #eee; cursor: pointer; user-select: none; }
 th[data-order=asc]::after { content: ' \\25B2'; } th[data-order=desc]::after { content: ' \\25BC'; }
 td:nth-child(-n+3) { text-align: left; }
-tr.bad td { background: #fde; }
+tr.bad td, td.bad { background: #fde; }
+td.ok { background: #efe; }
 img { max-width: 100%; border: 1px solid #ddd; margin: 4px 0; }
 figure { display: inline-block; margin: 6px; max-width: 48%; vertical-align: top; }
 figcaption { font-size: 12px; color: #555; }
@@ -74,6 +75,34 @@ def fmt(v):
     if x == int(x) and abs(x) >= 1:
         return str(int(x))
     return f"{x:.4g}"
+
+
+def twin_table(path):
+    """The twin's comparison (mabdi-bench twin): one row per figure, one column per run, and each
+    twin's ratio to the clip."""
+    with open(path) as f:
+        t = json.load(f)
+    runs = t.get("runs", [])
+    twins = runs[1:]
+    out = [f"<h2>Twin of {html.escape(str(t.get('dataset', '')))}</h2>",
+           "<p>" + html.escape(f"noise {', '.join(t.get('noises', []))}; pose error {t.get('pose_error', '')}; "
+                               f"reconstruction {t.get('reconstruction', {}).get('faces', '')} faces") + "</p>",
+           "<table id='twin'><thead><tr><th>figure</th>"]
+    out += [f"<th>{html.escape(r)}</th>" for r in runs]
+    out += [f"<th>{html.escape(r)} / clip</th>" for r in twins]
+    out.append("</tr></thead><tbody>")
+    for row in t.get("figures", []):
+        out.append(f"<tr><td>{html.escape(row.get('figure', ''))}</td>")
+        out += [f"<td>{html.escape(fmt(row.get(r, '')))}</td>" for r in runs]
+        for r in twins:
+            ratio = row.get(r + "_ratio")
+            same = row.get(r + "_same")
+            cell = fmt(ratio) if ratio is not None else ("same" if same else ("differs" if same is not None else ""))
+            ok = row.get(r + "_within_20pct", same)
+            out.append(f"<td class='{'ok' if ok else 'bad'}'>{html.escape(cell)}</td>")
+        out.append("</tr>")
+    out.append("</tbody></table>")
+    return out
 
 
 def main():
@@ -115,6 +144,9 @@ def main():
             f"{html.escape(r.get('error', ''))}</li>" for r in bad) + "</ul>")
     else:
         out.append("<p>None.</p>")
+    twin_path = os.path.join(d, "twin.json")
+    if os.path.exists(twin_path):
+        out.extend(twin_table(twin_path))
     pareto = os.path.join(d, "pareto.png")
     if os.path.exists(pareto):
         out.append(f"<h2>Pareto</h2><img alt='pareto' src='{data_uri(pareto)}'>")

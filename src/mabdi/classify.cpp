@@ -206,7 +206,9 @@ void classifyBand(const DepthImage& D, const DepthImage& E, const DepthUnits& u,
   if (c.new_object == 0) return;
   // D_n: regions with a core of at least min_blob_px after the opening; the others speak for nothing.
   const int W = D.width_px, H = D.height_px;
-  PixelMask cand(n, 0);
+  thread_local PixelMask cand_scratch;  // reused from frame to frame
+  PixelMask& cand = cand_scratch;
+  cand.resize(n);
   for (std::size_t i = 0; i < n; ++i) cand[i] = out.set[i] == PixelSet::kNew;
   const detail::RunComponents rc = detail::runComponents(cand, W, H);
   const std::vector<std::uint8_t> keep =

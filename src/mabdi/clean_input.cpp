@@ -33,9 +33,15 @@ EdgeAllowance allowanceOf(const Intrinsics& K, const SigmaModel& sigma, const Cl
 }
 
 // Chebyshev dilation of a mask by r pixels (a row pass, then a column pass).
-std::vector<std::uint8_t> dilate(const std::vector<std::uint8_t>& m, int W, int H, int r) {
-  if (r <= 0) return m;
-  std::vector<std::uint8_t> rows(m.size(), 0), out(m.size(), 0);
+void dilateInto(const std::vector<std::uint8_t>& m, int W, int H, int r, std::vector<std::uint8_t>& out) {
+  if (r <= 0) {
+    out = m;
+    return;
+  }
+  thread_local std::vector<std::uint8_t> rows_scratch;  // reused from frame to frame
+  std::vector<std::uint8_t>& rows = rows_scratch;
+  rows.assign(m.size(), 0);
+  out.assign(m.size(), 0);
   parallelRows(H, [&](int row) {
     const std::uint8_t* in = m.data() + static_cast<std::size_t>(row) * W;
     std::uint8_t* o = rows.data() + static_cast<std::size_t>(row) * W;
@@ -51,7 +57,6 @@ std::vector<std::uint8_t> dilate(const std::vector<std::uint8_t>& m, int W, int 
       for (int col = 0; col < W; ++col) o[col] |= in[col];
     }
   });
-  return out;
 }
 
 }  // namespace
@@ -60,9 +65,16 @@ namespace detail {
 
 std::vector<std::uint8_t> depthEdges(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma,
                                      const CleanParams& p) {
+  std::vector<std::uint8_t> edge;
+  depthEdgesInto(D, K, sigma, p, edge);
+  return edge;
+}
+
+void depthEdgesInto(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma, const CleanParams& p,
+                    std::vector<std::uint8_t>& edge) {
   const int W = D.width_px, H = D.height_px;
   const EdgeAllowance allow = allowanceOf(K, sigma, p);
-  std::vector<std::uint8_t> edge(D.size(), 0);
+  edge.assign(D.size(), 0);
   // The side of a jump each pixel is on: kNearSide for the nearer pixel of the pair, kFarSide for the
   // farther. Right neighbours in one pass by row (a row's pairs touch its own bytes only); lower
   // neighbours in two: mark each pixel by how it differs from the one below it, then each row takes
@@ -78,7 +90,9 @@ std::vector<std::uint8_t> depthEdges(const DepthImage& D, const Intrinsics& K, c
     for (int col = 0; col + 1 < W; ++col) sides(z[col], z[col + 1], e[col], e[col + 1]);
   });
   // down[i]: the sides of pixel i against the one below it (low bits) and of the one below against it.
-  std::vector<std::uint8_t> down(D.size(), 0);
+  thread_local std::vector<std::uint8_t> down_scratch;  // reused from frame to frame
+  std::vector<std::uint8_t>& down = down_scratch;
+  down.assign(D.size(), 0);
   parallelRows(H - 1, [&](int row) {
     const float* z = D.depth_m.data() + static_cast<std::size_t>(row) * W;
     std::uint8_t* d = down.data() + static_cast<std::size_t>(row) * W;
@@ -94,7 +108,6 @@ std::vector<std::uint8_t> depthEdges(const DepthImage& D, const Intrinsics& K, c
     const std::uint8_t* up = row > 0 ? d - W : nullptr;
     for (int col = 0; col < W; ++col) e[col] |= static_cast<std::uint8_t>((d[col] & 0x0F) | (up ? up[col] >> 4 : 0));
   });
-  return edge;
 }
 
 float viewCosine(const DepthImage& Z, const Intrinsics& K, int col, int row, int r, float max_step_m) {
@@ -201,15 +214,20 @@ CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel
                       DepthImage& out, std::vector<float>* weight) {
   const int W = D.width_px, H = D.height_px;
   CleanStats st;
-  const std::vector<std::uint8_t> sides = detail::depthEdges(D, K, sigma, p);
+  // Image-sized buffers reused from frame to frame (a fresh one costs a page fault per page).
+  thread_local std::vector<std::uint8_t> sides_scratch, edge_scratch, near_scratch, why_scratch;
+  std::vector<std::uint8_t>& sides = sides_scratch;
+  detail::depthEdgesInto(D, K, sigma, p, sides);
   const EdgeAllowance allow = allowanceOf(K, sigma, p);
   // The pixels dropped as the edge itself: the far side of every jump (a mixed pixel is farther than
   // the surface in front of it), or both sides. Then those within erode_px of them, on their surface
   // (far side), or all of them.
   const std::uint8_t drop_sides = p.erode_both_sides ? (detail::kNearSide | detail::kFarSide) : detail::kFarSide;
-  std::vector<std::uint8_t> edge(D.size(), 0);
+  std::vector<std::uint8_t>& edge = edge_scratch;
+  edge.resize(D.size());
   for (std::size_t i = 0; i < D.size(); ++i) edge[i] = (sides[i] & drop_sides) != 0;
-  std::vector<std::uint8_t> near_edge = dilate(edge, W, H, p.erode_px);
+  std::vector<std::uint8_t>& near_edge = near_scratch;
+  dilateInto(edge, W, H, p.erode_px, near_edge);
   if (!p.erode_both_sides && p.erode_px > 0) {
     // Only the far surface is eroded: a candidate stays unless a dropped edge pixel within reach
     // lies on its surface (within the allowance per pixel step).
@@ -234,11 +252,30 @@ CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel
   const DepthImage& Zn = p.bilateral_px > 0 ? smoothed : D;
   const float min_cos = static_cast<float>(std::cos(std::min(p.max_angle_deg, 90.0) * kDeg));
   const bool angle_test = p.max_angle_deg < 90.0;
+  // A surface at angle a to the ray changes the depth by about (z / f) tan(a) per pixel: where the
+  // depth changes by less than half that for the steepest kept angle, along both axes, the view
+  // cannot be grazing and the normal is not needed.
+  const int rn = std::max(1, p.normal_px);
+  const float steep_per_px = 0.5f * static_cast<float>(std::tan(std::min(p.max_angle_deg, 89.9) * kDeg) / std::max(K.fx, K.fy));
+  auto mayBeSteep = [&](const DepthImage& Z, int col, int row, float z) {
+    const float lim = steep_per_px * z * static_cast<float>(rn);
+    auto steep = [&](int dc, int dr) {
+      const int c1 = col + dc * rn, r1 = row + dr * rn, c0 = col - dc * rn, r0 = row - dr * rn;
+      const float a = c1 >= 0 && r1 >= 0 && c1 < W && r1 < H ? Z.at(c1, r1) : 0.0f;
+      const float b = c0 >= 0 && r0 >= 0 && c0 < W && r0 < H ? Z.at(c0, r0) : 0.0f;
+      if (a > 0 && b > 0) return std::abs(a - b) > 2.0f * lim;
+      if (a > 0) return std::abs(a - z) > lim;
+      if (b > 0) return std::abs(b - z) > lim;
+      return false;
+    };
+    return steep(1, 0) || steep(0, 1);
+  };
   out.width_px = W;
   out.height_px = H;
   out.depth_m.assign(D.size(), kInvalidDepth);
   // Why each pixel goes: 1 edge, 2 eroded, 3 isolated, 4 grazing (the first that applies).
-  std::vector<std::uint8_t> why(D.size(), 0);
+  std::vector<std::uint8_t>& why = why_scratch;
+  why.assign(D.size(), 0);
   parallelRows(H, [&](int row) {
     for (int col = 0; col < W; ++col) {
       const std::size_t i = static_cast<std::size_t>(row) * W + col;
@@ -268,7 +305,7 @@ CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel
           continue;
         }
       }
-      if (angle_test) {
+      if (angle_test && mayBeSteep(Zn, col, row, z)) {
         const float c = detail::viewCosine(Zn, K, col, row, std::max(1, p.normal_px), allow(z));
         if (c >= 0 && c < min_cos) {
           why[i] = 4;

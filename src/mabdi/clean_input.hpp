@@ -56,6 +56,9 @@ constexpr std::uint8_t kNearSide = 1, kFarSide = 2;
 /// kNearSide if it is the nearer of such a pair, kFarSide if the farther (both may be set).
 std::vector<std::uint8_t> depthEdges(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma,
                                      const CleanParams& p);
+/// The same into `edge` (its buffer reused).
+void depthEdgesInto(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma, const CleanParams& p,
+                    std::vector<std::uint8_t>& edge);
 /// The cosine of the angle between pixel (col, row)'s ray and the surface normal from the depth
 /// gradient over +-r pixels of `Z` (central differences, each side on the pixel's surface);
 /// -1 where the gradient cannot be taken.

@@ -67,8 +67,9 @@ struct Projector {
 
 }  // namespace
 
-PixelMask confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
-                             const DepthUnits& u, double explained, int stride_px) {
+void confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
+                        const DepthUnits& u, double explained, int stride_px, PixelMask& confirmed) {
+  confirmed.clear();
   const int W = frame.K.width_px, H = frame.K.height_px;
   const int stride = std::max(1, stride_px);
   std::vector<std::uint32_t> px;
@@ -88,8 +89,7 @@ PixelMask confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHi
       t_near.push_back(E.depth.depth_m[i] * 1.0001f + 1e-4f);  // just past the face it sees through
       t_far.push_back(std::min(end * 1.0001f + 1e-4f, 1e30f));
     }
-  PixelMask confirmed;
-  if (px.empty()) return confirmed;
+  if (px.empty()) return;
   RayScene::PixelHits behind;
   map.rays().castPixels(frame.K, frame.T_W_C, px, t_near, t_far, behind);
   confirmed.assign(set.size(), 0);
@@ -99,7 +99,6 @@ PixelMask confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHi
     const std::uint32_t obj = behind.object_id[j], prim = behind.prim_id[j];
     if (obj < map.numEvidenceObjects() && map.isLiveFace(obj, prim) && map.evidenceOf(obj)[prim].trusted()) confirmed[px[j]] = 1;
   }
-  return confirmed;
 }
 
 EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,

@@ -79,7 +79,8 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
 /// past that face, meets a trusted face of the map within the band of the measurement
 /// (|D - E| <= explained): the free space in front of a surface that frames before established,
 /// which the caller counts as a conflict whatever its depth. One more cast for those pixels only.
-PixelMask confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
-                             const DepthUnits& u, double explained, int stride_px);
+/// `confirmed` is left empty when no pixel is confirmed (its buffer is kept).
+void confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
+                        const DepthUnits& u, double explained, int stride_px, PixelMask& confirmed);
 
 }  // namespace mabdi

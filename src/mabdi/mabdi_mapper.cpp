@@ -501,7 +501,8 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
   std::size_t removed = 0;
   if (ev) {
     t0 = Clock::now();
-    const PixelMask confirmed = confirmedConflicts(*map_, frame, expected_, ac.set, u, mt.explained, evp.stride_px);
+    PixelMask& confirmed = confirmed_;
+    confirmedConflicts(*map_, frame, expected_, ac.set, u, mt.explained, evp.stride_px, confirmed);
     // Only trusted geometry removes other geometry at once: seen through onto it, beyond the band
     // is enough (an unconfirmed conflict needs the free-space threshold).
     for (std::size_t i = 0; i < confirmed.size(); ++i)

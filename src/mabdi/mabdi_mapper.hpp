@@ -260,6 +260,7 @@ class MabdiMapper : public Mapper {
   bool has_previous_ = false;
   std::vector<float> weight_;              // clean_input with periphery weights
   std::vector<std::vector<std::uint8_t>> gone_;  // evidence: the faces to remove, per map object
+  PixelMask confirmed_;                    // evidence: conflicts onto trusted geometry (reused)
   int frame_counter_ = 0;  // frames integrated since reset
 };
 
