@@ -97,6 +97,7 @@ int simulate(const std::string& scene_name, int frames, const std::string& noise
 // The options that give a suite and how it runs: shared by run, cells and slurm.
 struct RunArgs {
   std::string suite_name = "thesis", out_dir, runs_csv, methods_csv, dataset, format = "tum", camera, shard;
+  std::string sensor_model, pose_error;
   int frames = -1, threads = 0, quality_every = -1, repetitions = 0;
   long long seed = -1;
   double max_map_mb = 0;
@@ -116,6 +117,10 @@ struct RunArgs {
     c->add_option("--dataset", dataset, "A recorded sequence folder: run it without a suite, or use it for the suite's dataset runs");
     c->add_option("--format", format, "Dataset format")->capture_default_str();
     c->add_option("--camera", camera, "Dataset intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
+    c->add_option("--sensor-model", sensor_model,
+                  "Dataset runs: the sensor's noise model (none, zbuffer, kinect, kinect_nguyen, coefficients) over camera.json's");
+    c->add_option("--pose-error", pose_error,
+                  "Dataset runs: the poses' error (exact, mocap, or \"T_MM,ROT_DEG[,TIME_MS]\") over camera.json's");
     c->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
     c->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)")->check(CLI::Range(0, 1000000));
     c->add_flag("--no-render", no_render, "Do not draw the pictures of the meshes (meshes.png, error.png, progression.png)");
@@ -157,6 +162,20 @@ struct RunArgs {
         if (!any) throw ConfigError("--dataset", "--dataset", "\"" + dataset + "\"", "a suite with dataset runs (this suite has only simulated ones)");
       }
     }
+    if (!sensor_model.empty() || !pose_error.empty()) {
+      SigmaModel check;  // named now: a bad name is an error before anything runs
+      applySensorNames(check, sensor_model, pose_error, sensor_model.empty() ? "--pose-error" : "--sensor-model");
+      bool any = false;
+      for (auto& r : suite.runs)
+        if (!r.dataset.empty()) {
+          if (!sensor_model.empty()) r.sensor_model = sensor_model;
+          if (!pose_error.empty()) r.pose_error = pose_error;
+          any = true;
+        }
+      if (!any)
+        throw ConfigError(sensor_model.empty() ? "--pose-error" : "--sensor-model", "runs", "only simulated runs",
+                          "a suite with dataset runs (a simulated run's sensor model is its noise; its pose error the suite's pose_error)");
+    }
     SuiteOverrides ov;
     ov.runs = splitCsv(runs_csv);
     ov.methods = splitCsv(methods_csv);
@@ -183,6 +202,8 @@ struct RunArgs {
     if (seed >= 0) a.insert(a.end(), {"--seed", std::to_string(seed)});
     for (const auto& x : sets) a.insert(a.end(), {"--set", x});
     if (repetitions > 0) a.insert(a.end(), {"--repetitions", std::to_string(repetitions)});
+    if (!sensor_model.empty()) a.insert(a.end(), {"--sensor-model", sensor_model});
+    if (!pose_error.empty()) a.insert(a.end(), {"--pose-error", pose_error});
     if (!dataset.empty()) a.insert(a.end(), {std::string("--dataset"), abs(dataset)});
     if (!camera.empty()) a.insert(a.end(), {std::string("--camera"), abs(camera)});
     if (no_quality) a.push_back("--no-quality");
