@@ -48,6 +48,33 @@ grep -q "a TUM line" "$OUT/err" || fail "render with a bad pose: $(cat "$OUT/err
 [ "$(ls "$OUT/sim/depth" | wc -l)" = 3 ] || fail "simulate wrote $(ls "$OUT/sim/depth" | wc -l) frames"
 for f in depth.txt groundtruth.txt camera.json preview.png; do [ -s "$OUT/sim/$f" ] || fail "simulate: missing $f"; done
 
+# A simulated Kinect that looks real, with a pose error: both trajectories, the sensor in camera.json.
+"$BIN" simulate "$DATA/tiny_scene.json" --frames 3 --noise structured_light --pose-error 3,0.2 --out "$OUT/sl" > /dev/null || fail "simulate structured_light failed"
+for f in groundtruth.txt groundtruth_true.txt camera.json; do [ -s "$OUT/sl/$f" ] || fail "simulate --pose-error: missing $f"; done
+grep -q '"sensor_model": "kinect_nguyen"' "$OUT/sl/camera.json" || fail "camera.json names no sensor model: $(cat "$OUT/sl/camera.json")"
+cmp -s "$OUT/sl/groundtruth.txt" "$OUT/sl/groundtruth_true.txt" && fail "the handed-over poses are the true ones"
+expect_exit 2 "$OUT/err" "$BIN" simulate "$DATA/tiny_scene.json" --pose-error 3 --out "$OUT/sl2"
+grep -q "T_MM,ROT_DEG" "$OUT/err" || fail "bad --pose-error message: $(cat "$OUT/err")"
+# The twin of a recorded clip: its TSDF mesh as a scene, the clip and its twins compared.
+"$BIN" twin "$DATA/tum_fr1_xyz_3" --camera fr1 --out "$OUT/twin" --no-plots > "$OUT/log" 2>&1 || fail "twin failed: $(cat "$OUT/log")"
+for f in twin.json index.html twin/tum_fr1_xyz_3_mesh.ply twin/tum_fr1_xyz_3_twin.json twin/suite.json \
+         tum_fr1_xyz_3_twin_structured_light/report.json tum_fr1_xyz_3_twin_kinect/report.json; do
+  [ -s "$OUT/twin/$f" ] || fail "twin: missing $f"
+done
+/usr/bin/python3 - "$OUT/twin/twin.json" <<'PY' || fail "twin.json lacks its figures"
+import json, sys
+t = json.load(open(sys.argv[1]))
+names = [f["figure"] for f in t["figures"]]
+for want in ["invalid_share_median", "abs_diff_median_m", "abs_diff_p90_m", "mabdi_novel_share_median",
+             "mabdi_explained_1cm", "tsdf_explained_5cm", "rank_at_1cm"]:
+    assert want in names, want
+row = t["figures"][0]
+assert isinstance(row["tum_fr1_xyz_3"], float) and "tum_fr1_xyz_3_twin_structured_light_ratio" in row, row
+PY
+grep -q "id='twin'" "$OUT/twin/index.html" || fail "index.html has no twin table"
+expect_exit 2 "$OUT/err" "$BIN" run --dataset "$DATA/tum_fr1_xyz_3" --camera fr1 --sensor-model laser --out "$OUT/sm"
+grep -q "sensor_model" "$OUT/err" || fail "bad --sensor-model message: $(cat "$OUT/err")"
+
 echo '{"name": "x", "objects": [], "bogus": 1}' > "$OUT/bad.json"
 if "$BIN" simulate "$OUT/bad.json" --out "$OUT/bad" > "$OUT/err" 2>&1; then fail "bad scene accepted"; fi
 grep -q "bad.json: field 'bogus'" "$OUT/err" || fail "bad scene message: $(cat "$OUT/err")"
@@ -70,7 +97,7 @@ grep -q -- "--threads: Value 0 not in range 1 to 1024" "$OUT/err" || fail "--thr
 expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --frames 0 --out "$OUT/r7"
 grep -q -- "--frames: Value 0 not in range 1 to 1000000" "$OUT/err" || fail "--frames 0: $(cat "$OUT/err")"
 expect_exit 2 "$OUT/err" "$BIN" fly
-grep -q "unknown subcommand 'fly'; expected one of: run, simulate, plot, render" "$OUT/err" || fail "unknown subcommand: $(cat "$OUT/err")"
+grep -q "unknown subcommand 'fly'; expected one of: run, simulate, twin, plot, render" "$OUT/err" || fail "unknown subcommand: $(cat "$OUT/err")"
 "$BIN" run --help | grep -q "INT in \[1 - 1024\]" || fail "run --help does not show the range of --threads"
 for d in r1 r2 r3 r6 r7; do [ ! -e "$OUT/$d" ] || fail "an output folder $d was left by a refused command"; done
 # Exit status 1: the suite ran, one of its runs failed; the other's results and summary.json exist.

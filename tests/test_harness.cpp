@@ -371,6 +371,44 @@ TEST(Suite, BadSuiteFilesNameFileFieldAndForm) {
   EXPECT_NE(e.find("a JSON object"), std::string::npos) << e;
 }
 
+TEST(Suite, SensorModelsPoseErrorsAndTheNewRunFieldsAreChecked) {
+  const std::string base = R"({"methods": {"mabdi": {}}, "runs": [)";
+  std::string e = suiteError(base + R"({"name": "a", "dataset": "x", "sensor_model": "kinect2"}]})");
+  EXPECT_NE(e.find("sensor_model"), std::string::npos) << e;
+  EXPECT_NE(e.find("kinect_nguyen"), std::string::npos) << e;
+  e = suiteError(base + R"({"name": "a", "dataset": "x", "pose_error": "3,a"}]})");
+  EXPECT_NE(e.find("pose_error"), std::string::npos) << e;
+  EXPECT_NE(e.find("T_MM,ROT_DEG"), std::string::npos) << e;
+  e = suiteError(base + R"({"name": "a", "dataset": "x", "pose_error": {"model": "white", "t_mm": 3}}]})");
+  EXPECT_NE(e.find("a recording's poses carry their own error"), std::string::npos) << e;
+  e = suiteError(base + R"({"name": "a", "scene": "table", "pose_error": {"model": "brown"}}]})");
+  EXPECT_NE(e.find("one of: white, walk"), std::string::npos) << e;
+  e = suiteError(base + R"({"name": "a", "scene": "table", "noise": "structured_light", "structured_light": {"baseline": 1}}]})");
+  EXPECT_NE(e.find("structured_light"), std::string::npos) << e;
+  EXPECT_NE(e.find("disparity_constant"), std::string::npos) << e;  // the valid parameters are listed
+  e = suiteError(base + R"({"name": "a", "scene": "table", "structured_light": {"max_angle_deg": 95}}]})");
+  EXPECT_NE(e.find("max_angle_deg"), std::string::npos) << e;
+  e = suiteError(base + R"({"name": "a", "scene": "table", "layers": {"stride_px": 0}}]})");
+  EXPECT_NE(e.find("layers.stride_px"), std::string::npos) << e;
+  e = suiteError(base + R"({"name": "a", "scene": "table", "quality": {"sigmas": [0]}}]})");
+  EXPECT_NE(e.find("quality.sigmas"), std::string::npos) << e;
+  e = suiteError(base + R"({"name": "a", "scene": "table", "stale_faces": {"distance_sigmas": -1}}]})");
+  EXPECT_NE(e.find("distance_sigmas"), std::string::npos) << e;
+  // A good one: a simulated run's pose error preset becomes white noise; a dataset's names its own.
+  const std::string dir = test::tempDir("suite_sensing");
+  {
+    std::ofstream(dir + "/ok.json") << base << R"({"name": "a", "scene": "table", "pose_error": "mocap", "layers": true},
+      {"name": "b", "dataset": "x", "sensor_model": "kinect", "pose_error": "2,0.1,5"}]})";
+  }
+  const SuiteSpec s = loadSuite(dir + "/ok.json");
+  EXPECT_EQ(s.runs[0].pose_noise.model, "white");
+  EXPECT_NEAR(s.runs[0].pose_noise.t_m, 0.003, 1e-12);
+  EXPECT_TRUE(s.runs[0].layers);
+  EXPECT_FALSE(s.runs[1].pose_noise.enabled());
+  EXPECT_EQ(s.runs[1].sensor_model, "kinect");
+  EXPECT_EQ(s.runs[1].pose_error, "2,0.1,5");
+}
+
 TEST(Suite, RunNamesAndLabelsCannotLeaveTheOutputFolder) {
   // A run name or a method label becomes a folder or file name under --out.
   const std::vector<std::pair<std::string, std::string>> bad = {

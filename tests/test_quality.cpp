@@ -248,3 +248,52 @@ TEST(Quality, CompletenessFromASubsetOfTheReferenceStaysWithinItsBound) {
   EXPECT_NEAR(some["per_tau"][0]["recall"].get<double>(), all["per_tau"][0]["recall"].get<double>(), 0.064);
   EXPECT_NE(some["per_tau"][0]["recall"].get<double>(), all["per_tau"][0]["recall"].get<double>());
 }
+
+TEST(Quality, DepthConsistencySplitsTheUnexplainedIntoMissingInFrontAndBehind) {
+  // Ten measured pixels at 2 m: rendered at 2.001 (explained), 1.95 (in front by 5 cm), 2.03
+  // (behind) and unrendered (missing), in 4, 3, 2 and 1 pixels.
+  DepthImage D(10, 1, 2.0f), R(10, 1, 2.001f);
+  for (int i = 4; i < 7; ++i) R.depth_m[i] = 1.95f;
+  for (int i = 7; i < 9; ++i) R.depth_m[i] = 2.03f;
+  R.depth_m[9] = kInvalidDepth;
+  DepthConsistencyAccumulator acc;
+  acc.taus_m = {0.01, 0.1};
+  acc.sigmas = {3.0};
+  SigmaModel s;
+  s.kind = SigmaModel::Kind::kCoefficients;
+  s.c0_m = 0.004;  // 3 sigma = 1.2 cm
+  s.c2_per_m = 0;
+  acc.add(D, R, s);
+  const json j = acc.result();
+  EXPECT_DOUBLE_EQ(j["missing_ratio"].get<double>(), 0.1);
+  EXPECT_DOUBLE_EQ(j["per_tau"][0]["explained_ratio"].get<double>(), 0.4);
+  EXPECT_DOUBLE_EQ(j["per_tau"][0]["in_front_ratio"].get<double>(), 0.3);
+  EXPECT_DOUBLE_EQ(j["per_tau"][0]["behind_ratio"].get<double>(), 0.2);
+  EXPECT_DOUBLE_EQ(j["per_tau"][1]["explained_ratio"].get<double>(), 0.9);
+  ASSERT_EQ(j["per_sigma"].size(), 1u);
+  EXPECT_DOUBLE_EQ(j["per_sigma"][0]["explained_ratio"].get<double>(), 0.4);
+  // Without a sensor model, no per-sigma figure is made from the frame.
+  DepthConsistencyAccumulator none;
+  none.sigmas = {3.0};
+  none.taus_m = {0.01};
+  none.add(D, R, SigmaModel{});
+  EXPECT_TRUE(none.result()["per_sigma"].empty());
+}
+
+TEST(Quality, LayersCountTheSurfacesWithinTheWindowBehindTheFirstHit) {
+  const Intrinsics K = test::smallCamera(32, 24);
+  const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
+  for (double gap : {0.02, 0.1}) {
+    RayScene two(RayScene::Layout::kFlat);
+    two.addMesh(makePlane(Vec3d(0, 0, -2.0), Vec3d::UnitZ(), 20, 20));
+    two.addMesh(makePlane(Vec3d(0, 0, -2.0 - gap), Vec3d::UnitZ(), 20, 20));
+    two.commit();
+    std::size_t rays = 0;
+    // Within 5 cm: both planes when they are 2 cm apart, the first only when 10 cm apart.
+    EXPECT_DOUBLE_EQ(two.layers(K, T, 1, 0.05f, 0.001f, &rays), gap < 0.05 ? 2.0 : 1.0) << gap;
+    EXPECT_EQ(rays, 32u * 24u);
+  }
+  RayScene empty(RayScene::Layout::kFlat);
+  empty.commit();
+  EXPECT_EQ(empty.layers(K, T, 1, 0.05f), 0.0);
+}

@@ -280,3 +280,53 @@ TEST(CleanInput, ADepthEdgeWithFlyingPixelsLeavesNoFaceInTheFreeSpaceBetween) {
     EXPECT_GT(m.stats().faces.value(), 1000u) << triangulation;  // the box and the wall are meshed
   }
 }
+
+TEST(Evidence, OnlyTrustedGeometryRemovesAtOnce) {
+  // A wall at 2.0 m seen three times is trusted (trust_frames 3); then a panel appears at 1.5 m in
+  // front of it, and vanishes: the first frame that sees through the panel onto the trusted wall
+  // removes it. A panel over unmapped space (the second mapper) waits for conflict_frames frames.
+  const Intrinsics K = test::smallCamera(64, 48);
+  const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
+  const Wall wall(2.0), panel(1.5), far_wall(2.5);
+  MabdiParams p = evidenceParams(0.002);
+  p.trust_frames = 3;
+  p.min_blob_px = 10;
+  const std::size_t grid = 2u * 63 * 47;
+  {
+    MabdiMapper m(p);
+    for (int k = 0; k < 3; ++k) m.integrate(renderFrame(wall.world, K, T, k));
+    m.integrate(renderFrame(panel.world, K, T, 3));
+    ASSERT_EQ(m.stats().faces.value(), 2 * grid);
+    const FrameResult r = m.integrate(renderFrame(wall.world, K, T, 4));
+    // (Some of the image's border rays graze the wall's edge and miss it: a few per cent of slack.)
+    EXPECT_GE(counter(r, "faces_removed"), 0.97 * grid);
+    EXPECT_EQ(counter(r, "faces_confirmed"), counter(r, "faces_removed"));
+    EXPECT_LE(m.stats().faces.value(), grid + 0.03 * grid);
+  }
+  {
+    MabdiMapper m(p);
+    m.integrate(renderFrame(panel.world, K, T, 0));
+    FrameResult r = m.integrate(renderFrame(far_wall.world, K, T, 1));
+    EXPECT_EQ(counter(r, "faces_removed"), 0);  // nothing trusted behind: one frame is not enough
+    r = m.integrate(renderFrame(far_wall.world, K, T, 2));
+    EXPECT_EQ(counter(r, "faces_removed"), static_cast<double>(grid));
+  }
+}
+
+TEST(VertexFilter, AVertexKeepsLessThanHalfOfWhatTheQuadricsKeep) {
+  // The Kalman filter's state with the vertex's link against the quadrics' (issue: qem's 80 bytes).
+  EXPECT_LE(sizeof(VertexLink) + sizeof(VertexFilter), 40u);
+  EXPECT_GE(sizeof(VertexLink) + sizeof(VertexState), 80u);
+  const Intrinsics K = test::smallCamera(64, 48);
+  const Wall wall(2.0);
+  MabdiParams kalman = sigmaParams(0.005), qem = sigmaParams(0.005);
+  kalman.vertex_update = "kalman";
+  qem.vertex_update = "qem";
+  MabdiMapper a(kalman), b(qem);
+  a.integrate(renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
+  b.integrate(renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
+  ASSERT_EQ(a.stats().vertices, b.stats().vertices);
+  EXPECT_LT(a.stats().map_bytes, b.stats().map_bytes);
+  EXPECT_EQ(b.stats().map_bytes - a.stats().map_bytes,
+            a.stats().vertices.value() * (sizeof(VertexState) - sizeof(VertexFilter)));
+}

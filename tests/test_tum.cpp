@@ -263,3 +263,55 @@ TEST(Tum, ACorruptFrameMidRunKeepsTheFramesBeforeItAndFailsTheRun) {
   const std::string table = formatTable(summary);
   EXPECT_NE(table.find("failed"), std::string::npos) << table;
 }
+
+TEST(Tum, ASequenceNamesItsSensorModelAndPoseErrorInCameraJson) {
+  const std::string dir = test::tempDir("tum_sensor");
+  Intrinsics K = tumSensorIntrinsics("fr1");
+  for (const char* model : {"zbuffer", "kinect", "kinect_nguyen", "coefficients"}) {
+    SigmaModel m;
+    applySensorNames(m, model, "2.5,0.2,7", "test");
+    m.near_m = K.min_depth_m;
+    m.far_m = K.max_depth_m;
+    m.zbuffer_sigma = 0.003;
+    if (m.kind == SigmaModel::Kind::kCoefficients) {
+      m.c0_m = 0.002;
+      m.c2_per_m = 0.004;
+      m.z0_m = 0.3;
+    }
+    writeJsonFileAtomic(dir + "/camera.json", cameraJson(K, 5000.0, m));
+    double scale = 0;
+    SigmaModel back;
+    loadCameraFile(dir + "/camera.json", &scale, &back);
+    EXPECT_EQ(back.kind, m.kind) << model;
+    EXPECT_NEAR(back.pose_t_m, 0.0025, 1e-9) << model;
+    EXPECT_NEAR(back.pose_rot_rad, 0.2 * SigmaModel::kPi / 180.0, 1e-9) << model;
+    EXPECT_NEAR(back.pose_time_s, 0.007, 1e-9) << model;
+    for (double z : {0.7, 1.5, 3.0}) EXPECT_NEAR(back.at(z), m.at(z), 1e-9) << model << " " << z;
+  }
+  // The fr1 preset: Nguyen's Kinect with motion-capture poses; the command line's names win.
+  TumOptions o;
+  o.camera = "fr1";
+  const TumSequence fr1_seq(kTum, o);
+  EXPECT_EQ(fr1_seq.sensor().kind, SigmaModel::Kind::kNguyen);
+  EXPECT_NEAR(fr1_seq.sensor().pose_t_m, 0.003, 1e-12);
+  // Each frame adds its motion: the clip's camera moves, so its frames' pose error is larger.
+  const Frame f = fr1_seq.read(1);
+  EXPECT_GT(f.sensor.pose_t_m, fr1_seq.sensor().pose_t_m);
+  o.sensor_model = "kinect";
+  o.pose_error = "exact";
+  const TumSequence named(kTum, o);
+  EXPECT_EQ(named.sensor().kind, SigmaModel::Kind::kKhoshelham);
+  EXPECT_EQ(named.read(1).sensor.pose_t_m, 0.0);
+  o.sensor_model = "kinect3";
+  EXPECT_THROW(TumSequence(kTum, o), ConfigError);
+  // A bad key or value in camera.json names the file and the field.
+  std::ofstream(dir + "/bad.json") << R"({"width_px": 64, "height_px": 48, "fx": 50, "fy": 50, "cx": 32, "cy": 24, "sensor_model": "laser"})";
+  double scale = 0;
+  try {
+    loadCameraFile(dir + "/bad.json", &scale, nullptr);
+    ADD_FAILURE() << "no error";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("bad.json"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("sensor_model"), std::string::npos) << e.what();
+  }
+}

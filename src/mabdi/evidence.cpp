@@ -38,12 +38,13 @@ struct FaceRef {
 // of it, or the sensor sees something in front of it), support (the measurement lies within the
 // band of the face), a conflict (beyond it by more than the free-space threshold) or neither
 // (in view, between the two).
-enum class Look { kNone, kSupport, kConflict, kIdle };
+enum class Look { kNone, kSupport, kConflict, kConfirmedConflict, kIdle };
 struct Projector {
   const Frame& frame;
   const RayHits& E;
   const DepthUnits& u;
   double explained, free_space;
+  const PixelMask& confirmed;
   Eigen::Matrix4f T_C_W;
   Look operator()(const Vec3f& c_W) const {
     const Eigen::Vector4f c = T_C_W * Eigen::Vector4f(c_W.x(), c_W.y(), c_W.z(), 1.0f);
@@ -61,6 +62,9 @@ struct Projector {
     const float e = i < E.depth.depth_m.size() ? E.depth.depth_m[i] : kInvalidDepth;
     if (isValidDepth(e) && u.code(e) < cf - band) return Look::kNone;
     if (std::abs(cf - cz) <= band) return Look::kSupport;
+    // Seen through onto trusted geometry there (the pixel's own ray confirmed it): beyond the band
+    // is enough. Otherwise beyond the free-space threshold.
+    if (!confirmed.empty() && confirmed[i] && cz - cf > band) return Look::kConfirmedConflict;
     return cz - cf > u.thr(free_space, z) ? Look::kConflict : Look::kIdle;
   }
 };
@@ -68,10 +72,11 @@ struct Projector {
 }  // namespace
 
 void confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
-                        const DepthUnits& u, double explained, int stride_px, PixelMask& confirmed) {
+                        const DepthUnits& u, double explained, PixelMask& confirmed) {
   confirmed.clear();
   const int W = frame.K.width_px, H = frame.K.height_px;
-  const int stride = std::max(1, stride_px);
+  // Every pixel, not only every stride-th: faces no ray met read the mask at their centroid's pixel.
+  const int stride = 1;
   std::vector<std::uint32_t> px;
   std::vector<float> t_near, t_far;
   for (int row = 0; row < H; row += stride)
@@ -160,9 +165,9 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
   // 3. The faces no pixel ray met (small ones, or those the rays pass at their corners, as the grid's
   //    are), by their centroid's pixel, when they are the front-most surface there. In parallel over
   //    the objects (each writes only its own faces' evidence and marks).
-  const Projector look{frame, E, u, explained, free_space, frame.T_W_C.inverse().matrix().cast<float>()};
+  const Projector look{frame, E, u, explained, free_space, confirmed, frame.T_W_C.inverse().matrix().cast<float>()};
   std::vector<std::size_t> expired_of(n_obj, 0), condemned_of(n_obj, 0), trusted_now_of(n_obj, 0), prov_of(n_obj, 0),
-      trusted_of(n_obj, 0), supported_of(n_obj, 0), conflicted_of(n_obj, 0);
+      trusted_of(n_obj, 0), supported_of(n_obj, 0), conflicted_of(n_obj, 0), confirmed_of(n_obj, 0);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_obj, 4), [&](const tbb::blocked_range<std::size_t>& rg) {
     for (std::size_t obj = rg.begin(); obj < rg.end(); ++obj) {
       auto& evs = map.evidence(static_cast<std::uint32_t>(obj));
@@ -178,16 +183,17 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
           const Look l = look(c);
           if (l != Look::kNone) {
             ev.now_support = l == Look::kSupport;
-            ev.now_conflict = l == Look::kConflict;
+            ev.now_conflict = l == Look::kConflict || l == Look::kConfirmedConflict;
             supported_of[obj] += ev.now_support;
             conflicted_of[obj] += ev.now_conflict;
-            const bool condemned = detail::settleFace(ev, p, &trusted_now_of[obj]);
+            const bool condemned = detail::settleFace(ev, p, &trusted_now_of[obj]) || l == Look::kConfirmedConflict;
             const bool expired = l != Look::kSupport && detail::idleFace(ev, p);
             if (condemned || expired) {
               auto& g = gone[obj];
               if (g.empty()) g.assign(evs.size(), 0);
               g[prim] = 1;
               (condemned ? condemned_of[obj] : expired_of[obj]) += 1;
+              confirmed_of[obj] += l == Look::kConfirmedConflict;
             }
           }
         }
@@ -200,6 +206,7 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
     st.faces_condemned += condemned_of[obj];
     st.faces_supported += supported_of[obj];
     st.faces_conflicted += conflicted_of[obj];
+    st.faces_confirmed += confirmed_of[obj];
     st.faces_trusted_now += trusted_now_of[obj];
     st.faces_provisional += prov_of[obj];
     st.faces_trusted += trusted_of[obj];

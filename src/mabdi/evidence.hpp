@@ -81,6 +81,6 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
 /// which the caller counts as a conflict whatever its depth. One more cast for those pixels only.
 /// `confirmed` is left empty when no pixel is confirmed (its buffer is kept).
 void confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
-                        const DepthUnits& u, double explained, int stride_px, PixelMask& confirmed);
+                        const DepthUnits& u, double explained, PixelMask& confirmed);
 
 }  // namespace mabdi

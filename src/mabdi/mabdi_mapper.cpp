@@ -502,7 +502,7 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
   if (ev) {
     t0 = Clock::now();
     PixelMask& confirmed = confirmed_;
-    confirmedConflicts(*map_, frame, expected_, ac.set, u, mt.explained, evp.stride_px, confirmed);
+    confirmedConflicts(*map_, frame, expected_, ac.set, u, mt.explained, confirmed);
     // Only trusted geometry removes other geometry at once: seen through onto it, beyond the band
     // is enough (an unconfirmed conflict needs the free-space threshold).
     for (std::size_t i = 0; i < confirmed.size(); ++i)
