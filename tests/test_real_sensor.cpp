@@ -159,6 +159,7 @@ TEST(Evidence, AFaceSeenThroughOnceStaysAndSeenThroughInKFramesGoes) {
   const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
   MabdiParams p = evidenceParams(0.002);
   p.conflict_frames = 3;
+  p.support_cap = 0;  // a support frame clears the conflicts
   MabdiMapper m(p);
   m.integrate(renderFrame(near.world, K, T, 0));
   const std::size_t grid = 2u * 63 * 47;
@@ -179,6 +180,24 @@ TEST(Evidence, AFaceSeenThroughOnceStaysAndSeenThroughInKFramesGoes) {
   const TriangleMesh mesh = m.extractMesh();
   EXPECT_EQ(mesh.numFaces(), grid);
   EXPECT_NEAR(meanOffset(mesh, 2.0), 0.0, 1e-3);
+}
+
+TEST(Evidence, WithASupportCapConflictsMustOutnumberSupports) {
+  // A wall seen in 4 frames (4 supports), then seen through: with a cap of 3 it goes at the 4th
+  // conflict (4 > min(4, 3) and >= conflict_frames 2); with a cap of 5, at the 5th.
+  const Intrinsics K = test::smallCamera(64, 48);
+  const Wall near(1.5), far(2.0);
+  const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
+  for (int cap : {3, 5}) {
+    MabdiParams p = evidenceParams(0.002);
+    p.support_cap = cap;
+    MabdiMapper m(p);
+    for (int k = 0; k < 4; ++k) m.integrate(renderFrame(near.world, K, T, k));
+    int removed_at = -1;
+    for (int k = 4; k < 12 && removed_at < 0; ++k)
+      if (counter(m.integrate(renderFrame(far.world, K, T, k)), "faces_removed") > 0) removed_at = k - 3;  // the conflict count
+    EXPECT_EQ(removed_at, cap == 3 ? 4 : 5) << cap;
+  }
 }
 
 TEST(Evidence, OnlyTheFrontMostFaceOnARayIsCharged) {

@@ -15,14 +15,15 @@ bool settleFace(FaceEvidence& ev, const EvidenceParams& p, std::size_t* trusted_
     if (ev.conflict < 255) ++ev.conflict;
   } else if (ev.now_support > 0) {
     if (ev.support < 255) ++ev.support;
-    ev.conflict = 0;
+    if (p.support_cap == 0) ev.conflict = 0;  // a support frame clears the conflicts
     if (!ev.trusted() && ev.support >= p.trust_frames) {
       ev.flags |= FaceEvidence::kTrusted;
       ev.idle = 0;
       if (trusted_now) ++*trusted_now;
     }
   }
-  return ev.conflict >= p.conflict_frames;
+  // With support_cap, the conflicts must also outnumber the supports (counted up to the cap).
+  return ev.conflict >= p.conflict_frames && (p.support_cap == 0 || ev.conflict > std::min<int>(ev.support, p.support_cap));
 }
 
 }  // namespace detail

@@ -39,6 +39,11 @@ struct EvidenceParams {
   int trust_frames = 10;   // ElasticFusion: unstable until confidence 10
   int expire_frames = 20;  // ElasticFusion: deleted if still unstable after 20 frames; 0: never
   int conflict_frames = 2;
+  /// 0: a support frame clears a face's conflicts, and conflict_frames of them in a row remove it.
+  /// > 0: conflicts are kept, and remove the face once there are conflict_frames of them and more
+  /// than its support frames, counted up to this cap (BAD SLAM: violations outnumber observations;
+  /// SurfelMeshing caps a surfel's confidence at 5).
+  int support_cap = 5;
   int stride_px = 2;       // every stride-th pixel of every stride-th row speaks
 };
 

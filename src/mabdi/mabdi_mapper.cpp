@@ -88,6 +88,7 @@ void MabdiParams::validate() const {
   if (expire_frames < 1 || expire_frames > 255) bad("expire_frames", expire_frames, "a number of frames in [1, 255]");
   if (conflict_frames < 2 || conflict_frames > 255)
     bad("conflict_frames", conflict_frames, "a number of frames in [2, 255] (removal never follows one frame)");
+  if (support_cap < 0 || support_cap > 255) bad("support_cap", support_cap, "a cap in [0, 255] frames (0: a support clears the conflicts)");
   if (evidence_stride_px < 1 || evidence_stride_px > 16) bad("evidence_stride_px", evidence_stride_px, "a stride in [1, 16] pixels");
   if (triangulation == "sampled" && max_error_sigmas == 0 && sample_floor == 0 && sample_gain == 0)
     throw ConfigError("mabdi params", "sample_floor", "0 (with sample_gain 0 and max_error_sigmas 0)",
@@ -216,6 +217,7 @@ EvidenceParams MabdiParams::evidenceParams() const {
   e.trust_frames = trust_frames;
   e.expire_frames = expire_frames;
   e.conflict_frames = conflict_frames;
+  e.support_cap = support_cap;
   e.stride_px = evidence_stride_px;
   return e;
 }
@@ -515,7 +517,7 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
     r.stage("evidence", msSince(t0));
     n_conflict_px = ac.removed;
     t0 = Clock::now();
-    removed = map_->removeMarked(gone_);
+    if (!params_.evidence || params_.evidence_removal) removed = map_->removeMarked(gone_);
     if (removed > 0) recastRemoved(frame, u, mt);
     map_->collectGarbageIfDue();
     r.stage("remove", msSince(t0));

@@ -115,7 +115,11 @@ struct MabdiParams {
   int trust_frames = 10;     // ElasticFusion
   int expire_frames = 20;    // ElasticFusion
   int conflict_frames = 2;
+  int support_cap = 5;       // conflicts must outnumber supports (up to this cap: SurfelMeshing 5) to remove; 0: a support clears them
   int evidence_stride_px = 2;
+  /// With evidence: remove the faces it condemns or lets expire; false: keep every face (the
+  /// evidence still decides what is trusted), to measure what removal costs or gains.
+  bool evidence_removal = true;
 
   template <class V>
   void forEachField(V&& v) {
@@ -183,7 +187,9 @@ struct MabdiParams {
     v("trust_frames", trust_frames);
     v("expire_frames", expire_frames);
     v("conflict_frames", conflict_frames);
+    v("support_cap", support_cap);
     v("evidence_stride_px", evidence_stride_px);
+    v("evidence_removal", evidence_removal);
   }
   /// Throws ConfigError naming the field and the expected range.
   void validate() const;
