@@ -281,6 +281,10 @@ void MabdiMapper::adaptVertices(const Frame& frame, FrameResult& r) {
     r.counter("vertices_clamped", static_cast<double>(st.vertices_clamped));
     r.counter("vertex_move_mean_mm", st.mean_move_m * 1000.0);
     r.counter("patches_recommitted", static_cast<double>(st.patches_updated));
+    r.counter("filter_gather_ms", st.gather_ms);
+    r.counter("filter_accumulate_ms", st.accumulate_ms);
+    r.counter("filter_solve_ms", st.solve_ms);
+    r.counter("filter_move_ms", st.move_ms);
     return;
   }
   if (params_.vertex_update != "qem") return;

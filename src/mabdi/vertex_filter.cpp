@@ -9,6 +9,8 @@
 #include <array>
 #include <cmath>
 
+#include "core/timing.hpp"
+
 namespace mabdi {
 namespace detail {
 
@@ -145,11 +147,18 @@ VertexFilterStats filterVertices(MeshMap& map, const Frame& frame, const RayHits
   VertexFilterStats st;
   const std::size_t n_px = frame.depth.size();
   if (E.depth.size() != n_px || E.object_id.size() != n_px || E.bary_u.size() != n_px) return st;
+  auto t0 = Clock::now();
+  auto lap = [&](double& ms) {
+    ms = msSince(t0);
+    t0 = Clock::now();
+  };
   thread_local Bands bands_scratch;
   Bands& bands = bands_scratch;
   st.measurements = gather(map, frame, E, p, weight, bands);
+  lap(st.gather_ms);
   const std::vector<OmMesh::VertexHandle> touched = accumulate(map, bands, stamp);
   st.vertices_touched = touched.size();
+  lap(st.accumulate_ms);
   const Isometry3d T_C_W = frame.T_W_C.inverse();
   const Vec3d c_W = frame.T_W_C.translation();
   std::vector<MeshMap::Move> moves;
@@ -179,7 +188,9 @@ VertexFilterStats filterVertices(MeshMap& map, const Frame& frame, const RayHits
   }
   st.vertices_moved = moves.size();
   st.mean_move_m = moves.empty() ? 0.0 : moved_m / static_cast<double>(moves.size());
+  lap(st.solve_ms);
   st.patches_updated = map.moveVertices(moves, stamp);
+  lap(st.move_ms);
   return st;
 }
 

@@ -40,6 +40,7 @@ struct VertexFilterStats {
   std::size_t vertices_clamped = 0;
   double mean_move_m = 0;
   std::size_t patches_updated = 0;
+  double gather_ms = 0, accumulate_ms = 0, solve_ms = 0, move_ms = 0;
 };
 
 namespace detail {
