@@ -10,6 +10,7 @@ usage: plot_report.py DIR   -- DIR is a run folder (DIR/report.json) or a suite 
   dynamics.png          faces, stale faces and missing surface against frame, events and motion marked
                         (when the report has missing surface)
   crack_pixels.png      MABDI's crack pixels against frame
+  layers.png            runs with layers: each method's layers per ray against frame
   quality.png           F-score against frame (when quality was sampled over time)
   accuracy.png          accuracy median and p90 (mm) against frame (the same)
   meshes.png            every method's final mesh, shaded, from the last pose and the overview
@@ -219,6 +220,8 @@ def plot_run(run_dir, part):
         n += plot_dynamics(report, run_dir)
         n += plot_metric(report, run_dir, "crack_pixels", "pixels seen through the map's cracks", "crack pixels",
                          "crack_pixels.png")
+        n += plot_metric(report, run_dir, "layers", "surfaces within 5 cm behind the first hit (mean per ray)", "layers",
+                         "layers.png")
         n += plot_metric(report, run_dir, "fscore", "F-score at the first tau", "quality over time", "quality.png")
         n += plot_accuracy(report, run_dir)
     if part == "pictures":

@@ -23,7 +23,6 @@
 #include "core/interrupt.hpp"
 #include "core/process.hpp"
 #include "core/timing.hpp"
-#include "core/png_io.hpp"
 #include "harness/frame_source.hpp"
 #include "harness/merge.hpp"
 #include "harness/pictures.hpp"
@@ -164,8 +163,7 @@ void recordSceneTruth(MethodRun& mr, const SceneTruth& truth, bool stale, bool m
 
 // Quality of a recorded run: the final mesh (`mesh_rays`) rendered at every pose read, against
 // the measured depth.
-json depthConsistency(const RayScene& mesh_rays, FrameSource& source, int n_read, const QualityParams& qp,
-                      const std::string& label = "") {
+json depthConsistency(const RayScene& mesh_rays, FrameSource& source, int n_read, const QualityParams& qp) {
   DepthConsistencyAccumulator acc;
   acc.taus_m = qp.taus_m;
   acc.sigmas = qp.sigmas;
@@ -174,19 +172,6 @@ json depthConsistency(const RayScene& mesh_rays, FrameSource& source, int n_read
     const Frame f = source.frame(k, nullptr);
     mesh_rays.render(f.K, f.T_W_C, hits, false, true);
     acc.add(f.depth, hits.depth, f.sensor);
-    if (const char* dbg = std::getenv("MABDI_DEBUG_DIR")) {  // DEBUG (temporary)
-      std::vector<std::uint8_t> rgb(f.depth.size() * 3, 0);
-      for (std::size_t i = 0; i < f.depth.size(); ++i) {
-        const float d = f.depth.depth_m[i], r = hits.depth.depth_m[i];
-        std::uint8_t* p = &rgb[3 * i];
-        if (!(d > 0)) continue;
-        if (!(r > 0)) { p[0] = p[1] = 255; }
-        else if (r < d - 0.01f) { p[0] = 255; }
-        else if (r > d + 0.01f) { p[2] = 255; }
-        else { p[0] = p[1] = p[2] = static_cast<std::uint8_t>(std::min(255.0f, d * 80)); }
-      }
-      writePngRgb8(std::string(dbg) + "/dc_" + label + "_" + std::to_string(k) + ".png", f.K.width_px, f.K.height_px, rgb);
-    }
   }
   return acc.result();
 }
@@ -271,10 +256,10 @@ void finishMethod(MethodRun& mr, const RunEnd& e, EndTimes& t) {
   if (e.qp.enabled && e.n_read > 0) {
     t0 = Clock::now();
     mr.quality = e.sim_quality ? meshQuality(mesh, meshRays(), *e.truth_rays, e.reference, e.qp)
-                               : depthConsistency(meshRays(), e.source, e.n_read, e.qp, mr.spec.label);
+                               : depthConsistency(meshRays(), e.source, e.n_read, e.qp);
     mr.quality["kind"] = e.sim_quality ? "ground_truth" : "depth_consistency";
     if (e.sim_quality && e.qp.depth_consistency)
-      mr.quality["depth_consistency"] = depthConsistency(meshRays(), e.source, e.n_read, e.qp, mr.spec.label);
+      mr.quality["depth_consistency"] = depthConsistency(meshRays(), e.source, e.n_read, e.qp);
     mr.quality["time_s"] = msSince(t0) / 1000.0;
     t.quality_s += mr.quality["time_s"].get<double>();
     if (e.sim_quality) mr.quality["stage_s"]["bvh"] = bvh_ms / 1000.0;

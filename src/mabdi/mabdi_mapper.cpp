@@ -8,8 +8,6 @@
 
 #include "core/errors.hpp"
 #include "core/timing.hpp"
-#include "core/png_io.hpp"
-#include <cstdlib>
 #include "sensor/noise.hpp"
 
 namespace mabdi {
@@ -562,22 +560,6 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
     has_previous_ = true;
   }
   r.counter("novel_deferred_px", static_cast<double>(deferred));
-  if (const char* dbg = std::getenv("MABDI_DEBUG_DIR")) {  // DEBUG (temporary)
-    std::vector<std::uint8_t> rgb(ac.set.size() * 3, 0);
-    for (std::size_t i = 0; i < ac.set.size(); ++i) {
-      const PixelSet v = ac.set[i];
-      const float z = frame.depth.depth_m[i];
-      std::uint8_t g = z > 0 ? static_cast<std::uint8_t>(std::min(255.0f, z * 60)) : 0;
-      std::uint8_t* p = &rgb[3 * i];
-      if (v == PixelSet::kSupporting) { p[0] = p[1] = p[2] = g / 2; }
-      else if (v == PixelSet::kUnseen) { p[0] = 255; p[1] = 255; }
-      else if (v == PixelSet::kNew) { p[0] = 255; p[2] = 255; }
-      else if (v == PixelSet::kRemoved) { p[0] = 255; }
-      else if (z > 0) { p[2] = 255; }
-      else if (frame_in_depth_ && isValidDepth(frame_in_depth_->depth_m[i])) { p[1] = 160; }
-    }
-    writePngRgb8(std::string(dbg) + "/cls_" + std::to_string(frame_counter_) + ".png", frame.K.width_px, frame.K.height_px, rgb);
-  }
   t0 = Clock::now();
   if (params_.triangulation == "grid") {
     novelCorners(ac, frame.depth, u, mt.discontinuity, usable_);
@@ -609,7 +591,6 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
 
 FrameResult MabdiMapper::integrate(const Frame& frame_in) {
   FrameResult clean_r;
-  frame_in_depth_ = &frame_in.depth;
   const Frame& frame = cleanFrame(frame_in, clean_r);
   const bool sigma = params_.sensor_model != "none";
   FrameResult r = params_.evidence || sigma ? integrateEvidence(frame)

@@ -260,7 +260,6 @@ class MabdiMapper : public Mapper {
   PixelMask novel_;                        // adaptive, sampled: reused from frame to frame
   std::vector<std::uint32_t> tri_pixel_;
   std::vector<std::uint32_t> vertex_pixel_;
-  const DepthImage* frame_in_depth_ = nullptr;  // DEBUG
   Frame cleaned_;                          // clean_input: the frame as the stages see it
   Frame previous_;                         // temporal_agreement: the frame before, as the stages saw it
   bool has_previous_ = false;
