@@ -72,6 +72,12 @@ row = t["figures"][0]
 assert isinstance(row["tum_fr1_xyz_3"], float) and "tum_fr1_xyz_3_twin_structured_light_ratio" in row, row
 PY
 grep -q "id='twin'" "$OUT/twin/index.html" || fail "index.html has no twin table"
+# A cell id is a hash: one such as 28e243085831 reads as a float (infinity) and must still print as it is.
+mkdir -p "$OUT/hash"
+echo '{"suite": "h", "cells": {"total": 1, "by_status": {"ok": 1}}}' > "$OUT/hash/summary.json"
+printf 'cell_id,run,label,status,faces,map_mb\n28e243085831,r,tsdf,ok,12,1.5\n' > "$OUT/hash/results.csv"
+/usr/bin/python3 "$(dirname "$0")/../tools/report_html.py" "$OUT/hash" > "$OUT/log" 2>&1 || fail "report_html on a hash-like cell id: $(cat "$OUT/log")"
+grep -q "<td>28e243085831</td>" "$OUT/hash/index.html" || fail "the cell id 28e243085831 is not printed as it is"
 expect_exit 2 "$OUT/err" "$BIN" run --dataset "$DATA/tum_fr1_xyz_3" --camera fr1 --sensor-model laser --out "$OUT/sm"
 grep -q "sensor_model" "$OUT/err" || fail "bad --sensor-model message: $(cat "$OUT/err")"
 

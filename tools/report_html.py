@@ -12,6 +12,7 @@ import base64
 import csv
 import html
 import json
+import math
 import os
 import sys
 
@@ -67,11 +68,18 @@ def data_uri(path):
         return "data:image/png;base64," + base64.b64encode(f.read()).decode("ascii")
 
 
+TEXT_COLUMNS = {"run", "label", "status", "cell_id"}
+
+
 def fmt(v):
+    """A number shortened for the table; anything else (a name, a hash such as 28e243085831 that
+    only looks like a number) as it is."""
     try:
         x = float(v)
     except (TypeError, ValueError):
         return v or ""
+    if not math.isfinite(x):
+        return str(v)
     if x == int(x) and abs(x) >= 1:
         return str(int(x))
     return f"{x:.4g}"
@@ -133,7 +141,7 @@ def main():
         out.append(f"<tr class='{'ok' if r['status'] == 'ok' else 'bad'}'>")
         for key, _ in COLUMNS:
             v = r.get(fcol, "") if key is None else r.get(key, "")
-            out.append(f"<td>{html.escape(fmt(v))}</td>")
+            out.append(f"<td>{html.escape(v if key in TEXT_COLUMNS else fmt(v))}</td>")
         out.append("</tr>")
     out.append("</tbody></table>")
     bad = [r for r in rows if r["status"] != "ok"]
