@@ -1,5 +1,7 @@
 cmake_minimum_required(VERSION 3.25)
-project(mabdi_bench VERSION 0.1.0 LANGUAGES CXX)
+project(mabdi_bench VERSION 0.1.0 LANGUAGES C CXX)
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
 
 option(MABDI_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(MABDI_BUILD_BENCH "Build the Google Benchmark microbenchmarks" ON)
@@ -22,6 +24,13 @@ set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 # No forced build type: the README passes -DCMAKE_BUILD_TYPE=Release.
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+# Position-independent code everywhere: a plugin may link the built-in mappers (the append round
+# trip, tests/plugins/). Without semantic interposition the compiler inlines and binds calls as
+# it does for an executable.
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+# Installed, the program finds its libraries beside bin/, and they each other (install(), below).
+set(CMAKE_INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR};$ORIGIN")
+add_compile_options($<$<COMPILE_LANG_AND_ID:CXX,GNU>:-fno-semantic-interposition>)
 
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
@@ -96,7 +105,6 @@ target_compile_definitions(mabdi_scene PUBLIC MABDI_SCENE_DIR="${CMAKE_SOURCE_DI
 
 # ---- MABDI: one file per stage; CGAL (Delaunay) only in the sampled triangulation's unit ----
 add_library(mabdi_sampled OBJECT src/mabdi/triangulate_sampled.cpp)
-set_target_properties(mabdi_sampled PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_link_libraries(mabdi_sampled PUBLIC mabdi_sensor PRIVATE CGAL::CGAL mabdi_warnings)
 add_library(mabdi_method
   src/mabdi/clean_input.cpp
@@ -122,6 +130,21 @@ add_library(mabdi_baselines
 target_include_directories(mabdi_baselines PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(mabdi_baselines PUBLIC mabdi_method PRIVATE OpenVDB::openvdb mabdi_warnings)
 
+# ---- plugin ABI: the C header that plugins build against (installed), and the host that loads
+# them (the only includer of dlfcn.h) ----
+set(MABDI_PLUGIN_ABI_VERSION 1)
+add_library(mabdi_plugin_abi INTERFACE)
+target_include_directories(mabdi_plugin_abi INTERFACE $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/src/plugin/abi>
+                           $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+set_target_properties(mabdi_plugin_abi PROPERTIES EXPORT_NAME plugin)
+add_library(mabdi_bench::plugin ALIAS mabdi_plugin_abi)
+add_library(mabdi_plugin src/plugin/plugin_host.cpp)
+target_link_libraries(mabdi_plugin PUBLIC mabdi_core mabdi_plugin_abi PRIVATE ${CMAKE_DL_LIBS} mabdi_warnings)
+# A bare plugin name N is libmabdi_N.so on $MABDI_PLUGIN_PATH, then here (tools/bootstrap.sh
+# builds OctoMap's plugin into it).
+set(MABDI_PLUGIN_DIR ${CMAKE_BINARY_DIR}/plugins)
+target_compile_definitions(mabdi_plugin PRIVATE MABDI_PLUGIN_DIR="${MABDI_PLUGIN_DIR}")
+
 # ---- harness ----
 add_library(mabdi_harness
   src/harness/registry.cpp
@@ -139,8 +162,9 @@ add_library(mabdi_harness
   src/harness/render.cpp
   src/harness/pictures.cpp
   src/harness/scene_truth.cpp
-  src/harness/twin.cpp)
-target_link_libraries(mabdi_harness PUBLIC mabdi_scene mabdi_baselines PRIVATE mabdi_warnings)
+  src/harness/twin.cpp
+  src/harness/isolate.cpp)
+target_link_libraries(mabdi_harness PUBLIC mabdi_scene mabdi_baselines mabdi_plugin PRIVATE mabdi_warnings)
 target_compile_definitions(mabdi_harness PUBLIC
   MABDI_GIT_SHA="${MABDI_GIT_SHA}"
   MABDI_BUILD_TYPE="${CMAKE_BUILD_TYPE}"
@@ -149,6 +173,29 @@ target_compile_definitions(mabdi_harness PUBLIC
 
 add_executable(mabdi-bench src/app/main.cpp)
 target_link_libraries(mabdi-bench PRIVATE mabdi_harness CLI11::CLI11 mabdi_warnings)
+
+# ---- the package a plugin builds against: find_package(mabdi_bench) from the install prefix, or
+# from this build tree (-Dmabdi_bench_DIR=build) ----
+# The program with its libraries (shared in this build: CGAL's config turns BUILD_SHARED_LIBS on).
+install(TARGETS mabdi-bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS mabdi_core mabdi_sensor mabdi_scene mabdi_method mabdi_baselines mabdi_plugin mabdi_harness
+        LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(TARGETS mabdi_plugin_abi EXPORT mabdi_benchTargets)
+install(FILES src/plugin/abi/mabdi_bench/plugin.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mabdi_bench)
+install(EXPORT mabdi_benchTargets NAMESPACE mabdi_bench:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/mabdi_bench)
+export(EXPORT mabdi_benchTargets NAMESPACE mabdi_bench:: FILE ${CMAKE_BINARY_DIR}/mabdi_benchTargets.cmake)
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/mabdi_benchConfigVersion.cmake COMPATIBILITY SameMajorVersion)
+set(MABDI_CONFIG_PLUGIN_DIR ${MABDI_PLUGIN_DIR})
+set(MABDI_CONFIG_EXECUTABLE ${CMAKE_BINARY_DIR}/bin/mabdi-bench)
+configure_package_config_file(cmake/mabdi_benchConfig.cmake.in ${CMAKE_BINARY_DIR}/mabdi_benchConfig.cmake
+                              INSTALL_DESTINATION ${CMAKE_BINARY_DIR})
+# The installed package's paths from its own location (any --prefix): evaluated when it is loaded.
+set(MABDI_CONFIG_PLUGIN_DIR "\${PACKAGE_PREFIX_DIR}/${CMAKE_INSTALL_LIBDIR}/mabdi_bench/plugins")
+set(MABDI_CONFIG_EXECUTABLE "\${PACKAGE_PREFIX_DIR}/${CMAKE_INSTALL_BINDIR}/mabdi-bench")
+configure_package_config_file(cmake/mabdi_benchConfig.cmake.in ${CMAKE_BINARY_DIR}/install/mabdi_benchConfig.cmake
+                              INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/mabdi_bench)
+install(FILES ${CMAKE_BINARY_DIR}/install/mabdi_benchConfig.cmake ${CMAKE_BINARY_DIR}/mabdi_benchConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/mabdi_bench)
 
 if(MABDI_FUZZ)
   add_subdirectory(tests/fuzz)

@@ -1,4 +1,5 @@
 include(GoogleTest)
+add_subdirectory(plugins)
 set(MABDI_TEST_SOURCES
   test_core.cpp
   test_sensor.cpp
@@ -15,15 +16,18 @@ set(MABDI_TEST_SOURCES
   test_render.cpp
   test_cells.cpp
   test_real_sensor.cpp
-  test_structured_light.cpp)
+  test_structured_light.cpp
+  test_plugin.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
   target_link_libraries(${name} PRIVATE mabdi_harness GTest::gtest_main mabdi_warnings)
-  target_compile_definitions(${name} PRIVATE MABDI_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  target_compile_definitions(${name} PRIVATE MABDI_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+                             MABDI_TEST_PLUGIN_DIR="${MABDI_TEST_PLUGIN_DIR}")
   # A hung test fails after two minutes instead of stalling CI.
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 endforeach()
+add_dependencies(test_plugin mabdi_test_plugins)
 
 add_test(NAME cli_end_to_end COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:mabdi-bench> ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_end_to_end PROPERTIES TIMEOUT 300)
@@ -44,3 +48,15 @@ set_tests_properties(slurm_cluster PROPERTIES TIMEOUT 900)
 # index.html opened in headless Chromium, offline: the table, its rows and every image.
 add_test(NAME html_report_chromium COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/html_test.sh $<TARGET_FILE:mabdi-bench> ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(html_report_chromium PROPERTIES TIMEOUT 300)
+
+# Plugins from the command line: isolation (a crash, an abort, a loop), the append round trip, one
+# cell one writer, a changed plugin's key, bad plugins and parameters (tests/plugin_test.sh).
+add_test(NAME plugin_isolation COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/plugin_test.sh $<TARGET_FILE:mabdi-bench>
+         ${CMAKE_CURRENT_SOURCE_DIR}/data ${MABDI_TEST_PLUGIN_DIR} ${CMAKE_SOURCE_DIR}/tools)
+set_tests_properties(plugin_isolation PROPERTIES TIMEOUT 600)
+
+# Out-of-tree plugin builds: the example against the installed files, OctoMap's against the
+# build tree, then OctoMap on a box (tests/plugin_build_test.sh).
+add_test(NAME plugin_builds COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/plugin_build_test.sh ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR}
+         ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(plugin_builds PROPERTIES TIMEOUT 900)

@@ -69,7 +69,7 @@ TEST(Mesh, PlyRoundTripKeepsEveryIndexAndCoordinate) {
   const std::string dir = test::tempDir("ply");
   const std::string path = dir + "/m.ply";
   writePlyBinary(m, path);
-  EXPECT_FALSE(std::filesystem::exists(path + ".tmp"));
+  EXPECT_FALSE(std::filesystem::exists(temporaryPath(path)));
   const TriangleMesh r = readMeshFile(path);
   ASSERT_EQ(r.numVertices(), m.numVertices());
   ASSERT_EQ(r.numFaces(), m.numFaces());
@@ -223,7 +223,7 @@ TEST(AtomicWrite, AFullDiskKeepsTheOldFileRaisesIoErrorAndLeavesNoTemporary) {
   for (const auto& [what, write] : writers()) {
     const std::string path = dir + "/out_" + std::string(what);
     test::writeText(path, "old contents");
-    std::filesystem::create_symlink("/dev/full", path + ".tmp");  // every write to it fails: ENOSPC
+    std::filesystem::create_symlink("/dev/full", temporaryPath(path));  // every write to it fails: ENOSPC
     try {
       write(path);
       ADD_FAILURE() << what << ": no error";
@@ -231,7 +231,7 @@ TEST(AtomicWrite, AFullDiskKeepsTheOldFileRaisesIoErrorAndLeavesNoTemporary) {
       EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << what << ": " << e.what();
     }
     EXPECT_EQ(readAll(path), "old contents") << what;
-    EXPECT_FALSE(std::filesystem::exists(std::filesystem::symlink_status(path + ".tmp"))) << what;
+    EXPECT_FALSE(std::filesystem::exists(std::filesystem::symlink_status(temporaryPath(path)))) << what;
   }
 }
 
@@ -250,7 +250,7 @@ TEST(AtomicWrite, AFailedRenameIsAnIoErrorNotAFilesystemError) {
       ADD_FAILURE() << what << ": not an IoError: " << e.what();
     }
     EXPECT_TRUE(std::filesystem::is_directory(path + "/keep")) << what;
-    EXPECT_FALSE(std::filesystem::exists(path + ".tmp")) << what;
+    EXPECT_FALSE(std::filesystem::exists(temporaryPath(path))) << what;
   }
 }
 

@@ -355,7 +355,7 @@ TEST(Suite, OverridesFilterAndSetParameters) {
 TEST(Suite, BadSuiteFilesNameFileFieldAndForm) {
   std::string e = suiteError(R"({"methods": {"mabdi": {}}, "runs": [{"name": "a", "scene": "table"}], "extra": 1})");
   EXPECT_NE(e.find("s.json: field 'extra'"), std::string::npos) << e;
-  EXPECT_NE(e.find("one of: name, description, methods, runs"), std::string::npos) << e;
+  EXPECT_NE(e.find("one of: name, description, plugins, methods, runs"), std::string::npos) << e;
   e = suiteError(R"({"methods": {"voxblox": {}}, "runs": [{"name": "a", "scene": "table"}]})");
   EXPECT_NE(e.find("methods.voxblox.method"), std::string::npos) << e;
   e = suiteError(R"({"methods": {"tsdf": {"voxel_size_m": -1}}, "runs": [{"name": "a", "scene": "table"}]})");

@@ -5,6 +5,7 @@
 #include <fstream>
 #include <functional>
 
+#include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/png_io.hpp"
 #include "harness/export.hpp"
@@ -222,7 +223,7 @@ TEST(Tum, AWriterThatCannotPlaceItsIndexRaisesIoError) {
   } catch (const std::exception& e) {
     FAIL() << "not an IoError: " << e.what();
   }
-  EXPECT_FALSE(fs::exists(dir + "/depth.txt.tmp"));
+  EXPECT_FALSE(fs::exists(temporaryPath(dir + "/depth.txt")));
 }
 
 TEST(Tum, ACorruptFrameMidRunKeepsTheFramesBeforeItAndFailsTheRun) {

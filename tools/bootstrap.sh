@@ -8,6 +8,7 @@ PACKAGES=(
   build-essential cmake ccache git pkg-config
   libembree-dev libopenvdb-dev libboost-iostreams-dev libtbb-dev libopenmesh-dev libeigen3-dev
   nlohmann-json3-dev libcgal-dev libbenchmark-dev libgtest-dev libcli11-dev libpng-dev
+  liboctomap-dev
   python3 python3-matplotlib
   slurm-wlm munge chromium
 )
@@ -28,3 +29,9 @@ if [ ! -f build/CMakeCache.txt ]; then
   cmake -S . -B build -DCMAKE_BUILD_TYPE="$BUILD_TYPE"
 fi
 cmake --build build -j"$(nproc)"
+# OctoMap's method plugin, built as a user builds a plugin: out of the main project, against this
+# build tree's package (find_package(mabdi_bench)), into build/plugins/ where "octomap" is found.
+if [ ! -f build/plugins/octomap-build/CMakeCache.txt ]; then
+  cmake -S plugins/octomap -B build/plugins/octomap-build -Dmabdi_bench_DIR="$PWD/build" -DCMAKE_BUILD_TYPE="$BUILD_TYPE"
+fi
+cmake --build build/plugins/octomap-build -j"$(nproc)"

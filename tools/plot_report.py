@@ -30,7 +30,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def save(fig, path):
-    tmp = path + ".tmp.png"
+    tmp = f"{path}.{os.getpid()}.tmp.png"
     fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
     os.replace(tmp, path)

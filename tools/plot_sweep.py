@@ -86,7 +86,7 @@ def main():
             ax.grid(True, alpha=0.3)
     fig.tight_layout()
     out = os.path.join(d, "pareto.png")
-    tmp = out + ".tmp.png"
+    tmp = f"{out}.{os.getpid()}.tmp.png"
     fig.savefig(tmp, dpi=100)
     plt.close(fig)
     os.replace(tmp, out)

@@ -169,7 +169,7 @@ def main():
                        f"<figcaption>{html.escape(p)}</figcaption></figure>")
     out.append("</body></html>\n")
     path = os.path.join(d, "index.html")
-    tmp = path + ".tmp"
+    tmp = f"{path}.{os.getpid()}.tmp"
     with open(tmp, "w") as f:
         f.write("".join(out))
     os.replace(tmp, path)

@@ -13,6 +13,7 @@
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
+#include <csignal>
 #include <filesystem>
 #include <iostream>
 #include <sstream>
@@ -22,6 +23,7 @@
 #include "core/interrupt.hpp"
 #include "core/png_io.hpp"
 #include "core/process.hpp"
+#include "harness/cells.hpp"
 #include "harness/compare.hpp"
 #include "harness/export.hpp"
 #include "harness/frame_source.hpp"
@@ -32,6 +34,8 @@
 #include "harness/slurm.hpp"
 #include "harness/suite.hpp"
 #include "harness/twin.hpp"
+#include "harness/isolate.hpp"
+#include "plugin/plugin_host.hpp"
 #include "scene/scene.hpp"
 #include "scene/tum_reader.hpp"
 #include "sensor/depth_sensor.hpp"
@@ -101,7 +105,7 @@ struct RunArgs {
   int frames = -1, threads = 0, quality_every = -1, repetitions = 0;
   long long seed = -1;
   double max_map_mb = 0;
-  std::vector<std::string> sets, cells;
+  std::vector<std::string> sets, cells, plugins;
   bool no_plots = false, no_quality = false, no_render = false, force = false;
   bool suite_given = false;
 
@@ -121,6 +125,7 @@ struct RunArgs {
                   "Dataset runs: the sensor's noise model (none, zbuffer, kinect, kinect_nguyen, coefficients) over camera.json's");
     c->add_option("--pose-error", pose_error,
                   "Dataset runs: the poses' error (exact, mocap, or \"T_MM,ROT_DEG[,TIME_MS]\") over camera.json's");
+    c->add_option("--plugin", plugins, "Load a method plugin (a .so built against mabdi_bench/plugin.h, or a name N for libmabdi_N.so; repeatable)");
     c->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
     c->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)")->check(CLI::Range(0, 1000000));
     c->add_flag("--no-render", no_render, "Do not draw the pictures of the meshes (meshes.png, error.png, progression.png)");
@@ -133,6 +138,7 @@ struct RunArgs {
 
   SuiteSpec suite() const {
     if (format != "tum") throw ConfigError("--format", "--format", "\"" + format + "\"", "tum");
+    const std::vector<std::string> plugin_methods = loadPlugins();
     SuiteSpec suite;
     if (!dataset.empty() && !suite_given) {
       RunSpec r;
@@ -162,6 +168,12 @@ struct RunArgs {
         if (!any) throw ConfigError("--dataset", "--dataset", "\"" + dataset + "\"", "a suite with dataset runs (this suite has only simulated ones)");
       }
     }
+    // A --plugin's methods run next to the suite's (with their defaults) in every run that does not
+    // name them already; --methods then picks among them all.
+    for (auto& r : suite.runs)
+      for (const auto& n : plugin_methods)
+        if (std::none_of(r.methods.begin(), r.methods.end(), [&](const MethodSpec& m) { return m.label == n || m.method == n; }))
+          r.methods.push_back({n, n, json::object(), n, json::object()});
     if (!sensor_model.empty() || !pose_error.empty()) {
       SigmaModel check;  // named now: a bad name is an error before anything runs
       applySensorNames(check, sensor_model, pose_error, sensor_model.empty() ? "--pose-error" : "--sensor-model");
@@ -189,6 +201,20 @@ struct RunArgs {
     applyOverrides(suite, ov);
     return suite;
   }
+  /// The --plugin files, loaded (their methods join the built-ins); returns their methods' names.
+  std::vector<std::string> loadPlugins() const {
+    std::vector<std::string> names;
+    for (const auto& p : plugins) {
+      try {
+        for (const auto& n : loadPlugin(resolvePluginPath(p, ""))) names.push_back(n);
+      } catch (const IoError& e) {
+        throw IoError(std::string("--plugin: ") + e.what());
+      } catch (const ConfigError& e) {
+        throw ConfigError(std::string("--plugin: ") + e.what());
+      }
+    }
+    return names;
+  }
   std::string outDir(const SuiteSpec& s) const { return out_dir.empty() ? (fs::path("results") / s.name).string() : out_dir; }
 
   /// The arguments of `run` that give the same suite (for Slurm's tasks): paths made absolute.
@@ -196,6 +222,7 @@ struct RunArgs {
     std::vector<std::string> a;
     auto abs = [](const std::string& p) { return pathExists(p) ? fs::absolute(p).string() : p; };
     if (suite_given || dataset.empty()) a.push_back(abs(suite_name));
+    for (const auto& p : plugins) a.insert(a.end(), {"--plugin", resolvePluginPath(p, "")});
     if (!runs_csv.empty()) a.insert(a.end(), {"--runs", runs_csv});
     if (!methods_csv.empty()) a.insert(a.end(), {"--methods", methods_csv});
     if (frames > 0) a.insert(a.end(), {"--frames", std::to_string(frames)});
@@ -214,10 +241,43 @@ struct RunArgs {
   }
 };
 
+// `mabdi-bench methods`: every method with its parameters (a plugin's from its schema).
+int printMethods(const std::string& only) {
+  const auto names = mapperNames();
+  if (!only.empty() && std::find(names.begin(), names.end(), only) == names.end())
+    throw ConfigError("methods", "name", "\"" + only + "\"", "one of: " + joinNames(names) + " (a plugin's method needs --plugin)");
+  for (const auto& n : names) {
+    if (!only.empty() && n != only) continue;
+    if (const PluginMethodInfo* p = findPluginMethod(n)) {
+      std::cout << n << "  (plugin " << p->plugin_name << (p->plugin_version.empty() ? "" : " " + p->plugin_version) << ", " << p->path
+                << ")" << (p->description.empty() ? "" : ": " + p->description) << "\n";
+      for (const auto& q : p->params) {
+        auto num = [](double x) {
+          char buf[32];
+          std::snprintf(buf, sizeof buf, "%.10g", x);
+          return std::string(buf);
+        };
+        std::string range;
+        if (q.minimum) range += " >= " + num(*q.minimum);
+        if (q.maximum) range += std::string(q.minimum ? "," : "") + " <= " + num(*q.maximum);
+        if (!q.enum_values.empty()) range += " one of " + joinNames(q.enum_values);
+        std::cout << "  " << q.name << " = " << q.default_value.dump() << "  (" << q.type << range << ")"
+                  << (q.description.empty() ? "" : " " + q.description) << "\n";
+      }
+      continue;
+    }
+    std::cout << n << "  (built-in)\n";
+    const json d = defaultParams(n);
+    for (auto it = d.begin(); it != d.end(); ++it) std::cout << "  " << it.key() << " = " << it.value().dump() << "\n";
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   reexecWithHugePageMalloc(argv);  // large blocks on 2 MiB pages (MABDI_HUGE_PAGES=0: not)
+  binaryHash();  // now, before TBB or a plugin maps more (harness/cells.hpp)
   // glibc raises its mmap threshold whenever a large block is freed, after which big buffers (frame
   // images, meshes in the making) come from the heap, where the space they leave stays resident.
   // A fixed threshold (glibc's initial 128 KiB) keeps them mapped, so that a freed one goes back to
@@ -234,6 +294,11 @@ int main(int argc, char** argv) {
   ra.add(run, true);
   run->add_option("--shard", ra.shard, "Run every N-th cell from the I-th (I/N, 0 <= I < N); merge the shards' folder afterwards");
   run->add_option("--cell", ra.cells, "Run only this cell (its id from `cells`; repeatable)");
+  bool run_isolate = false, run_no_isolate = false;
+  double cell_timeout_s = 0;
+  run->add_flag("--isolate", run_isolate, "Run every cell in a child process of its own (a crash or a hang fails that cell only)");
+  run->add_flag("--no-isolate", run_no_isolate, "Run every cell in this process, plugin methods' too (isolated by default)");
+  run->add_option("--cell-timeout", cell_timeout_s, "Time limit per isolated cell in seconds (implies --isolate)")->check(CLI::Range(0.1, 1e7));
 
   // ---- cells / merge / compare / slurm ----
   auto* cells_cmd = app.add_subcommand("cells", "List the cells of a suite (with --out: whether each is finished there)");
@@ -302,6 +367,13 @@ int main(int argc, char** argv) {
   bool twin_no_plots = false;
   twin->add_flag("--no-plots", twin_no_plots, "Skip the plots");
 
+  // ---- methods ----
+  auto* methods_cmd = app.add_subcommand("methods", "List the methods (built-in and plugins') with their parameters and defaults");
+  RunArgs ma;
+  std::string methods_name;
+  methods_cmd->add_option("name", methods_name, "Only this method");
+  methods_cmd->add_option("--plugin", ma.plugins, "Load a method plugin first (a .so or a name; repeatable)");
+
   // ---- plot ----
   auto* plot = app.add_subcommand("plot", "Redraw the plots from the reports under DIR");
   std::string plot_dir;
@@ -320,10 +392,10 @@ int main(int argc, char** argv) {
   ren->add_flag("--no-plots", render_no_plots, "Only the panels (renders/), not meshes.png, error.png, progression.png");
 
   // An unknown subcommand is named, with the valid ones (CLI11 would only say one is required).
-  const std::vector<std::string> subcommands = {"run", "simulate", "twin", "plot", "render", "cells", "merge", "compare", "slurm"};
+  const std::vector<std::string> subcommands = {"run", "simulate", "twin", "plot", "render", "cells", "merge", "compare", "slurm", "methods"};
   if (argc < 2 || (argv[1][0] != '-' && std::find(subcommands.begin(), subcommands.end(), argv[1]) == subcommands.end())) {
     std::cerr << "error: " << (argc < 2 ? std::string("a subcommand is required") : "unknown subcommand '" + std::string(argv[1]) + "'")
-              << "; expected one of: run, simulate, twin, plot, render, cells, merge, compare, slurm (mabdi-bench --help)\n";
+              << "; expected one of: run, simulate, twin, plot, render, cells, merge, compare, slurm, methods (mabdi-bench --help)\n";
     return 2;
   }
   try {
@@ -360,6 +432,10 @@ int main(int argc, char** argv) {
       return mergeResults(merge_dirs, merge_out.empty() ? merge_dirs.front() : merge_out, mo);
     }
     if (*cmp) return compareResults(cmp_a, cmp_b, co, std::cout);
+    if (*methods_cmd) {
+      ma.loadPlugins();
+      return printMethods(methods_name);
+    }
     if (*cells_cmd) {
       ca.suite_given = cells_cmd->count("suite") > 0;
       const SuiteSpec suite = ca.suite();
@@ -384,6 +460,17 @@ int main(int argc, char** argv) {
     opt.force = ra.force;
     opt.cells = ra.cells;
     if (!ra.shard.empty()) opt.shard = parseShard(ra.shard);
+    if (run_isolate && run_no_isolate) throw ConfigError("--isolate", "--isolate", "with --no-isolate", "one of the two");
+    if (run_no_isolate && cell_timeout_s > 0) throw ConfigError("--cell-timeout", "--cell-timeout", "with --no-isolate", "an isolated run (a limit kills a child process)");
+    opt.isolate = run_isolate;
+    opt.no_isolate = run_no_isolate;
+    opt.cell_timeout_s = cell_timeout_s;
+    opt.child_args = ra.forward();
+    if (const char* fd = std::getenv(kCellChildEnv)) {  // an isolated cell's child (harness/isolate.hpp)
+      opt.progress_fd = std::atoi(fd);
+      opt.cell_locks = false;
+      signal(SIGPIPE, SIG_IGN);  // a parent gone: the progress write fails, the cell still ends
+    }
     installInterruptHandler();  // Ctrl-C: finish the frame, write what is done, mark the rest interrupted
     return runSuite(suite, opt);
   } catch (const std::exception& e) {

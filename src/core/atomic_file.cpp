@@ -4,6 +4,9 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <string>
+
+#include <unistd.h>
 
 #include "core/errors.hpp"
 
@@ -19,8 +22,10 @@ void renameIntoPlace(const std::string& tmp, const std::string& path) {
   }
 }
 
+std::string temporaryPath(const std::string& path) { return path + "." + std::to_string(getpid()) + ".tmp"; }
+
 void writeFileAtomic(const std::string& path, const std::function<void(std::ostream&)>& fill, bool binary) {
-  const std::string tmp = path + ".tmp";
+  const std::string tmp = temporaryPath(path);
   auto fail = [&](const std::string& why) {
     std::error_code ignored;
     std::filesystem::remove(tmp, ignored);

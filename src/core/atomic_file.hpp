@@ -1,5 +1,5 @@
 #pragma once
-// Atomic file writes: every result file goes to "<path>.tmp" first and is renamed into place, so
+// Atomic file writes: every result file goes to a temporary of this process's own first and is renamed into place, so
 // that a file that exists is complete, and a failed write leaves the old file as it was.
 #include <filesystem>
 #include <functional>
@@ -8,7 +8,11 @@
 
 namespace mabdi {
 
-/// Fills "<path>.tmp" through `fill`, flushes and checks the stream, then renames it onto `path`.
+/// The temporary a write of `path` goes through: "<path>.<pid>.tmp", this process's own, so that
+/// two processes writing one file never share one (the last rename wins, whole).
+std::string temporaryPath(const std::string& path);
+
+/// Fills "<path>.<pid>.tmp" through `fill`, flushes and checks the stream, then renames it onto `path`.
 /// On any failure (open, write, flush, rename) the temporary is removed, the old `path` is left
 /// untouched, and IoError names the file and the reason.
 void writeFileAtomic(const std::string& path, const std::function<void(std::ostream&)>& fill, bool binary = false);

@@ -20,7 +20,7 @@ using json = nlohmann::json;
 
 /// Parse a JSON file; throws IoError (missing/unreadable) or ConfigError (syntax) naming the file.
 json readJsonFile(const std::string& path);
-/// Write JSON atomically: to "<path>.tmp", then rename into place.
+/// Write JSON atomically: to a temporary of this process's own (core/atomic_file.hpp), then rename into place.
 void writeJsonFileAtomic(const std::string& path, const json& j, int indent = 2);
 /// Short text for a JSON value in an error message.
 std::string describe(const json& j);

@@ -36,10 +36,13 @@ struct MapStats {
   std::optional<std::size_t> vertices;
   std::optional<std::size_t> faces;
   std::optional<std::size_t> voxels;
+  std::optional<std::size_t> nodes;  // tree nodes (an octree's: OctoMap's plugin)
   std::size_t map_bytes = 0;  // from the map's containers, not process RSS
   /// What the method keeps beside its map to update or show it: its ray-cast copy of the map
   /// (Embree's buffers and BVHs, from the device's memory monitor) and cached meshes.
   std::size_t index_bytes = 0;
+  /// The method's own counters of its map now (a plugin's stats), logged with each frame.
+  std::vector<std::pair<std::string, double>> counters;
 };
 
 class Mapper {

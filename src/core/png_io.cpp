@@ -29,7 +29,7 @@ void pngWarning(png_structp, png_const_charp) {}
 
 void writePng(const std::string& path, int w, int h, int bit_depth, int color_type, int channels,
               const std::uint8_t* data, std::size_t row_bytes) {
-  const std::string tmp = path + ".tmp";
+  const std::string tmp = temporaryPath(path);
   std::string why;  // set before any throw below: the temporary is then removed
   {
     FilePtr f(std::fopen(tmp.c_str(), "wb"));

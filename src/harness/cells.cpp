@@ -1,8 +1,12 @@
 #include "harness/cells.hpp"
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -13,7 +17,9 @@
 #include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/hash.hpp"
+#include "harness/registry.hpp"
 #include "harness/report.hpp"
+#include "plugin/plugin_host.hpp"
 #include "scene/scene.hpp"
 
 namespace mabdi {
@@ -127,8 +133,10 @@ std::string binaryHash() {
       const auto slash = line.find('/');
       if (slash != std::string::npos) paths.insert(line.substr(slash));
     }
+    const std::vector<std::string> plugins = loadedPluginPaths();  // a cell's key hashes its own plugin only
     for (const auto& p : paths) {
       if (fs::path(p).extension() != ".so" && p.find(".so.") == std::string::npos) continue;
+      if (std::find(plugins.begin(), plugins.end(), p) != plugins.end()) continue;
       h.field(p);
       if (fs::path(p).filename().string().rfind("libmabdi_", 0) == 0) {
         h.addFile(p);
@@ -161,7 +169,12 @@ std::vector<Cell> listCells(const SuiteSpec& suite) {
       c.config = cellConfig(run, run.methods[m]);
       const std::string dump = c.config.dump();
       c.id = Hasher().add(dump).hex(12);
-      c.key = Hasher().field(dump).field(inputs).field(binaryHash()).hex();
+      Hasher key;
+      key.field(dump).field(inputs).field(binaryHash());
+      // A plugin's method: the bytes of its file and its parameters completed from its schema.
+      if (const PluginMethodInfo* p = findPluginMethod(run.methods[m].method))
+        key.field("plugin").field(p->file_hash).field(completePluginParams(*p, run.methods[m].params, "").dump());
+      c.key = key.hex();
       cells.push_back(c);
     }
   }
@@ -251,6 +264,39 @@ void writeManifest(const std::string& out_dir, const SuiteSpec& suite, const std
   const std::string own = (fs::path(out_dir) / ("cells." + std::to_string(getpid()) + ".tmp.json")).string();
   writeJsonFileAtomic(own, {{"schema", kManifestSchema}, {"suite", suite.name}, {"cells", list}});
   renameIntoPlace(own, (fs::path(out_dir) / "cells.json").string());
+}
+
+std::string cellLockPath(const std::string& out_dir, const std::string& id) {
+  return (fs::path(out_dir) / "cells" / ".locks" / (id + ".lock")).string();
+}
+
+std::unique_ptr<CellLock> CellLock::tryAcquire(const std::string& out_dir, const std::string& id) {
+  const std::string path = cellLockPath(out_dir, id);
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    std::error_code ec;
+    fs::create_directories(fs::path(path).parent_path(), ec);
+    const int fd = open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (fd < 0 && errno == ENOENT) continue;  // the folder was removed by a holder letting go: again
+    if (fd < 0) throw IoError(path + ": cannot create the cell's lock file (" + std::strerror(errno) + ")");
+    if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
+      const int e = errno;
+      close(fd);
+      if (e == EWOULDBLOCK || e == EINTR) return nullptr;
+      throw IoError(path + ": cannot lock the cell (" + std::strerror(e) + ")");
+    }
+    // The holder before us removes the file as it lets go: a lock on a removed file locks nothing.
+    struct stat held{}, now{};
+    if (fstat(fd, &held) == 0 && stat(path.c_str(), &now) == 0 && held.st_ino == now.st_ino && held.st_dev == now.st_dev)
+      return std::unique_ptr<CellLock>(new CellLock(fd, path));
+    close(fd);
+  }
+  return nullptr;
+}
+
+CellLock::~CellLock() {
+  unlink(path_.c_str());  // while still held: a waiter then finds the file gone and tries again
+  close(fd_);
+  rmdir(fs::path(path_).parent_path().c_str());  // the last one out removes the folder (else: not empty)
 }
 
 Shard parseShard(const std::string& text) {

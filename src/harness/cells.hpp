@@ -9,6 +9,7 @@
 // run-level part of the report of the pass that ran it, and the method's part. A rerun skips every
 // cell whose file holds the same key and status ok.
 #include <cstddef>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -37,6 +38,9 @@ std::vector<Cell> listCells(const SuiteSpec& suite);
 std::string inputsHash(const RunSpec& run);
 /// The hash of this executable and the project's shared libraries (their bytes), and of the
 /// other shared objects it maps (path, size, time), as hex (computed once).
+/// Which shared objects a process maps changes as it runs (TBB loads its allocator when its
+/// scheduler starts, a plugin its own): main() calls it first thing, so that every process of one
+/// binary (a run, its isolated cells, Slurm's tasks with their --threads) hashes the same set.
 std::string binaryHash();
 
 std::string cellPath(const std::string& out_dir, const std::string& id);
@@ -57,6 +61,28 @@ void writeFailedCell(const std::string& out_dir, const Cell& c, const RunSpec& r
 /// The manifest DIR/cells.json: every cell of the suite (id, key, run, label, config), so that
 /// `merge` knows which are missing.
 void writeManifest(const std::string& out_dir, const SuiteSpec& suite, const std::vector<Cell>& cells);
+
+/// One cell, one writer: an exclusive lock (flock) on DIR/cells/.locks/<id>.lock, held while this process
+/// runs the cell. Two processes asked for one cell at once (two `--cell` runs, a Slurm task
+/// resubmitted while the first still runs) never run it together: the second waits for the lock
+/// and then finds the cell finished. The file is removed when the lock is released (and a process
+/// that locked a removed file tries again), so no lock file stays behind (but after a SIGKILL: the
+/// kernel lets the lock go, the empty file stays, and the next holder removes it).
+class CellLock {
+ public:
+  /// The lock, or nullptr when another process holds it. IoError when it cannot be created.
+  static std::unique_ptr<CellLock> tryAcquire(const std::string& out_dir, const std::string& id);
+  ~CellLock();
+  CellLock(const CellLock&) = delete;
+  CellLock& operator=(const CellLock&) = delete;
+  const std::string& path() const { return path_; }
+
+ private:
+  CellLock(int fd, std::string path) : fd_(fd), path_(std::move(path)) {}
+  int fd_;
+  std::string path_;
+};
+std::string cellLockPath(const std::string& out_dir, const std::string& id);
 
 /// `--shard I/N`: 0 <= I < N. Throws ConfigError for another form.
 struct Shard {

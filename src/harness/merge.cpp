@@ -137,6 +137,20 @@ json reportFromCells(const std::vector<json>& run_cells, int threads) {
                       {"error", c.value("error", json(nullptr))}, {"frames", json::array()}, {"summary", summary}};
   }
   rep["methods"] = methods;
+  // Each cell's own pictures (cells of one run may come from passes of their own: an isolated cell,
+  // a rerun of some): the panels of every label from the pass that ran it.
+  for (const auto& c : run_cells) {
+    const std::string label = c["label"];
+    if (!c.contains("report") || !c["report"].is_object() || !c["report"].contains("pictures")) continue;
+    const json& pics = c["report"]["pictures"];
+    if (!pics.is_object() || !pics.value("enabled", false) || !pics.contains("panels") || !pics["panels"].contains(label)) continue;
+    if (!rep.contains("pictures") || !rep["pictures"].is_object() || !rep["pictures"].value("enabled", false)) {
+      json p = pics;
+      p["panels"] = json::object();
+      rep["pictures"] = p;
+    }
+    rep["pictures"]["panels"][label] = pics["panels"][label];
+  }
   rep["cells"] = cells;
   rep["status"] = status;
   if (status != "ok") {
@@ -181,6 +195,7 @@ std::vector<std::pair<std::string, json>> figures(const json& c) {
   f.emplace_back("faces", get(s, "faces"));
   f.emplace_back("vertices", get(s, "vertices"));
   f.emplace_back("voxels", get(s, "voxels"));
+  f.emplace_back("nodes", get(s, "nodes"));
   f.emplace_back("map_mb", mb("map_bytes"));
   f.emplace_back("index_mb", mb("index_bytes"));
   f.emplace_back("frame_ms_median", get(s, "frame_ms_median"));

@@ -7,10 +7,15 @@
 #include "core/errors.hpp"
 #include "mabdi/front_end.hpp"
 #include "mabdi/mabdi_mapper.hpp"
+#include "plugin/plugin_host.hpp"
 
 namespace mabdi {
 
-std::vector<std::string> mapperNames() { return {"mabdi", "append", "tsdf", "filtered"}; }
+std::vector<std::string> mapperNames() {
+  std::vector<std::string> names = {"mabdi", "append", "tsdf", "filtered"};
+  for (const auto& n : pluginMethodNames()) names.push_back(n);
+  return names;
+}
 std::vector<std::string> baseMapperNames() { return {"mabdi", "append", "tsdf"}; }
 
 namespace {
@@ -62,6 +67,7 @@ std::unique_ptr<Mapper> makeMapper(const std::string& name, const json& params, 
   if (name == "mabdi") return std::make_unique<MabdiMapper>(parse<MabdiParams>(params, context, name));
   if (name == "append") return std::make_unique<AppendMapper>(parse<AppendParams>(params, context, name));
   if (name == "tsdf") return std::make_unique<TsdfMapper>(parse<TsdfParams>(params, context, name));
+  if (const PluginMethodInfo* p = findPluginMethod(name)) return makePluginMapper(*p, params, context);
   throw ConfigError(context.empty() ? "methods" : context, "method", "\"" + name + "\"",
                     "one of: " + joinNames(mapperNames()));
 }
@@ -75,7 +81,23 @@ json defaultParams(const std::string& name) {
     j["inner_params"] = defaultParams(FrontEndParams{}.inner);
     return j;
   }
+  if (const PluginMethodInfo* p = findPluginMethod(name)) return pluginDefaultParams(*p);
   throw ConfigError("methods", "method", "\"" + name + "\"", "one of: " + joinNames(mapperNames()));
+}
+
+void validateMethodParams(const std::string& name, const json& params, const std::string& context) {
+  if (const PluginMethodInfo* p = findPluginMethod(name)) {
+    completePluginParams(*p, params, context);
+    return;
+  }
+  makeMapper(name, params, context);
+}
+
+bool isPluginMethod(const std::string& name) { return findPluginMethod(name) != nullptr; }
+
+std::string pluginHashOf(const std::string& name) {
+  const PluginMethodInfo* p = findPluginMethod(name);
+  return p ? p->file_hash : std::string();
 }
 
 }  // namespace mabdi

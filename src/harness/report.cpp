@@ -52,6 +52,11 @@ std::string num(const json& v, const char* fmt) {
   std::snprintf(buf, sizeof buf, fmt, v.get<double>());
   return buf;
 }
+// A mesh method's faces; an octree's nodes ("1234 n") when it counts nodes, not faces.
+std::string facesOrNodes(const json& m) {
+  if (m["faces"].is_null() && m.contains("nodes") && m["nodes"].is_number()) return num(m["nodes"], "%.0f") + " n";
+  return num(m["faces"], "%.0f");
+}
 }  // namespace
 
 std::string formatRunLines(const json& run, int i, int n) {
@@ -67,7 +72,7 @@ std::string formatRunLines(const json& run, int i, int n) {
     char line[512];
     std::snprintf(line, sizeof line, "[run %d/%d] %s %s: %s, %s faces, F-score %s, method %s s, run %s s\n", i, n,
                   run["name"].get<std::string>().c_str(), it.key().c_str(), m["status"].get<std::string>().c_str(),
-                  num(m["faces"], "%.0f").c_str(), num(fscore, "%.3f").c_str(), num(m.value("total_s", json(nullptr)), "%.2f").c_str(),
+                  facesOrNodes(m).c_str(), num(fscore, "%.3f").c_str(), num(m.value("total_s", json(nullptr)), "%.2f").c_str(),
                   num(wall, "%.1f").c_str());
     os << line;
   }
@@ -77,7 +82,7 @@ std::string formatRunLines(const json& run, int i, int n) {
 std::string formatTable(const json& summary) {
   std::ostringstream os;
   char line[512];
-  std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s %8s %8s %8s\n", "run", "method", "status", "faces",
+  std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s %8s %8s %8s\n", "run", "method", "status", "faces|nodes",
                 "map MB", "median ms", "p95 ms", "F-score", "complete", "cracks");
   os << line;
   for (const auto& run : summary["runs"]) {
@@ -99,7 +104,7 @@ std::string formatTable(const json& summary) {
         complete = t0.contains("completion_ratio") ? t0["completion_ratio"] : t0.value("explained_ratio", json(nullptr));
       }
       std::snprintf(line, sizeof line, "%-28s %-14s %-8s %12s %10s %10s %10s %8s %8s %8s\n", run["name"].get<std::string>().c_str(),
-                    it.key().c_str(), m["status"].get<std::string>().c_str(), num(m["faces"], "%.0f").c_str(),
+                    it.key().c_str(), m["status"].get<std::string>().c_str(), facesOrNodes(m).c_str(),
                     num(mb, "%.1f").c_str(), num(m["frame_ms_median"], "%.2f").c_str(),
                     num(m["frame_ms_p95"], "%.2f").c_str(), num(fscore, "%.3f").c_str(), num(complete, "%.3f").c_str(),
                     num(m.value("crack_pixels_median", json(nullptr)), "%.0f").c_str());

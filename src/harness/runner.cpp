@@ -24,6 +24,7 @@
 #include "core/process.hpp"
 #include "core/timing.hpp"
 #include "harness/frame_source.hpp"
+#include "harness/isolate.hpp"
 #include "harness/merge.hpp"
 #include "harness/pictures.hpp"
 #include "harness/quality.hpp"
@@ -341,6 +342,10 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
       n_read = k;
       break;
     }
+    if (opt.progress_fd >= 0) {  // an isolated cell's child: the frame reached, for its parent
+      const std::string line = std::to_string(k) + "\n";
+      [[maybe_unused]] const ssize_t w = write(opt.progress_fd, line.data(), line.size());
+    }
     auto t0 = Clock::now();
     Frame frame;
     try {
@@ -381,6 +386,8 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
                     {"index_bytes", st.index_bytes},
                     {"rss_bytes", currentRssBytes()},
                     {"frame_ms", ms}};
+        if (st.nodes) rec["nodes"] = *st.nodes;
+        for (const auto& c : st.counters) rec[c.first] = c.second;
         if (fr.untimed_ms > 0) rec["measure_ms"] = fr.untimed_ms;
         json stages = json::object();
         for (const auto& s : fr.stages_ms) stages[s.first] = s.second;
@@ -532,6 +539,7 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
     json summary = {{"vertices", optionalCount(mr.last.vertices)},
                     {"faces", optionalCount(mr.last.faces)},
                     {"voxels", optionalCount(mr.last.voxels)},
+                    {"nodes", optionalCount(mr.last.nodes)},
                     {"map_bytes", mr.last.map_bytes},
                     {"index_bytes", mr.last.index_bytes},
                     {"frame_ms_median", mr.frame_ms.empty() ? json(nullptr) : json(percentile(mr.frame_ms, 0.5))},
@@ -623,8 +631,8 @@ void runPass(const RunSpec& run, const std::vector<const Cell*>& due, const RunO
   RunSpec r = run;
   r.methods.clear();
   for (const Cell* c : due) r.methods.push_back(run.methods[c->method]);
-  // The pictures show every method of a run side by side: only a pass over all of them draws them.
-  if (r.methods.size() != run.methods.size()) r.render.enabled = false;
+  // A pass over some of a run's methods draws their pictures: the merge puts every cell's panels
+  // side by side (the views are the run's, the same in every pass).
   if (interruptRequested()) {
     for (const Cell* c : due)
       writeFailedCell(opt.out_dir, *c, run, "interrupted", "not started: interrupted by signal " + std::to_string(interruptSignal()));
@@ -640,6 +648,57 @@ void runPass(const RunSpec& run, const std::vector<const Cell*>& due, const RunO
   } catch (const std::exception& e) {
     std::cerr << "run " << run.name << " failed: " << e.what() << "\n";
     for (const Cell* c : due) writeFailedCell(opt.out_dir, *c, run, "failed", e.what());
+  }
+}
+
+// The cells of one run that are due: each in its own process when it is isolated, the others
+// together in one pass here.
+void runCells(const RunSpec& run, const std::vector<const Cell*>& cells, const RunOptions& opt, int pass, int passes) {
+  std::vector<const Cell*> here, apart;
+  for (const Cell* c : cells) (isolatedCell(run, *c, opt) ? apart : here).push_back(c);
+  if (!here.empty()) runPass(run, here, opt, pass, passes);
+  for (std::size_t i = 0; i < apart.size(); ++i) {
+    if (interruptRequested()) {
+      writeFailedCell(opt.out_dir, *apart[i], run, "interrupted", "not started: interrupted by signal " + std::to_string(interruptSignal()));
+      continue;
+    }
+    runIsolatedCell(*apart[i], run, opt, static_cast<int>(i), static_cast<int>(apart.size()));
+  }
+}
+
+// One cell, one writer: the run's due cells whose lock this process gets run now; a cell another
+// process holds is waited for, then run only if that process did not finish it.
+void runLocked(const RunSpec& run, const std::vector<const Cell*>& due, const RunOptions& opt, int pass, int passes) {
+  if (!opt.cell_locks) {
+    runCells(run, due, opt, pass, passes);
+    return;
+  }
+  std::vector<const Cell*> mine, busy;
+  std::vector<std::unique_ptr<CellLock>> locks;
+  for (const Cell* c : due) {
+    if (auto l = CellLock::tryAcquire(opt.out_dir, c->id)) {
+      locks.push_back(std::move(l));
+      mine.push_back(c);
+    } else {
+      busy.push_back(c);
+    }
+  }
+  if (!mine.empty()) runCells(run, mine, opt, pass, passes);
+  locks.clear();
+  for (const Cell* c : busy) {
+    std::cout << "cell " << c->id << " (" << run.name << " / " << run.methods[c->method].label
+              << "): another process is running it (it holds " << cellLockPath(opt.out_dir, c->id) << "); waiting\n"
+              << std::flush;
+    std::unique_ptr<CellLock> l;
+    while (!(l = CellLock::tryAcquire(opt.out_dir, c->id))) {
+      if (interruptRequested()) return;  // the other process still runs it: nothing of ours to write
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+    if (cellState(opt.out_dir, *c) == CellState::kFinished) {
+      std::cout << "cell " << c->id << ": finished by the other process; not run again\n" << std::flush;
+      continue;
+    }
+    runCells(run, {c}, opt, pass, passes);
   }
 }
 
@@ -674,7 +733,7 @@ int runSuite(const SuiteSpec& suite, const RunOptions& opt_in) {
   for (const auto& d : due) passes += d.empty() ? 0 : 1;
   int pass = 0;
   for (std::size_t r = 0; r < suite.runs.size(); ++r)
-    if (!due[r].empty()) runPass(suite.runs[r], due[r], opt, pass++, passes);
+    if (!due[r].empty()) runLocked(suite.runs[r], due[r], opt, pass++, passes);
 
   bool all_finished = true;  // every selected cell ok
   for (std::size_t i = 0; i < cells.size(); ++i)

@@ -3,6 +3,7 @@
 // per-frame counts, memory and times; reports, meshes and plots written atomically.
 #include <cstddef>
 #include <string>
+#include <vector>
 
 #include "core/json_util.hpp"
 #include "harness/cells.hpp"
@@ -21,6 +22,13 @@ struct RunOptions {
   Shard shard;                     // --shard I/N: every N-th cell from the I-th
   std::vector<std::string> cells;  // --cell ID (repeatable): only these
   bool force = false;              // --force: run finished cells again
+  // Isolation (harness/isolate.hpp): cells in child processes of their own.
+  bool isolate = false;            // --isolate: every cell
+  bool no_isolate = false;         // --no-isolate: none, not even plugin methods' cells
+  double cell_timeout_s = 0;       // --cell-timeout: an isolated cell's time limit (0: none); implies --isolate
+  std::vector<std::string> child_args;  // the `run` arguments that give this suite, for the children
+  int progress_fd = -1;            // an isolated cell's child: the frame it reaches, one line each, here
+  bool cell_locks = true;          // false in an isolated cell's child: its parent holds the lock
 };
 
 /// Runs one run; returns its report (also written to DIR/<run>/report.json). Never throws for a

@@ -8,6 +8,7 @@
 #include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "harness/registry.hpp"
+#include "plugin/plugin_host.hpp"
 #include "sensor/noise.hpp"
 
 namespace mabdi {
@@ -65,7 +66,7 @@ std::vector<MethodSpec> parseMethods(const JsonObject& parent, const std::string
     spec.method = entry.string("method", it.key());
     const auto names = mapperNames();
     if (std::find(names.begin(), names.end(), spec.method) == names.end())
-      entry.fail("method", "one of: " + joinNames(names) + " (or a label whose 'method' names one)");
+      entry.fail("method", "one of: " + joinNames(names) + " (or a label whose 'method' names one; a plugin's method needs its plugin in the suite's \"plugins\" or --plugin)");
     spec.params = it.value();
     spec.params.erase("method");
     out.push_back(spec);
@@ -218,9 +219,27 @@ QualityParams parseQuality(const JsonObject& q, QualityParams p) {
 
 SuiteSpec parseSuite(const json& j, const std::string& file) {
   const JsonObject top(j, file, "");
-  top.allowOnly({"name", "description", "methods", "runs", "quality", "render", "repetitions"});
+  top.allowOnly({"name", "description", "plugins", "methods", "runs", "quality", "render", "repetitions"});
   SuiteSpec s;
   s.file = file;
+  // Plugins first: their methods are named like the built-ins below.
+  if (top.has("plugins")) {
+    const json& pl = top.raw("plugins");
+    if (!pl.is_array()) top.fail("plugins", "a list of plugins: .so paths (relative to the suite file) or names N (libmabdi_N.so)");
+    for (std::size_t i = 0; i < pl.size(); ++i) {
+      const std::string field = top.fieldPath("plugins") + "[" + std::to_string(i) + "]";
+      if (!pl[i].is_string()) throw ConfigError(file, field, describe(pl[i]), "a plugin's .so path or name, as a string");
+      try {
+        const std::string path = resolvePluginPath(pl[i].get<std::string>(), fs::path(file).parent_path().string());
+        loadPlugin(path);
+        s.plugins.push_back(path);
+      } catch (const IoError& e) {
+        throw IoError(file + ": " + field + ": " + e.what());
+      } catch (const ConfigError& e) {
+        throw ConfigError(file + ": " + field + ": " + e.what());
+      }
+    }
+  }
   s.name = top.string("name", fs::path(file).stem().string());
   const std::vector<MethodSpec> suite_methods = parseMethods(top, "methods");
   QualityParams suite_quality;
@@ -253,11 +272,13 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
     if (r.has("scene") == r.has("dataset")) r.fail("scene", "exactly one of 'scene' (a simulated scene) or 'dataset' (a recorded sequence)");
     run.scene = r.string("scene", "");
     run.dataset = r.string("dataset", "");
-    // Relative scene files and datasets are found next to the suite file first.
+    // Relative scene files and datasets are found next to the suite file first, and named by an
+    // absolute path: a cell's id must not depend on how the suite's path was spelled (a relative
+    // one here, the absolute one that an isolated cell's child or a Slurm task is given).
     auto besideSuite = [&](const std::string& p) {
       if (p.empty() || fs::path(p).is_absolute()) return p;
       const fs::path beside = fs::path(file).parent_path() / p;
-      return pathExists(beside) ? beside.string() : p;
+      return pathExists(beside) ? fs::absolute(beside).string() : p;
     };
     if (run.scene.find('/') != std::string::npos || fs::path(run.scene).extension() == ".json") run.scene = besideSuite(run.scene);
     run.dataset = besideSuite(run.dataset);
@@ -374,7 +395,7 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
                             "grid values that make names of letters, digits and _ - . = + ,");
       if (!names.insert(e.name).second) r.fail("name", "a run name not used by another run (\"" + e.name + "\" repeats)");
       // Validate every method's parameters now, before anything runs.
-      for (const auto& m : e.methods) makeMapper(m.method, m.params, file + ": runs[" + e.name + "]");
+      for (const auto& m : e.methods) validateMethodParams(m.method, m.params, file + ": runs[" + e.name + "]");
       s.runs.push_back(e);
     }
     }  // grid
@@ -448,7 +469,7 @@ void applyOverrides(SuiteSpec& suite, const SuiteOverrides& o) {
           m.params[param] = v;
           found = true;
           for (auto& var : expandMethod(m, "--set " + set)) {  // a list: a grid
-            makeMapper(var.method, var.params, "--set " + set);
+            validateMethodParams(var.method, var.params, "--set " + set);
             methods.push_back(var);
           }
         } else {

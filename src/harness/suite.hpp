@@ -71,6 +71,7 @@ struct RunSpec {
 struct SuiteSpec {
   std::string name;
   std::string file;
+  std::vector<std::string> plugins;  // "plugins": the files loaded for it (absolute)
   std::vector<RunSpec> runs;  // sweeps already expanded
 };
 
