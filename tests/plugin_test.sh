@@ -47,8 +47,9 @@ assert set(cells) == {"append", "append_abi", "segfault_at", "loop_at", "abort_a
 for ok in ("append", "append_abi"):
     assert cells[ok]["status"] == "ok", (ok, cells[ok]["error"])
 e = cells["segfault_at"]["error"]
-assert cells["segfault_at"]["status"] == "failed" and "killed by signal" in e and "in frame 3 (frames 0-2 integrated)" in e, e
-assert "SIGSEGV" in e or "SIGABRT" in e, e  # SIGABRT: a sanitizer's handler turns the fault into an abort
+assert cells["segfault_at"]["status"] == "failed" and "in frame 3 (frames 0-2 integrated)" in e, e
+# Under AddressSanitizer its handler catches the fault and ends the process with a status and a report.
+assert ("killed by signal 11 (SIGSEGV)" in e) or ("sanitizer report" in e and "SEGV" in e), e
 e = cells["loop_at"]["error"]
 assert cells["loop_at"]["status"] == "failed" and "timed out" in e and "--cell-timeout" in e and "in frame 3" in e, e
 e = cells["abort_at"]["error"]

@@ -66,6 +66,21 @@ std::string stderrTail(const std::string& text) {
   return out;
 }
 
+// The line a sanitizer ends its report with ("SUMMARY: AddressSanitizer: SEGV faulty.c:20 in
+// integrate"), else its first report line, else empty: a fault that a sanitizer catches ends the
+// process with an exit status, not with the signal.
+std::string sanitizerReport(const std::string& text) {
+  std::string first;
+  std::istringstream in(text);
+  for (std::string l; std::getline(in, l);) {
+    if (const auto at = l.find("SUMMARY: "); at != std::string::npos && l.find("Sanitizer", at) != std::string::npos)
+      return l.substr(at + 9, 300);
+    for (const char* mark : {"ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "runtime error:"})
+      if (const auto at = l.find(mark); first.empty() && at != std::string::npos) first = l.substr(at, 300);
+  }
+  return first;
+}
+
 fs::file_time_type writeTime(const std::string& path) {
   std::error_code ec;
   const auto t = fs::last_write_time(path, ec);
@@ -109,6 +124,10 @@ std::string runIsolatedCell(const Cell& c, const RunSpec& run, const RunOptions&
   } else if (r.timed_out) {
     status = "failed";
     error = "timed out: killed after " + fmtSeconds(opt.cell_timeout_s) + " s (--cell-timeout) " + detail::frameReached(r.last_progress);
+  } else if (const std::string report = sanitizerReport(r.stderr_tail);
+             !report.empty() && (r.exit_code != 0 || r.term_signal != 0) && !r.stopped) {
+    status = "failed";  // a fault a sanitizer caught ends in its exit status or its abort, after its report
+    error = "its process stopped on a sanitizer report " + detail::frameReached(r.last_progress) + ": " + report;
   } else if (r.term_signal != 0 && !(r.stopped && r.term_signal == SIGTERM)) {
     status = "failed";
     error = "its process was killed by signal " + std::to_string(r.term_signal) + " (" + signalName(r.term_signal) + ") " +
@@ -120,7 +139,7 @@ std::string runIsolatedCell(const Cell& c, const RunSpec& run, const RunOptions&
             detail::frameReached(r.last_progress);
   }
   if (!status.empty()) {
-    const std::string tail = stderrTail(r.stderr_tail);
+    const std::string tail = error.find("sanitizer report") == std::string::npos ? stderrTail(r.stderr_tail) : std::string();
     if (!tail.empty()) error += "; its last output: " + tail;
     writeFailedCell(opt.out_dir, c, run, status, error);
   } else {
