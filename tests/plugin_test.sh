@@ -48,8 +48,9 @@ for ok in ("append", "append_abi"):
     assert cells[ok]["status"] == "ok", (ok, cells[ok]["error"])
 e = cells["segfault_at"]["error"]
 assert cells["segfault_at"]["status"] == "failed" and "in frame 3 (frames 0-2 integrated)" in e, e
-# Under AddressSanitizer its handler catches the fault and ends the process with a status and a report.
-assert ("killed by signal 11 (SIGSEGV)" in e) or ("sanitizer report" in e and "SEGV" in e), e
+# Under the sanitizers (.ci/run's build-asan) UBSan or ASan catches the store first and ends the
+# process with a status or an abort after its report, which the error quotes.
+assert ("killed by signal 11 (SIGSEGV)" in e) or ("sanitizer report" in e and ("SEGV" in e or "null pointer" in e)), e
 e = cells["loop_at"]["error"]
 assert cells["loop_at"]["status"] == "failed" and "timed out" in e and "--cell-timeout" in e and "in frame 3" in e, e
 e = cells["abort_at"]["error"]

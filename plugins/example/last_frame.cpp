@@ -1,4 +1,4 @@
-// A method plugin in ~40 lines: the "map" is only the latest frame, meshed on a pixel grid (every
+// A method plugin in ~60 lines: the "map" is only the latest frame, meshed on a pixel grid (every
 // 4th pixel; no triangle across a depth jump over max_jump_m). Build: see CMakeLists.txt here.
 #include <mabdi_bench/plugin.h>
 

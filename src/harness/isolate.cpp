@@ -66,16 +66,18 @@ std::string stderrTail(const std::string& text) {
   return out;
 }
 
-// The line a sanitizer ends its report with ("SUMMARY: AddressSanitizer: SEGV faulty.c:20 in
-// integrate"), else its first report line, else empty: a fault that a sanitizer catches ends the
-// process with an exit status, not with the signal.
+// What a sanitizer said: UBSan's "faulty.c:20:5: runtime error: store to null pointer ...", or the
+// line AddressSanitizer ends its report with ("SUMMARY: AddressSanitizer: SEGV ... in integrate"),
+// or its first report line; empty if none. A fault that a sanitizer catches ends the process with
+// an exit status or an abort, not with the fault's signal.
 std::string sanitizerReport(const std::string& text) {
   std::string first;
   std::istringstream in(text);
   for (std::string l; std::getline(in, l);) {
+    if (l.find("runtime error:") != std::string::npos) return l.substr(l.find_first_not_of(' '), 300);
     if (const auto at = l.find("SUMMARY: "); at != std::string::npos && l.find("Sanitizer", at) != std::string::npos)
       return l.substr(at + 9, 300);
-    for (const char* mark : {"ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "runtime error:"})
+    for (const char* mark : {"ERROR: AddressSanitizer", "ERROR: LeakSanitizer"})
       if (const auto at = l.find(mark); first.empty() && at != std::string::npos) first = l.substr(at, 300);
   }
   return first;
