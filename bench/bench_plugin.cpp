@@ -6,6 +6,8 @@
 #include <benchmark/benchmark.h>
 
 #include <functional>
+#include <string>
+#include <vector>
 
 #include "baselines/append_mapper.hpp"
 #include "bench_common.hpp"
@@ -56,10 +58,23 @@ static void BM_AbiCallFloor(benchmark::State& state) {
   // faulty's segfault_at fails only at its frame: far past the sequence, it keeps one triangle.
   frames(state, [] { return viaPlugin("faulty", "segfault_at", json({{"frame", 100000}})); });
 }
-// Interleaved repetitions would be fairer still; Google Benchmark runs each benchmark's in a row,
-// so each gets 10 of 50 frames (a whole sequence each) and the medians are compared.
+// Each repetition is one whole sequence (50 frames) on a new mapper; the repetitions of the three
+// benchmarks run interleaved in a random order (on by default here), so that the heap's and the
+// page cache's state late in the run does not fall on one side of the ratio.
 BENCHMARK(BM_AppendBuiltin)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(50)->Repetitions(10)->ReportAggregatesOnly(true);
 BENCHMARK(BM_AppendThroughAbi)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(50)->Repetitions(10)->ReportAggregatesOnly(true);
 BENCHMARK(BM_AbiCallFloor)->Unit(benchmark::kMicrosecond)->UseRealTime()->Iterations(50)->Repetitions(10)->ReportAggregatesOnly(true);
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  std::vector<char*> args(argv, argv + argc);
+  std::string interleave = "--benchmark_enable_random_interleaving=true";
+  bool given = false;
+  for (int i = 1; i < argc; ++i) given |= std::string(argv[i]).rfind("--benchmark_enable_random_interleaving", 0) == 0;
+  if (!given) args.insert(args.begin() + 1, interleave.data());
+  int n = static_cast<int>(args.size());
+  benchmark::Initialize(&n, args.data());
+  if (benchmark::ReportUnrecognizedArguments(n, args.data())) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

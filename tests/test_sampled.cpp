@@ -397,3 +397,47 @@ TEST(Blobs, EightConnectedComponentsJoinDiagonalNeighbours) {
   ASSERT_EQ(rc.size_px.size(), 2u);
   EXPECT_EQ(rc.size_px[0] + rc.size_px[1], 4u);
 }
+
+// A noise-free source under a sensor model ("auto" on a noise-free simulation: no axial noise, the
+// floor only): neighbouring pixels on a slanted surface differ by far more than k sigmas of float
+// rounding, so the discontinuity bound is the step of a surface seen at 85 degrees.
+TEST(DepthUnits, ANoiseFreeSourceBoundsJumpsByTheGrazingSlopeNotByItsFloor) {
+  const Intrinsics K = test::smallCamera(160, 120, 30.0);
+  ModeThresholds t;
+  t.zbuffer_units = false, t.scale_by_z2 = false;
+  t.sigma.kind = SigmaModel::Kind::kCoefficients;
+  t.sigma.c0_m = t.sigma.c2_per_m = 0;
+  const DepthUnits u(t, K);
+  EXPECT_NEAR(u.thrJump(5, 2.0f), 2.0 * std::tan(85.0 * SigmaModel::kPi / 180.0) / K.fx, 1e-6);
+  EXPECT_NEAR(u.thrAxial(5, 2.0f), 5 * 0.0005, 1e-7);  // the tolerance stays at the floor
+  ModeThresholds n = t;
+  n.sigma.kind = SigmaModel::Kind::kNguyen;
+  n.sigma.c0_m = 0.0012, n.sigma.c2_per_m = 0.0019;
+  const DepthUnits un(n, K);
+  EXPECT_EQ(un.thrJump(5, 2.0f), un.thrAxial(5, 2.0f));  // with noise: its k sigmas, as before
+}
+
+TEST(Sampled, ANoiseFreeSlantedWallUnderAFloorOnlyModelIsCoveredAndAStepStillSplits) {
+  const Intrinsics K = test::smallCamera(160, 120, 30.0);
+  RayScene world;  // a wall turned 55 degrees from the view, a box 0.7 m in front of it
+  world.addMesh(makePlane(Vec3d(0, 0, -2.6), Vec3d(std::sin(0.96), 0, std::cos(0.96)), 20, 20));
+  world.addMesh(makeBox(Vec3d(0.2, 0.2, 0.2), Vec3d(0.05, 0, -1.9)));
+  world.commit();
+  const Frame f = renderFrame(world, K, test::lookingDownMinusZ(Vec3d::Zero()));
+  SampledParams p;
+  p.zbuffer_units = false, p.scale_by_z2 = false;
+  p.explained = p.discontinuity = 5, p.sensor_sigma = 1;
+  p.sigma.kind = SigmaModel::Kind::kCoefficients;
+  p.sigma.c0_m = p.sigma.c2_per_m = 0;
+  SampledStats st;
+  const TriangleMesh S = triangulateSampled(f.depth, DepthImage(), validMask(f.depth), K, f.T_W_C, p, 0, nullptr, &st);
+  EXPECT_EQ(st.uncovered_px, 0u);
+  std::size_t on_box = 0;
+  for (const auto& tri : S.triangles) {
+    int box = 0;
+    for (auto v : tri) box += S.vertices_W[v].z() > -2.05f && std::abs(S.vertices_W[v].x() - 0.05f) < 0.11f;
+    EXPECT_TRUE(box == 0 || box == 3);
+    on_box += box == 3;
+  }
+  EXPECT_GT(on_box, 0u);
+}

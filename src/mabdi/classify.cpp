@@ -231,7 +231,7 @@ void novelCorners(const AdaptiveClassification& ac, const DepthImage& D, const D
       for (int col = 0; col < W; ++col) {
         const std::size_t i = static_cast<std::size_t>(row) * W + col;
         if (ac.set[i] != PixelSet::kUnseen && ac.set[i] != PixelSet::kNew) continue;
-        const float z = D.depth_m[i], c = u.code(z), t = u.thrAxial(discontinuity, z);
+        const float z = D.depth_m[i], c = u.code(z), t = u.thrJump(discontinuity, z);
         bool jump = false;
         if (col + 1 < W && isValidDepth(D.depth_m[i + 1])) jump = std::abs(u.code(D.depth_m[i + 1]) - c) > t;
         if (!jump && row + 1 < H && isValidDepth(D.depth_m[i + W])) jump = std::abs(u.code(D.depth_m[i + W]) - c) > t;

@@ -34,7 +34,7 @@ std::size_t countCrackPixels(const DepthImage& D, const DepthImage& E, const Int
             const float c = u.code(z[i]);
             // Through the map: no hit, or a hit behind D beyond the threshold.
             if (isValidDepth(e[i]) && u.code(e[i]) - c <= u.thr(p.explained, z[i])) continue;
-            const float t = u.thrAxial(p.discontinuity, z[i]);
+            const float t = u.thrJump(p.discontinuity, z[i]);
             // Walks from the pixel in one direction over unexplained pixels of its surface; true at
             // an explained one within reach.
             auto side = [&](int dx, int dy) {

@@ -3,6 +3,7 @@
 // range n..f (reference and adaptive modes, as the 2016 code), or metres (metric mode, thresholds
 // times z^2 when scaled).
 #include <algorithm>
+#include <cmath>
 
 #include "core/types.hpp"
 
@@ -28,6 +29,12 @@ struct DepthUnits {
   float za = 1.25f, zb = 1.0f;  // d = za - zb / z
   SigmaModel sigma;       // enabled: thresholds are multiples of sigma(z)
   float sigma_floor = 0;  // metres
+  /// A noise-free source (a sensor model without axial noise, "auto" on a noise-free simulation):
+  /// the depth step one pixel makes over a surface seen at kGrazingDeg, per metre of depth
+  /// (tan(85 deg) / fx); 0 otherwise. Its k sigmas of float rounding would call every slanted
+  /// surface's neighbours two surfaces.
+  float grazing_step_per_m = 0;
+  static constexpr double kGrazingDeg = 85.0;  // clean_input's grazing limit: steeper views are dropped
   DepthUnits(bool zbuffer_units, bool scale_by_z2, const Intrinsics& K)
       : zbuf(zbuffer_units),
         scaled(scale_by_z2),
@@ -37,6 +44,8 @@ struct DepthUnits {
   DepthUnits(const ModeThresholds& t, const Intrinsics& K) : DepthUnits(t.zbuffer_units, t.scale_by_z2, K) {
     sigma = t.sigma;
     sigma_floor = static_cast<float>(t.sigma_floor_m);
+    if (sigma.enabled() && sigma.axial(1.0) == 0 && sigma.axial(4.0) == 0 && K.fx > 0)
+      grazing_step_per_m = static_cast<float>(std::tan(kGrazingDeg * SigmaModel::kPi / 180.0) / K.fx);
   }
   /// The sensor's sigma at depth z in metres (the floor at least); 0 without a sensor model.
   float sigmaM(float z) const {
@@ -65,6 +74,15 @@ struct DepthUnits {
       return zbuf ? m * zb / (z * z) : m;
     }
     return thr(t, z);
+  }
+  /// The depth step between neighbouring pixels, per pixel step, that still counts as one surface
+  /// (discontinuities): thrAxial(t, z), and for a noise-free source at least the step of a surface
+  /// seen at kGrazingDeg.
+  float thrJump(double t, float z) const { return std::max(thrAxial(t, z), grazingStep(z)); }
+  /// The same step of a surface at kGrazingDeg in the mode's units (0 unless noise-free).
+  float grazingStep(float z) const {
+    const float m = grazing_step_per_m * z;
+    return zbuf ? m * zb / (z * z) : m;
   }
 };
 

@@ -78,7 +78,7 @@ void computeFeature(const DepthImage& D, const Intrinsics& K, const PixelMask& w
   // A stencil pair counts only if both taps are measured and on the surface of the centre.
   auto laplacian = [&](std::size_t i, int col, int row, int s) {
     const float c = code[i];
-    const float t = u.thrAxial(p.discontinuity, z[i]) * static_cast<float>(s);
+    const float t = u.thrJump(p.discontinuity, z[i]) * static_cast<float>(s);
     float sum = 0.0f;
     auto pair = [&](bool inside, std::size_t a, std::size_t b) {
       if (!inside || !isValidDepth(z[a]) || !isValidDepth(z[b])) return;

@@ -97,7 +97,7 @@ std::size_t dropSilhouettes(const DepthImage& D, const DepthImage& E, const Dept
   };
   const std::size_t candidates = forNovel([&](int col, int row) -> std::size_t {
     const std::size_t i = static_cast<std::size_t>(row) * W + col;
-    const float c = u.code(z[i]), t = u.thrAxial(p.discontinuity, z[i]);
+    const float c = u.code(z[i]), t = u.thrJump(p.discontinuity, z[i]);
     auto edge = [&](bool inside, std::size_t j) {
       return !inside || !isValidDepth(z[j]) || z[j] >= z_far || std::abs(u.code(z[j]) - c) > t;
     };
@@ -175,7 +175,7 @@ struct Domain {
       const std::int64_t x = x0 + floorDiv(2 * k * dx + steps, 2 * steps), y = y0 + floorDiv(2 * k * dy + steps, 2 * steps);
       const std::size_t i = static_cast<std::size_t>(y) * W + x;
       if (!(flags[i] & kOmega)) return false;
-      const float t = u->thrAxial(p->discontinuity, z[prev]) * static_cast<float>(std::abs(x - px) + std::abs(y - py));
+      const float t = u->thrJump(p->discontinuity, z[prev]) * static_cast<float>(std::abs(x - px) + std::abs(y - py));
       if (std::abs(codeAt(i) - codeAt(prev)) > t) return false;
       prev = i;
       px = x;
@@ -285,7 +285,7 @@ float smoothedAffine(const DepthImage& D, const Units& u, double disc, int col, 
   const std::size_t i = static_cast<std::size_t>(row) * W + col;
   const float z0 = D.depth_m[i];
   const float c0 = u.code(z0), w0 = u.affine(z0);
-  const float t = u.thrAxial(disc, z0);
+  const float t = u.thrJump(disc, z0);
   float sum = w0;
   int n = 1;
   static constexpr int kPairs[4][2] = {{1, 0}, {0, 1}, {1, 1}, {1, -1}};
@@ -385,7 +385,7 @@ bool joinsTheRing(const Ctx& c, std::size_t i, int col, int row) {
   if (!isValidDepth(zd) || !isValidDepth(ze)) return false;
   const float ce = c.u.code(ze);
   if (std::abs(c.u.code(zd) - ce) > c.u.thr(c.p.explained, zd)) return false;
-  const float t = c.u.thr(c.p.discontinuity, ze);
+  const float t = std::max(c.u.thr(c.p.discontinuity, ze), c.u.grazingStep(ze));
   for (int rr = std::max(row - 1, 0); rr <= std::min(row + 1, H - 1); ++rr)
     for (int cc = std::max(col - 1, 0); cc <= std::min(col + 1, W - 1); ++cc) {
       const std::size_t q = static_cast<std::size_t>(rr) * W + cc;
@@ -405,7 +405,7 @@ void pruneStraightContours(Ctx& c) {
   std::vector<std::uint8_t> straight(c.n, 0);
   forUsedRows(c, [&](std::size_t i, int col, int row) {
     if (!(flags[i] & kContour)) return;
-    const float cd = dom.codeAt(i), t = c.u.thrAxial(c.p.discontinuity, dom.z[i]);
+    const float cd = dom.codeAt(i), t = c.u.thrJump(c.p.discontinuity, dom.z[i]);
     auto same = [&](int dc, int dr) {
       const int c1 = col + dc, r1 = row + dr, c0 = col - dc, r0 = row - dr;
       if (c1 < 0 || c0 < 0 || r1 < 0 || r0 < 0 || c1 >= c.W || c0 >= c.W || r1 >= c.H || r0 >= c.H) return false;
@@ -454,7 +454,7 @@ void buildDomain(Ctx& c) {
   if (c.p.prune_contours) side.assign(c.n, 0);
   forUsedRows(c, [&](std::size_t i, int col, int row) {
     if (!(flags[i] & kOmega)) return;
-    const float cd = dom.codeAt(i), t = c.u.thrAxial(c.p.discontinuity, dom.z[i]);
+    const float cd = dom.codeAt(i), t = c.u.thrJump(c.p.discontinuity, dom.z[i]);
     auto apart = [&](bool inside, std::size_t q) { return !inside || !(flags[q] & kOmega) || std::abs(dom.codeAt(q) - cd) > t; };
     const std::uint8_t sides = static_cast<std::uint8_t>((apart(col > 0, i - 1) ? 1 : 0) | (apart(col + 1 < c.W, i + 1) ? 2 : 0) |
                                                          (apart(row > 0, i - c.W) ? 4 : 0) | (apart(row + 1 < c.H, i + c.W) ? 8 : 0));
