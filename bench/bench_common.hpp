@@ -1,6 +1,10 @@
 #pragma once
 // Pre-rendered frame sequences for the microbenchmarks: every benchmark walks a sequence, never
 // one frame repeated (a second MABDI pass over the same frame is a no-op).
+#include <benchmark/benchmark.h>
+
+#include <functional>
+#include <memory>
 #include <vector>
 
 #include "scene/scene.hpp"
@@ -30,6 +34,29 @@ inline const Sequence& bunniesSequence(int n = 50) {
     return s;
   }();
   return seq;
+}
+
+/// One frame of a method per iteration: each integrates the next frame of the sequence (then
+/// `each(mapper)`, timed too); at the end of the sequence a fresh mapper is built outside the timed
+/// region. Returns the number of frames integrated.
+template <class M, class Each>
+std::size_t walkSequence(benchmark::State& state, const std::function<std::unique_ptr<M>()>& make, Each&& each) {
+  const auto& seq = bunniesSequence();
+  std::unique_ptr<M> m = make();
+  std::size_t k = 0, i = 0;
+  for (auto _ : state) {
+    if (i == seq.frames.size()) {
+      state.PauseTiming();
+      m = make();
+      i = 0;
+      state.ResumeTiming();
+    }
+    benchmark::DoNotOptimize(m->integrate(seq.frames[i]));
+    each(*m);
+    ++i;
+    ++k;
+  }
+  return k;
 }
 
 }  // namespace mabdi::bench

@@ -14,6 +14,7 @@
 
 using namespace mabdi;
 using mabdi::bench::bunniesSequence;
+using mabdi::bench::walkSequence;
 
 namespace {
 
@@ -116,24 +117,10 @@ static void BM_TriangulateFullFrame(benchmark::State& state) {
 }
 BENCHMARK(BM_TriangulateFullFrame)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-// One frame of a method: each iteration integrates the next frame of the sequence; at the end of
-// the sequence a fresh mapper is built outside the timed region.
+// One frame of a method per iteration (bench_common.hpp's walkSequence).
 template <class M>
 static void methodFrames(benchmark::State& state, const std::function<std::unique_ptr<M>()>& make) {
-  const auto& seq = bunniesSequence();
-  std::unique_ptr<M> m = make();
-  std::size_t k = 0, i = 0;
-  for (auto _ : state) {
-    if (i == seq.frames.size()) {
-      state.PauseTiming();
-      m = make();
-      i = 0;
-      state.ResumeTiming();
-    }
-    benchmark::DoNotOptimize(m->integrate(seq.frames[i]));
-    ++i;
-    ++k;
-  }
+  const std::size_t k = walkSequence<M>(state, make, [](M&) {});
   setPixelRate(state, k);
 }
 

@@ -21,20 +21,7 @@ namespace {
 const std::string kPlugins = MABDI_TEST_PLUGIN_DIR;
 
 void frames(benchmark::State& state, const std::function<std::unique_ptr<Mapper>()>& make) {
-  const auto& seq = bunniesSequence();
-  std::unique_ptr<Mapper> m = make();
-  std::size_t i = 0;
-  for (auto _ : state) {
-    if (i == seq.frames.size()) {
-      state.PauseTiming();
-      m = make();
-      i = 0;
-      state.ResumeTiming();
-    }
-    benchmark::DoNotOptimize(m->integrate(seq.frames[i]));
-    benchmark::DoNotOptimize(m->stats());
-    ++i;
-  }
+  walkSequence<Mapper>(state, make, [](Mapper& m) { benchmark::DoNotOptimize(m.stats()); });
 }
 
 std::unique_ptr<Mapper> viaPlugin(const std::string& file, const std::string& method, const json& params) {

@@ -41,4 +41,36 @@ std::size_t DepthImage::countValid() const {
   return n;
 }
 
+float viewCosine(const DepthImage& Z, const Intrinsics& K, int col, int row, int r, float max_step_m) {
+  const int W = Z.width_px, H = Z.height_px;
+  const float z = Z.at(col, row);
+  if (!(z > 0)) return -1.0f;
+  auto point = [&](int c, int rr, float zz) {
+    return Vec3f(static_cast<float>((c - K.cx) / K.fx) * zz, static_cast<float>((rr - K.cy) / K.fy) * zz, zz);
+  };
+  const Vec3f p0 = point(col, row, z);
+  // A tangent from the two sides (either one where the other is off the surface or unmeasured).
+  auto tangent = [&](int dc, int dr, Vec3f& t) {
+    const int c1 = col + dc * r, r1 = row + dr * r, c0 = col - dc * r, r0 = row - dr * r;
+    const float lim = max_step_m * static_cast<float>(r);
+    const bool ok1 = c1 >= 0 && r1 >= 0 && c1 < W && r1 < H && Z.at(c1, r1) > 0 && std::abs(Z.at(c1, r1) - z) <= lim;
+    const bool ok0 = c0 >= 0 && r0 >= 0 && c0 < W && r0 < H && Z.at(c0, r0) > 0 && std::abs(Z.at(c0, r0) - z) <= lim;
+    if (ok1 && ok0)
+      t = point(c1, r1, Z.at(c1, r1)) - point(c0, r0, Z.at(c0, r0));
+    else if (ok1)
+      t = point(c1, r1, Z.at(c1, r1)) - p0;
+    else if (ok0)
+      t = p0 - point(c0, r0, Z.at(c0, r0));
+    else
+      return false;
+    return true;
+  };
+  Vec3f tu, tv;
+  if (!tangent(1, 0, tu) || !tangent(0, 1, tv)) return -1.0f;
+  const Vec3f n = tu.cross(tv);
+  const float nn = n.norm(), pn = p0.norm();
+  if (!(nn > 0) || !(pn > 0)) return -1.0f;
+  return std::abs(n.dot(p0)) / (nn * pn);
+}
+
 }  // namespace mabdi

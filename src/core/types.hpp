@@ -64,6 +64,12 @@ struct DepthImage {
   std::size_t countValid() const;
 };
 
+/// The cosine of the angle between pixel (col, row)'s ray and the surface normal of the depth image
+/// `Z`, from its gradient over +-r pixels (central differences; one-sided where a neighbour is off
+/// the image, unmeasured, or farther in depth than r * max_step_m); -1 where neither side works.
+/// The simulator's structured light and MABDI's input cleaning share it.
+float viewCosine(const DepthImage& Z, const Intrinsics& K, int col, int row, int r, float max_step_m);
+
 /// What every mapping method receives: rendered (or read) once, shared by all methods.
 struct Frame {
   int index = 0;

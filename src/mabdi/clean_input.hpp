@@ -59,10 +59,6 @@ std::vector<std::uint8_t> depthEdges(const DepthImage& D, const Intrinsics& K, c
 /// The same into `edge` (its buffer reused).
 void depthEdgesInto(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma, const CleanParams& p,
                     std::vector<std::uint8_t>& edge);
-/// The cosine of the angle between pixel (col, row)'s ray and the surface normal from the depth
-/// gradient over +-r pixels of `Z` (central differences, each side on the pixel's surface);
-/// -1 where the gradient cannot be taken.
-float viewCosine(const DepthImage& Z, const Intrinsics& K, int col, int row, int r, float max_step_m);
 /// An edge-preserving smoothed copy of D: a separable bilateral filter (rows, then columns) with
 /// spatial sigma `sigma_px` and range sigma 5% of the depth; unmeasured pixels stay unmeasured.
 DepthImage bilateral(const DepthImage& D, double sigma_px);

@@ -136,39 +136,6 @@ double uniform01(std::uint64_t seed, std::uint64_t frame, std::uint64_t pixel, s
   return static_cast<double>(h >> 11) * 0x1.0p-53;
 }
 
-float rayNormalCosine(const DepthImage& Z, const Intrinsics& K, int col, int row, float max_step_frac) {
-  const int W = Z.width_px, H = Z.height_px;
-  const float z = Z.at(col, row);
-  if (!(z > 0)) return -1.0f;
-  auto point = [&](int c, int r, float zz) {
-    return Vec3f(static_cast<float>((c - K.cx) / K.fx) * zz, static_cast<float>((r - K.cy) / K.fy) * zz, zz);
-  };
-  const Vec3f p0 = point(col, row, z);
-  auto ok = [&](int c, int r) {
-    if (c < 0 || r < 0 || c >= W || r >= H) return false;
-    const float q = Z.at(c, r);
-    return q > 0 && std::abs(q - z) <= max_step_frac * z;
-  };
-  auto tangent = [&](int dc, int dr, Vec3f& t) {
-    const bool a = ok(col + dc, row + dr), b = ok(col - dc, row - dr);
-    if (a && b)
-      t = point(col + dc, row + dr, Z.at(col + dc, row + dr)) - point(col - dc, row - dr, Z.at(col - dc, row - dr));
-    else if (a)
-      t = point(col + dc, row + dr, Z.at(col + dc, row + dr)) - p0;
-    else if (b)
-      t = p0 - point(col - dc, row - dr, Z.at(col - dc, row - dr));
-    else
-      return false;
-    return true;
-  };
-  Vec3f tu, tv;
-  if (!tangent(1, 0, tu) || !tangent(0, 1, tv)) return -1.0f;
-  const Vec3f n = tu.cross(tv);
-  const float nn = n.norm(), pn = p0.norm();
-  if (!(nn > 0) || !(pn > 0)) return -1.0f;
-  return std::abs(n.dot(p0)) / (nn * pn);
-}
-
 }  // namespace detail
 
 void applyStructuredLight(DepthImage& depth, const Intrinsics& K, const Isometry3d& T_W_C, const RayScene& scene,
@@ -186,7 +153,7 @@ void applyStructuredLight(DepthImage& depth, const Intrinsics& K, const Isometry
   tbb::parallel_for(tbb::blocked_range<int>(0, H, 8), [&](const tbb::blocked_range<int>& r) {
     for (int row = r.begin(); row < r.end(); ++row)
       for (int col = 0; col < W; ++col)
-        cosine[static_cast<std::size_t>(row) * W + col] = detail::rayNormalCosine(Z0, K, col, row, normal_step);
+        cosine[static_cast<std::size_t>(row) * W + col] = viewCosine(Z0, K, col, row, 1, normal_step * Z0.at(col, row));
   });
   std::vector<std::uint8_t> lit(n, 1);
   if (p.projector_x_m != 0) {

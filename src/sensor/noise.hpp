@@ -108,10 +108,6 @@ void applyStructuredLight(DepthImage& depth, const Intrinsics& K, const Isometry
                           const StructuredLightParams& p, std::uint64_t seed, int frame_index);
 
 namespace detail {
-/// The cosine of the angle between pixel (col, row)'s ray and the surface normal of the depth image
-/// (central differences over one pixel, one-sided where a neighbour is unmeasured or farther than
-/// `max_step_frac` of the depth); -1 where neither works.
-float rayNormalCosine(const DepthImage& Z, const Intrinsics& K, int col, int row, float max_step_frac);
 /// A uniform draw in [0, 1) from (seed, frame, pixel, stream).
 double uniform01(std::uint64_t seed, std::uint64_t frame, std::uint64_t pixel, std::uint64_t stream);
 }  // namespace detail
