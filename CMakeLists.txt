@@ -5,6 +5,9 @@ include(CMakePackageConfigHelpers)
 
 option(MABDI_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(MABDI_BUILD_BENCH "Build the Google Benchmark microbenchmarks" ON)
+# Python (src/python/, pybind11 from Debian's pybind11-dev): the module mabdi_bench in build/python/
+# and Python methods in suites ("python": "FILE.py:Class"). .ci/run's sanitizer build turns it off.
+option(MABDI_BUILD_PYTHON "Build the Python module and the Python method host" ON)
 # Sanitizers for the whole build, e.g. -DMABDI_SANITIZE=address,undefined (.ci/run builds the
 # tests a second time so, in build-asan/).
 set(MABDI_SANITIZE "" CACHE STRING "Comma-separated -fsanitize= list (empty: none)")
@@ -171,8 +174,39 @@ target_compile_definitions(mabdi_harness PUBLIC
   MABDI_TOOLS_DIR="${CMAKE_SOURCE_DIR}/tools"
   MABDI_SUITE_DIR="${CMAKE_SOURCE_DIR}/scenes/suites")
 
+# ---- Python: pybind11 and Python.h only in src/python/ ----
+if(MABDI_BUILD_PYTHON)
+  # Debian's interpreter (/usr/bin/python3), not another python3 earlier on PATH: its libpython is
+  # what the host embeds, its numpy and Open3D what Python methods import.
+  set(Python_EXECUTABLE /usr/bin/python3)
+  set(PYBIND11_FINDPYTHON ON)
+  find_package(Python 3 COMPONENTS Interpreter Development.Module Development.Embed REQUIRED)
+  find_package(pybind11 CONFIG REQUIRED)
+  # The host of Python methods. libpython is linked into the executables that use it only: inside
+  # python3 (the module) the interpreter is the process's own, and a second libpython would be a
+  # second interpreter.
+  add_library(mabdi_python_host STATIC
+    src/python/host/interpreter.cpp
+    src/python/host/python_class.cpp
+    src/python/host/python_mapper.cpp)
+  target_link_libraries(mabdi_python_host PUBLIC mabdi_harness PRIVATE pybind11::pybind11 mabdi_warnings)
+  target_link_libraries(mabdi_python_host INTERFACE $<$<STREQUAL:$<TARGET_PROPERTY:TYPE>,EXECUTABLE>:Python::Python>)
+  target_compile_definitions(mabdi_python_host PUBLIC MABDI_WITH_PYTHON=1)
+  # pybind11 keeps its types hidden; so do the host's, which hold them.
+  set_target_properties(mabdi_python_host PROPERTIES CXX_VISIBILITY_PRESET hidden)
+  # The module: `import mabdi_bench` with PYTHONPATH=build/python.
+  pybind11_add_module(mabdi_bench_python MODULE NO_EXTRAS src/python/module/module.cpp)
+  set_target_properties(mabdi_bench_python PROPERTIES OUTPUT_NAME mabdi_bench LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/python)
+  target_link_libraries(mabdi_bench_python PRIVATE mabdi_harness mabdi_warnings)
+  target_compile_definitions(mabdi_bench_python PRIVATE MABDI_EXECUTABLE="$<TARGET_FILE:mabdi-bench>")
+endif()
+
 add_executable(mabdi-bench src/app/main.cpp)
 target_link_libraries(mabdi-bench PRIVATE mabdi_harness CLI11::CLI11 mabdi_warnings)
+if(MABDI_BUILD_PYTHON)
+  target_link_libraries(mabdi-bench PRIVATE mabdi_python_host)
+  add_dependencies(mabdi_bench_python mabdi-bench)
+endif()
 
 # ---- the package a plugin builds against: find_package(mabdi_bench) from the install prefix, or
 # from this build tree (-Dmabdi_bench_DIR=build) ----

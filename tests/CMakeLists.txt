@@ -28,6 +28,24 @@ foreach(src ${MABDI_TEST_SOURCES})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 endforeach()
 add_dependencies(test_plugin mabdi_test_plugins)
+# Every shipped suite loads with its mappers: peers' Open3D method is a Python class.
+if(MABDI_BUILD_PYTHON)
+  target_link_libraries(test_harness PRIVATE mabdi_python_host)
+endif()
+
+# Python (src/python/): the host's views and counts (GoogleTest, an embedded interpreter), the
+# module from Debian's python3, and Python methods through the harness.
+if(MABDI_BUILD_PYTHON)
+  add_executable(test_python test_python.cpp)
+  target_link_libraries(test_python PRIVATE mabdi_python_host GTest::gtest_main mabdi_warnings)
+  target_compile_definitions(test_python PRIVATE MABDI_TEST_PYTHON_DIR="${CMAKE_CURRENT_SOURCE_DIR}/python")
+  gtest_discover_tests(test_python DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+  add_test(NAME python_module COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/python/test_module.py)
+  set_tests_properties(python_module PROPERTIES TIMEOUT 300 ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python")
+  add_test(NAME python_methods COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/python/test_harness.py
+           $<TARGET_FILE:mabdi-bench> ${CMAKE_CURRENT_SOURCE_DIR}/data)
+  set_tests_properties(python_methods PROPERTIES TIMEOUT 300)
+endif()
 
 add_test(NAME cli_end_to_end COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:mabdi-bench> ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_end_to_end PROPERTIES TIMEOUT 300)

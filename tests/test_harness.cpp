@@ -12,6 +12,9 @@
 #include "harness/report.hpp"
 #include "harness/runner.hpp"
 #include "harness/suite.hpp"
+#ifdef MABDI_WITH_PYTHON
+#include "python/host/python_methods.hpp"
+#endif
 #include "test_util.hpp"
 
 using namespace mabdi;
@@ -322,7 +325,23 @@ TEST(Suite, EveryBuiltinSuiteLoadsAndMakesItsMappers) {
   const auto names = builtinSuiteNames();
   for (const char* expected : {"adapt", "adaptive_static", "dynamic", "sampled", "thesis", "tum_fr1_xyz"})
     EXPECT_NE(std::find(names.begin(), names.end(), expected), names.end()) << expected;
+#ifdef MABDI_WITH_PYTHON
+  static const bool registered = (registerPythonMethods(), true);
+  (void)registered;
+#endif
   for (const auto& name : names) {
+#ifndef MABDI_WITH_PYTHON
+    if (name == "peers") {  // its Open3D method is a Python class: a build without Python says so
+      try {
+        loadSuite(name);
+        ADD_FAILURE() << "peers loaded without Python";
+      } catch (const ConfigError& e) {
+        EXPECT_NE(std::string(e.what()).find("MABDI_BUILD_PYTHON=ON"), std::string::npos) << e.what();
+        EXPECT_NE(std::string(e.what()).find("open3d_tsdf"), std::string::npos) << e.what();
+      }
+      continue;
+    }
+#endif
     const SuiteSpec s = loadSuite(name);
     ASSERT_FALSE(s.runs.empty()) << name;
     for (const auto& m : s.runs[0].methods) EXPECT_NE(makeMapper(m.method, m.params), nullptr) << name << " " << m.label;

@@ -10,6 +10,7 @@ PACKAGES=(
   nlohmann-json3-dev libcgal-dev libbenchmark-dev libgtest-dev libcli11-dev libpng-dev
   liboctomap-dev
   python3 python3-matplotlib
+  python3-dev python3-numpy pybind11-dev python3-open3d
   slurm-wlm munge chromium
 )
 missing=()

@@ -36,6 +36,9 @@
 #include "harness/twin.hpp"
 #include "harness/isolate.hpp"
 #include "plugin/plugin_host.hpp"
+#ifdef MABDI_WITH_PYTHON
+#include "python/host/python_methods.hpp"
+#endif
 #include "scene/scene.hpp"
 #include "scene/tum_reader.hpp"
 #include "sensor/depth_sensor.hpp"
@@ -105,7 +108,7 @@ struct RunArgs {
   int frames = -1, threads = 0, quality_every = -1, repetitions = 0;
   long long seed = -1;
   double max_map_mb = 0;
-  std::vector<std::string> sets, cells, plugins;
+  std::vector<std::string> sets, cells, plugins, pythons;
   bool no_plots = false, no_quality = false, no_render = false, force = false;
   bool suite_given = false;
 
@@ -126,6 +129,7 @@ struct RunArgs {
     c->add_option("--pose-error", pose_error,
                   "Dataset runs: the poses' error (exact, mocap, or \"T_MM,ROT_DEG[,TIME_MS]\") over camera.json's");
     c->add_option("--plugin", plugins, "Load a method plugin (a .so built against mabdi_bench/plugin.h, or a name N for libmabdi_N.so; repeatable)");
+    c->add_option("--python", pythons, "Run a Python method beside the suite's: FILE.py:Class (its label the class's name; repeatable)");
     c->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
     c->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)")->check(CLI::Range(0, 1000000));
     c->add_flag("--no-render", no_render, "Do not draw the pictures of the meshes (meshes.png, error.png, progression.png)");
@@ -169,11 +173,15 @@ struct RunArgs {
       }
     }
     // A --plugin's methods run next to the suite's (with their defaults) in every run that does not
-    // name them already; --methods then picks among them all.
+    // name them already; --methods then picks among them all. So do --python's classes.
     for (auto& r : suite.runs)
       for (const auto& n : plugin_methods)
         if (std::none_of(r.methods.begin(), r.methods.end(), [&](const MethodSpec& m) { return m.label == n || m.method == n; }))
           r.methods.push_back({n, n, json::object(), n, json::object()});
+    for (const auto& [label, name] : pythonMethods())
+      for (auto& r : suite.runs)
+        if (std::none_of(r.methods.begin(), r.methods.end(), [&](const MethodSpec& m) { return m.label == label; }))
+          r.methods.push_back({label, name, json::object(), label, json::object()});
     if (!sensor_model.empty() || !pose_error.empty()) {
       SigmaModel check;  // named now: a bad name is an error before anything runs
       applySensorNames(check, sensor_model, pose_error, sensor_model.empty() ? "--pose-error" : "--sensor-model");
@@ -201,6 +209,23 @@ struct RunArgs {
     applyOverrides(suite, ov);
     return suite;
   }
+  /// The --python classes: (label, registry name), checked (the module imported, the class's form).
+  std::vector<std::pair<std::string, std::string>> pythonMethods() const {
+    std::vector<std::pair<std::string, std::string>> out;
+    for (const auto& p : pythons) {
+      const std::size_t colon = p.rfind(':');
+      if (colon == std::string::npos || colon == 0 || colon + 1 == p.size() || !pathExists(p.substr(0, colon)))
+        throw ConfigError("--python", "--python", "\"" + p + "\"", "FILE.py:Class, an existing Python file and a class in it");
+      const std::string label = p.substr(colon + 1);
+      if (const std::string why = fileNameProblem(label); !why.empty())
+        throw ConfigError("--python", "--python", "the class \"" + label + "\" (" + why + ")", "a class name that is a valid label");
+      const std::string name = "python:" + fs::absolute(p.substr(0, colon)).lexically_normal().string() + ":" + label;
+      if (!providerOf(name)) throw ConfigError("--python: this mabdi-bench was built without Python (MABDI_BUILD_PYTHON=OFF)");
+      validateMethodParams(name, json::object(), "--python " + p);
+      out.emplace_back(label, name);
+    }
+    return out;
+  }
   /// The --plugin files, loaded (their methods join the built-ins); returns their methods' names.
   std::vector<std::string> loadPlugins() const {
     std::vector<std::string> names;
@@ -223,6 +248,10 @@ struct RunArgs {
     auto abs = [](const std::string& p) { return pathExists(p) ? fs::absolute(p).string() : p; };
     if (suite_given || dataset.empty()) a.push_back(abs(suite_name));
     for (const auto& p : plugins) a.insert(a.end(), {"--plugin", resolvePluginPath(p, "")});
+    for (const auto& p : pythons) {
+      const std::size_t colon = p.rfind(':');
+      a.insert(a.end(), {"--python", colon == std::string::npos ? p : abs(p.substr(0, colon)) + p.substr(colon)});
+    }
     if (!runs_csv.empty()) a.insert(a.end(), {"--runs", runs_csv});
     if (!methods_csv.empty()) a.insert(a.end(), {"--methods", methods_csv});
     if (frames > 0) a.insert(a.end(), {"--frames", std::to_string(frames)});
@@ -278,6 +307,9 @@ int printMethods(const std::string& only) {
 int main(int argc, char** argv) {
   reexecWithHugePageMalloc(argv);  // large blocks on 2 MiB pages (MABDI_HUGE_PAGES=0: not)
   binaryHash();  // now, before TBB or a plugin maps more (harness/cells.hpp)
+#ifdef MABDI_WITH_PYTHON
+  registerPythonMethods();  // "python": "FILE.py:Class" in suites; the interpreter starts on first use
+#endif
   // glibc raises its mmap threshold whenever a large block is freed, after which big buffers (frame
   // images, meshes in the making) come from the heap, where the space they leave stays resident.
   // A fixed threshold (glibc's initial 128 KiB) keeps them mapped, so that a freed one goes back to

@@ -174,6 +174,10 @@ std::vector<Cell> listCells(const SuiteSpec& suite) {
       // A plugin's method: the bytes of its file and its parameters completed from its schema.
       if (const PluginMethodInfo* p = findPluginMethod(run.methods[m].method))
         key.field("plugin").field(p->file_hash).field(completePluginParams(*p, run.methods[m].params, "").dump());
+      // A provider's method (a Python class): the bytes of its file and its completed parameters.
+      if (MethodProvider* p = providerOf(run.methods[m].method))
+        key.field("provided").field(p->fileHash(run.methods[m].method))
+            .field(p->completeParams(run.methods[m].method, run.methods[m].params, "").dump());
       c.key = key.hex();
       cells.push_back(c);
     }

@@ -62,7 +62,25 @@ std::unique_ptr<Mapper> makeFiltered(const json& params, const std::string& cont
 }
 }  // namespace
 
+namespace {
+std::vector<std::shared_ptr<MethodProvider>>& providers() {
+  static std::vector<std::shared_ptr<MethodProvider>> p;
+  return p;
+}
+}  // namespace
+
+void registerMethodProvider(std::shared_ptr<MethodProvider> provider) { providers().push_back(std::move(provider)); }
+
+MethodProvider* providerOf(const std::string& name) {
+  for (const auto& p : providers())
+    if (hasProviderPrefix(name, p->prefix())) return p.get();
+  return nullptr;
+}
+
+bool hasProviderPrefix(const std::string& name, const std::string& prefix) { return name.rfind(prefix, 0) == 0; }
+
 std::unique_ptr<Mapper> makeMapper(const std::string& name, const json& params, const std::string& context) {
+  if (MethodProvider* p = providerOf(name)) return p->make(name, params, context);
   if (name == "filtered") return makeFiltered(params, context);
   if (name == "mabdi") return std::make_unique<MabdiMapper>(parse<MabdiParams>(params, context, name));
   if (name == "append") return std::make_unique<AppendMapper>(parse<AppendParams>(params, context, name));
@@ -73,6 +91,7 @@ std::unique_ptr<Mapper> makeMapper(const std::string& name, const json& params, 
 }
 
 json defaultParams(const std::string& name) {
+  if (MethodProvider* p = providerOf(name)) return p->completeParams(name, json::object(), "");
   if (name == "mabdi") return paramsToJson(MabdiParams{});
   if (name == "append") return paramsToJson(AppendParams{});
   if (name == "tsdf") return paramsToJson(TsdfParams{});
@@ -86,6 +105,10 @@ json defaultParams(const std::string& name) {
 }
 
 void validateMethodParams(const std::string& name, const json& params, const std::string& context) {
+  if (MethodProvider* p = providerOf(name)) {
+    p->completeParams(name, params, context);
+    return;
+  }
   if (const PluginMethodInfo* p = findPluginMethod(name)) {
     completePluginParams(*p, params, context);
     return;
@@ -93,9 +116,10 @@ void validateMethodParams(const std::string& name, const json& params, const std
   makeMapper(name, params, context);
 }
 
-bool isPluginMethod(const std::string& name) { return findPluginMethod(name) != nullptr; }
+bool isPluginMethod(const std::string& name) { return findPluginMethod(name) != nullptr || providerOf(name) != nullptr; }
 
 std::string pluginHashOf(const std::string& name) {
+  if (MethodProvider* m = providerOf(name)) return m->fileHash(name);
   const PluginMethodInfo* p = findPluginMethod(name);
   return p ? p->file_hash : std::string();
 }

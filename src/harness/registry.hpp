@@ -21,9 +21,30 @@ json defaultParams(const std::string& name);
 /// Checks a method's parameters without running it: a built-in is built (its validate()); a
 /// plugin's method is checked against its schema only (its create() runs in the cell).
 void validateMethodParams(const std::string& name, const json& params, const std::string& context);
-/// Whether `name` is a loaded plugin's method (plugin/plugin_host.hpp), and the hash of its file's
+/// Whether `name` is a method from outside the binary: a loaded plugin's (plugin/plugin_host.hpp)
+/// or a provider's (a Python class); such cells run isolated by default. The hash of its file's
 /// bytes ("" for a built-in).
 bool isPluginMethod(const std::string& name);
 std::string pluginHashOf(const std::string& name);
+
+/// Methods that come from outside the binary under a name prefix ("python:TARGET": a class in a
+/// Python file, src/python/host/). The program that embeds a language registers its provider at
+/// start (src/app/main.cpp); a build without it refuses such a method, saying so.
+class MethodProvider {
+ public:
+  virtual ~MethodProvider() = default;
+  /// "python:": the names this provider answers for start with it.
+  virtual std::string prefix() const = 0;
+  virtual std::unique_ptr<Mapper> make(const std::string& name, const json& params, const std::string& context) = 0;
+  /// The parameters checked (unknown names, types) and completed with the method's defaults.
+  virtual json completeParams(const std::string& name, const json& params, const std::string& context) = 0;
+  /// The hash of the method's source file: a cell's key holds it.
+  virtual std::string fileHash(const std::string& name) = 0;
+};
+void registerMethodProvider(std::shared_ptr<MethodProvider> provider);
+/// The provider of `name` (its prefix), or nullptr.
+MethodProvider* providerOf(const std::string& name);
+/// The prefix-form names that no registered provider answers for ("python:"), for the message.
+bool hasProviderPrefix(const std::string& name, const std::string& prefix);
 
 }  // namespace mabdi

@@ -52,7 +52,33 @@ std::string fileNameProblem(const std::string& name) {
 namespace {
 constexpr const char* kNameForm = "a name of letters, digits and _ - . = + , (it becomes a file or folder name under --out)";
 
-// Method specs from a "methods" object: label -> {"method": name?, params...}.
+// A Python method's registry name from its entry's "python": "FILE.py:Class" (FILE relative to
+// the suite's folder, else to the working folder) or "module:Class" (on sys.path and PYTHONPATH):
+// "python:/abs/FILE.py:Class" or "python:module:Class".
+std::string pythonMethodName(const JsonObject& entry) {
+  constexpr const char* kForm = "\"FILE.py:Class\" (FILE relative to the suite file) or \"module:Class\"";
+  if (entry.has("method")) entry.fail("method", "no \"method\" beside \"python\": the Python class is the method");
+  const std::string target = entry.string("python");
+  const std::size_t colon = target.rfind(':');
+  if (colon == std::string::npos || colon == 0 || colon + 1 == target.size()) entry.fail("python", kForm);
+  std::string where = target.substr(0, colon);
+  const std::string cls = target.substr(colon + 1);
+  for (unsigned char c : cls)
+    if (!(std::isalnum(c) || c == '_')) entry.fail("python", std::string(kForm) + ": a class name of letters, digits and _");
+  if (where.find('/') != std::string::npos || fs::path(where).extension() == ".py") {
+    fs::path p(where);
+    const fs::path beside = fs::path(entry.file()).parent_path() / p;
+    if (!p.is_absolute() && pathExists(beside)) p = beside;
+    if (!pathExists(p))
+      throw IoError(entry.file() + ": " + entry.fieldPath("python") + ": " + where + ": no such file (looked beside the suite file, " +
+                    beside.string() + ", and in the working folder); expected " + kForm);
+    where = fs::absolute(p).lexically_normal().string();
+  }
+  if (!providerOf("python:")) entry.fail("python", std::string(kForm) + ", in a mabdi-bench built with Python (MABDI_BUILD_PYTHON=ON, the default of tools/bootstrap.sh); this one has none");
+  return "python:" + where + ":" + cls;
+}
+
+// Method specs from a "methods" object: label -> {"method": name?, params...} or {"python": ..., params...}.
 std::vector<MethodSpec> parseMethods(const JsonObject& parent, const std::string& key) {
   const JsonObject m = parent.object(key);
   std::vector<MethodSpec> out;
@@ -63,11 +89,17 @@ std::vector<MethodSpec> parseMethods(const JsonObject& parent, const std::string
       throw ConfigError(m.file(), m.fieldPath(it.key()), "the label \"" + it.key() + "\" (" + why + ")", kNameForm);
     MethodSpec spec;
     spec.label = it.key();
+    spec.params = it.value();
+    if (entry.has("python")) {
+      spec.method = pythonMethodName(entry);
+      spec.params.erase("python");
+      out.push_back(spec);
+      continue;
+    }
     spec.method = entry.string("method", it.key());
     const auto names = mapperNames();
     if (std::find(names.begin(), names.end(), spec.method) == names.end())
       entry.fail("method", "one of: " + joinNames(names) + " (or a label whose 'method' names one; a plugin's method needs its plugin in the suite's \"plugins\" or --plugin)");
-    spec.params = it.value();
     spec.params.erase("method");
     out.push_back(spec);
   }
