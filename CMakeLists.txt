@@ -90,9 +90,11 @@ endif()
 target_compile_definitions(mabdi_core PUBLIC _USE_MATH_DEFINES)
 
 
-# ---- sensor: the Embree wrapper (only includer of embree3/), noise, trajectories, sensor ----
+# ---- sensor: the Embree wrapper (ray_*.cpp, the only includers of embree3/: embree_scene.hpp), noise, trajectories, sensor ----
 add_library(mabdi_sensor
   src/sensor/ray_scene.cpp
+  src/sensor/ray_render.cpp
+  src/sensor/ray_queries.cpp
   src/sensor/noise.cpp
   src/sensor/trajectory.cpp
   src/sensor/depth_sensor.cpp)
@@ -117,10 +119,13 @@ add_library(mabdi_method
   src/mabdi/cracks.cpp
   src/mabdi/feature_image.cpp
   src/mabdi/triangulate.cpp
+  src/mabdi/sampled_domain.cpp
   src/mabdi/map_update.cpp
+  src/mabdi/map_remove.cpp
   src/mabdi/vertex_update.cpp
   src/mabdi/vertex_filter.cpp
   src/mabdi/evidence.cpp
+  src/mabdi/mabdi_params.cpp
   src/mabdi/mabdi_mapper.cpp
   src/mabdi/front_end.cpp
   $<TARGET_OBJECTS:mabdi_sampled>)
@@ -129,7 +134,10 @@ target_link_libraries(mabdi_method PUBLIC mabdi_sensor PRIVATE CGAL::CGAL mabdi_
 # ---- baselines: append everything; the TSDF is the only includer of openvdb/ ----
 add_library(mabdi_baselines
   baselines/append_mapper.cpp
-  baselines/tsdf_mapper.cpp)
+  baselines/tsdf_mapper.cpp
+  baselines/tsdf_integrate.cpp
+  baselines/tsdf_mesh_full.cpp
+  baselines/tsdf_mesh_incremental.cpp)
 target_include_directories(mabdi_baselines PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(mabdi_baselines PUBLIC mabdi_method PRIVATE OpenVDB::openvdb mabdi_warnings)
 
@@ -150,23 +158,26 @@ target_compile_definitions(mabdi_plugin PRIVATE MABDI_PLUGIN_DIR="${MABDI_PLUGIN
 
 # ---- harness ----
 add_library(mabdi_harness
-  src/harness/registry.cpp
-  src/harness/suite.cpp
-  src/harness/cells.cpp
-  src/harness/merge.cpp
-  src/harness/compare.cpp
-  src/harness/slurm.cpp
-  src/harness/runner.cpp
-  src/harness/report.cpp
-  src/harness/sysinfo.cpp
-  src/harness/export.cpp
-  src/harness/frame_source.cpp
-  src/harness/quality.cpp
-  src/harness/render.cpp
-  src/harness/pictures.cpp
-  src/harness/scene_truth.cpp
-  src/harness/twin.cpp
-  src/harness/isolate.cpp)
+  src/harness/config/registry.cpp
+  src/harness/config/suite.cpp
+  src/harness/sweep/cells.cpp
+  src/harness/sweep/merge.cpp
+  src/harness/sweep/compare.cpp
+  src/harness/sweep/slurm.cpp
+  src/harness/run/runner.cpp
+  src/harness/run/run_report.cpp
+  src/harness/run/suite_runner.cpp
+  src/harness/outputs/report.cpp
+  src/harness/outputs/sysinfo.cpp
+  src/harness/outputs/export.cpp
+  src/harness/run/frame_source.cpp
+  src/harness/figures/quality.cpp
+  src/harness/outputs/render.cpp
+  src/harness/outputs/pictures.cpp
+  src/harness/figures/scene_truth.cpp
+  src/harness/run/twin.cpp
+  src/harness/run/isolate.cpp
+  src/harness/outputs/plots.cpp)
 target_link_libraries(mabdi_harness PUBLIC mabdi_scene mabdi_baselines mabdi_plugin PRIVATE mabdi_warnings)
 target_compile_definitions(mabdi_harness PUBLIC
   MABDI_GIT_SHA="${MABDI_GIT_SHA}"

@@ -11,7 +11,7 @@
 
 #include "baselines/append_mapper.hpp"
 #include "bench_common.hpp"
-#include "harness/registry.hpp"
+#include "harness/config/registry.hpp"
 #include "plugin/plugin_host.hpp"
 
 using namespace mabdi;

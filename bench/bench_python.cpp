@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "bench_common.hpp"
-#include "harness/registry.hpp"
+#include "harness/config/registry.hpp"
 #include "python/host/python_methods.hpp"
 
 using namespace mabdi;

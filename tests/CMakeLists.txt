@@ -5,6 +5,7 @@ set(MABDI_TEST_SOURCES
   test_sensor.cpp
   test_scene.cpp
   test_mabdi.cpp
+  test_adaptive.cpp
   test_tsdf.cpp
   test_harness.cpp
   test_tum.cpp

@@ -1,4 +1,4 @@
-// Cells, sweeps, merge, compare and the Slurm scripts (harness/cells.hpp, merge.hpp, compare.hpp,
+// Cells, sweeps, merge, compare and the Slurm scripts (harness/sweep/cells.hpp, merge.hpp, compare.hpp,
 // slurm.hpp) on a one-run suite of the tiny scene: two frames, two or three methods.
 #include <gtest/gtest.h>
 
@@ -9,12 +9,12 @@
 #include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/json_util.hpp"
-#include "harness/cells.hpp"
-#include "harness/compare.hpp"
-#include "harness/merge.hpp"
-#include "harness/runner.hpp"
-#include "harness/slurm.hpp"
-#include "harness/suite.hpp"
+#include "harness/sweep/cells.hpp"
+#include "harness/sweep/compare.hpp"
+#include "harness/sweep/merge.hpp"
+#include "harness/run/runner.hpp"
+#include "harness/sweep/slurm.hpp"
+#include "harness/config/suite.hpp"
 #include "test_util.hpp"
 
 using namespace mabdi;

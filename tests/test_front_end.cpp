@@ -2,7 +2,7 @@
 #include <gtest/gtest.h>
 
 #include "core/errors.hpp"
-#include "harness/registry.hpp"
+#include "harness/config/registry.hpp"
 #include "mabdi/front_end.hpp"
 #include "scene/primitives.hpp"
 #include "sensor/depth_sensor.hpp"

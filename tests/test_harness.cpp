@@ -8,10 +8,10 @@
 
 #include "core/errors.hpp"
 #include "core/json_util.hpp"
-#include "harness/registry.hpp"
-#include "harness/report.hpp"
-#include "harness/runner.hpp"
-#include "harness/suite.hpp"
+#include "harness/config/registry.hpp"
+#include "harness/outputs/report.hpp"
+#include "harness/run/runner.hpp"
+#include "harness/config/suite.hpp"
 #ifdef MABDI_WITH_PYTHON
 #include "python/host/python_methods.hpp"
 #endif
@@ -323,7 +323,7 @@ TEST(Suite, ARunCanRunOnlySomeMethods) {
 
 TEST(Suite, EveryBuiltinSuiteLoadsAndMakesItsMappers) {
   const auto names = builtinSuiteNames();
-  for (const char* expected : {"adapt", "adaptive_static", "dynamic", "sampled", "thesis", "tum_fr1_xyz"})
+  for (const char* expected : {"adapt", "adaptive_static", "dynamic", "main", "sampled", "thesis", "tum_fr1_xyz"})
     EXPECT_NE(std::find(names.begin(), names.end(), expected), names.end()) << expected;
 #ifdef MABDI_WITH_PYTHON
   static const bool registered = (registerPythonMethods(), true);

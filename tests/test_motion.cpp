@@ -4,9 +4,9 @@
 #include <filesystem>
 
 #include "core/errors.hpp"
-#include "harness/runner.hpp"
-#include "harness/scene_truth.hpp"
-#include "harness/suite.hpp"
+#include "harness/run/runner.hpp"
+#include "harness/figures/scene_truth.hpp"
+#include "harness/config/suite.hpp"
 #include "scene/primitives.hpp"
 #include "scene/scene.hpp"
 #include "test_util.hpp"

@@ -6,7 +6,7 @@
 #include <cstdint>
 
 #include "core/errors.hpp"
-#include "harness/registry.hpp"
+#include "harness/config/registry.hpp"
 #include "python/host/python_methods.hpp"
 
 namespace mabdi {

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <set>
 
-#include "harness/quality.hpp"
+#include "harness/figures/quality.hpp"
 #include "scene/primitives.hpp"
 #include "sensor/ray_scene.hpp"
 #include "test_util.hpp"

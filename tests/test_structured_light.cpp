@@ -5,8 +5,8 @@
 #include <cmath>
 
 #include "core/sigma_model.hpp"
-#include "harness/frame_source.hpp"
-#include "harness/suite.hpp"
+#include "harness/run/frame_source.hpp"
+#include "harness/config/suite.hpp"
 #include "scene/scene.hpp"
 #include "scene/primitives.hpp"
 #include "sensor/depth_sensor.hpp"

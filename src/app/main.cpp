@@ -1,5 +1,5 @@
 // mabdi-bench: the command line.
-//   run [SUITE] ...          run a benchmark suite (default: thesis) or a recorded --dataset
+//   run [SUITE] ...          run a benchmark suite (default: main) or a recorded --dataset
 //   simulate SCENE ...       export a simulated sequence in the TUM RGB-D layout
 //   twin DATASET ...         the twin of a recorded clip (its TSDF mesh, poses, camera) and the comparison
 //   plot DIR                 redraw the plots from the reports under DIR
@@ -23,18 +23,19 @@
 #include "core/interrupt.hpp"
 #include "core/png_io.hpp"
 #include "core/process.hpp"
-#include "harness/cells.hpp"
-#include "harness/compare.hpp"
-#include "harness/export.hpp"
-#include "harness/frame_source.hpp"
-#include "harness/merge.hpp"
-#include "harness/pictures.hpp"
-#include "harness/registry.hpp"
-#include "harness/runner.hpp"
-#include "harness/slurm.hpp"
-#include "harness/suite.hpp"
-#include "harness/twin.hpp"
-#include "harness/isolate.hpp"
+#include "harness/outputs/plots.hpp"
+#include "harness/sweep/cells.hpp"
+#include "harness/sweep/compare.hpp"
+#include "harness/outputs/export.hpp"
+#include "harness/run/frame_source.hpp"
+#include "harness/sweep/merge.hpp"
+#include "harness/outputs/pictures.hpp"
+#include "harness/config/registry.hpp"
+#include "harness/run/runner.hpp"
+#include "harness/sweep/slurm.hpp"
+#include "harness/config/suite.hpp"
+#include "harness/run/twin.hpp"
+#include "harness/run/isolate.hpp"
 #include "plugin/plugin_host.hpp"
 #ifdef MABDI_WITH_PYTHON
 #include "python/host/python_methods.hpp"
@@ -103,13 +104,13 @@ int simulate(const std::string& scene_name, int frames, const std::string& noise
 
 // The options that give a suite and how it runs: shared by run, cells and slurm.
 struct RunArgs {
-  std::string suite_name = "thesis", out_dir, runs_csv, methods_csv, dataset, format = "tum", camera, shard;
+  std::string suite_name = "main", out_dir, runs_csv, methods_csv, dataset, format = "tum", camera, shard;
   std::string sensor_model, pose_error;
   int frames = -1, threads = 0, quality_every = -1, repetitions = 0;
   long long seed = -1;
   double max_map_mb = 0;
   std::vector<std::string> sets, cells, plugins, pythons;
-  bool no_plots = false, no_quality = false, no_render = false, force = false;
+  bool no_plots = false, no_quality = false, no_render = false, force = false, export_meshes = false;
   bool suite_given = false;
 
   void add(CLI::App* c, bool running) {
@@ -133,6 +134,7 @@ struct RunArgs {
     c->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
     c->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)")->check(CLI::Range(0, 1000000));
     c->add_flag("--no-render", no_render, "Do not draw the pictures of the meshes (meshes.png, error.png, progression.png)");
+    c->add_flag("--export-meshes", export_meshes, "Write every method's final mesh as <label>.ply, also where the suite says \"export_meshes\": false");
     if (!running) return;
     c->add_option("--threads", threads, "Worker threads (default: all cores)")->check(CLI::Range(1, 1024));
     c->add_option("--max-map-mb", max_map_mb, "Map budget per method in MB (default: a quarter of RAM)")->check(CLI::Range(0.001, 1e9));
@@ -206,6 +208,7 @@ struct RunArgs {
     ov.quality_every = quality_every;
     ov.no_quality = no_quality;
     ov.no_render = no_render;
+    ov.export_meshes = export_meshes;
     applyOverrides(suite, ov);
     return suite;
   }
@@ -265,6 +268,7 @@ struct RunArgs {
     if (no_quality) a.push_back("--no-quality");
     if (quality_every >= 0) a.insert(a.end(), {"--quality-every", std::to_string(quality_every)});
     if (no_render) a.push_back("--no-render");
+    if (export_meshes) a.push_back("--export-meshes");
     if (max_map_mb > 0) a.insert(a.end(), {"--max-map-mb", std::to_string(max_map_mb)});
     return a;
   }
@@ -302,127 +306,221 @@ int printMethods(const std::string& only) {
   return 0;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  reexecWithHugePageMalloc(argv);  // large blocks on 2 MiB pages (MABDI_HUGE_PAGES=0: not)
-  binaryHash();  // now, before TBB or a plugin maps more (harness/cells.hpp)
-#ifdef MABDI_WITH_PYTHON
-  registerPythonMethods();  // "python": "FILE.py:Class" in suites; the interpreter starts on first use
-#endif
-  // glibc raises its mmap threshold whenever a large block is freed, after which big buffers (frame
-  // images, meshes in the making) come from the heap, where the space they leave stays resident.
-  // A fixed threshold (glibc's initial 128 KiB) keeps them mapped, so that a freed one goes back to
-  // the system and the resident set that the reports log follows the memory in use (long_run:
-  // MABDI's RSS beyond its map and index grew 8.3 MB per 1,000 frames with the moving threshold,
-  // 3.8 MB with the fixed one).
-  mallopt(M_MMAP_THRESHOLD, 128 * 1024);
-  CLI::App app{"mabdi-bench: map size, memory, time and quality of MABDI, append-everything and a TSDF"};
-  app.require_subcommand(1);
-
-  // ---- run ----
-  auto* run = app.add_subcommand("run", "Run a benchmark suite (default: thesis) or a recorded dataset");
+// ---- the subcommands: each its options (add) and what it does (exec) ----
+struct RunCommand {
+  CLI::App* cmd = nullptr;
   RunArgs ra;
-  ra.add(run, true);
-  run->add_option("--shard", ra.shard, "Run every N-th cell from the I-th (I/N, 0 <= I < N); merge the shards' folder afterwards");
-  run->add_option("--cell", ra.cells, "Run only this cell (its id from `cells`; repeatable)");
-  bool run_isolate = false, run_no_isolate = false;
+  bool isolate = false, no_isolate = false;
   double cell_timeout_s = 0;
-  run->add_flag("--isolate", run_isolate, "Run every cell in a child process of its own (a crash or a hang fails that cell only)");
-  run->add_flag("--no-isolate", run_no_isolate, "Run every cell in this process, plugin methods' too (isolated by default)");
-  run->add_option("--cell-timeout", cell_timeout_s, "Time limit per isolated cell in seconds (implies --isolate)")->check(CLI::Range(0.1, 1e7));
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("run", "Run a benchmark suite (default: main) or a recorded dataset");
+    ra.add(cmd, true);
+    cmd->add_option("--shard", ra.shard, "Run every N-th cell from the I-th (I/N, 0 <= I < N); merge the shards' folder afterwards");
+    cmd->add_option("--cell", ra.cells, "Run only this cell (its id from `cells`; repeatable)");
+    cmd->add_flag("--isolate", isolate, "Run every cell in a child process of its own (a crash or a hang fails that cell only)");
+    cmd->add_flag("--no-isolate", no_isolate, "Run every cell in this process, plugin methods' too (isolated by default)");
+    cmd->add_option("--cell-timeout", cell_timeout_s, "Time limit per isolated cell in seconds (implies --isolate)")->check(CLI::Range(0.1, 1e7));
+  }
+  int exec() {
+    ra.suite_given = cmd->count("suite") > 0;
+    const SuiteSpec suite = ra.suite();
+    RunOptions opt;
+    opt.out_dir = ra.outDir(suite);
+    opt.threads = ra.threads;
+    opt.max_map_bytes = static_cast<std::size_t>(ra.max_map_mb * 1024.0 * 1024.0);
+    opt.progress = isatty(STDERR_FILENO) != 0;
+    opt.plots = !ra.no_plots;
+    opt.force = ra.force;
+    opt.cells = ra.cells;
+    if (!ra.shard.empty()) opt.shard = parseShard(ra.shard);
+    if (isolate && no_isolate) throw ConfigError("--isolate", "--isolate", "with --no-isolate", "one of the two");
+    if (no_isolate && cell_timeout_s > 0) throw ConfigError("--cell-timeout", "--cell-timeout", "with --no-isolate", "an isolated run (a limit kills a child process)");
+    opt.isolate = isolate;
+    opt.no_isolate = no_isolate;
+    opt.cell_timeout_s = cell_timeout_s;
+    opt.child_args = ra.forward();
+    if (const char* fd = std::getenv(kCellChildEnv)) {  // an isolated cell's child (harness/run/isolate.hpp)
+      opt.progress_fd = std::atoi(fd);
+      opt.cell_locks = false;
+      signal(SIGPIPE, SIG_IGN);  // a parent gone: the progress write fails, the cell still ends
+    }
+    installInterruptHandler();  // Ctrl-C: finish the frame, write what is done, mark the rest interrupted
+    return runSuite(suite, opt);
+  }
+};
 
-  // ---- cells / merge / compare / slurm ----
-  auto* cells_cmd = app.add_subcommand("cells", "List the cells of a suite (with --out: whether each is finished there)");
+struct CellsCommand {
+  CLI::App* cmd = nullptr;
   RunArgs ca;
-  ca.add(cells_cmd, false);
-  auto* merge = app.add_subcommand("merge", "Merge the cells of result folders: reports, summary.json, results.csv, plots, index.html");
-  std::vector<std::string> merge_dirs;
-  std::string merge_out;
-  bool merge_no_plots = false;
-  merge->add_option("dirs", merge_dirs, "Result folders")->required();
-  merge->add_option("--out", merge_out, "Output folder (default: the first folder)");
-  merge->add_flag("--no-plots", merge_no_plots, "Do not draw plots, Pareto plots or index.html");
-  auto* cmp = app.add_subcommand("compare", "Compare two result folders cell by cell: counts exactly, timings by a Mann-Whitney U test");
-  std::string cmp_a, cmp_b;
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("cells", "List the cells of a suite (with --out: whether each is finished there)");
+    ca.add(cmd, false);
+  }
+  int exec() {
+    ca.suite_given = cmd->count("suite") > 0;
+    const SuiteSpec suite = ca.suite();
+    std::cout << formatCellList(listCells(suite), suite, ca.out_dir);
+    return 0;
+  }
+};
+
+struct MergeCommand {
+  CLI::App* cmd = nullptr;
+  std::vector<std::string> dirs;
+  std::string out;
+  bool no_plots = false;
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("merge", "Merge the cells of result folders: reports, summary.json, results.csv, plots, index.html");
+    cmd->add_option("dirs", dirs, "Result folders")->required();
+    cmd->add_option("--out", out, "Output folder (default: the first folder)");
+    cmd->add_flag("--no-plots", no_plots, "Do not draw plots, Pareto plots or index.html");
+  }
+  int exec() {
+    MergeOptions mo;
+    mo.plots = !no_plots;
+    return mergeResults(dirs, out.empty() ? dirs.front() : out, mo);
+  }
+};
+
+struct CompareCommand {
+  CLI::App* cmd = nullptr;
+  std::string a, b;
   CompareOptions co;
-  cmp->add_option("old", cmp_a, "The old result folder")->required();
-  cmp->add_option("new", cmp_b, "The new result folder")->required();
-  cmp->add_option("--threshold", co.threshold, "A significant slow-down beyond this fraction fails (default 0.05)")->check(CLI::Range(0.0, 100.0));
-  cmp->add_option("--alpha", co.alpha, "Significance level of the U test (default 0.05)")->check(CLI::Range(1e-9, 0.5));
-  auto* slurm = app.add_subcommand("slurm", "Submit the suite's unfinished cells to Slurm as a job array, and a merge job after it");
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("compare", "Compare two result folders cell by cell: counts exactly, timings by a Mann-Whitney U test");
+    cmd->add_option("old", a, "The old result folder")->required();
+    cmd->add_option("new", b, "The new result folder")->required();
+    cmd->add_option("--threshold", co.threshold, "A significant slow-down beyond this fraction fails (default 0.05)")->check(CLI::Range(0.0, 100.0));
+    cmd->add_option("--alpha", co.alpha, "Significance level of the U test (default 0.05)")->check(CLI::Range(1e-9, 0.5));
+  }
+  int exec() { return compareResults(a, b, co, std::cout); }
+};
+
+struct SlurmCommand {
+  CLI::App* cmd = nullptr;
   RunArgs sa;
-  sa.add(slurm, false);
   SlurmOptions so;
-  slurm->add_option("--partition", so.partition, "Slurm partition (default: the cluster's default)");
-  slurm->add_option("--max-parallel", so.max_parallel, "At most K tasks at once (--array=0-N%K)")->check(CLI::Range(1, 100000));
-  slurm->add_option("--time", so.time, "Time limit per task (Slurm's form)")->capture_default_str();
-  slurm->add_option("--threads", so.cpus_per_task, "CPUs per task (and the task's --threads)")->check(CLI::Range(1, 1024));
-  slurm->add_flag("--force", so.force, "Submit the finished cells too");
-  slurm->add_flag("--dry-run", so.dry_run, "Write the scripts and print what would be submitted");
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("slurm", "Submit the suite's unfinished cells to Slurm as a job array, and a merge job after it");
+    sa.add(cmd, false);
+    cmd->add_option("--partition", so.partition, "Slurm partition (default: the cluster's default)");
+    cmd->add_option("--max-parallel", so.max_parallel, "At most K tasks at once (--array=0-N%K)")->check(CLI::Range(1, 100000));
+    cmd->add_option("--time", so.time, "Time limit per task (Slurm's form)")->capture_default_str();
+    cmd->add_option("--threads", so.cpus_per_task, "CPUs per task (and the task's --threads)")->check(CLI::Range(1, 1024));
+    cmd->add_flag("--force", so.force, "Submit the finished cells too");
+    cmd->add_flag("--dry-run", so.dry_run, "Write the scripts and print what would be submitted");
+  }
+  int exec() {
+    sa.suite_given = cmd->count("suite") > 0;
+    const SuiteSpec suite = sa.suite();
+    so.out_dir = sa.outDir(suite);
+    return slurmSubmit(suite, sa.forward(), so);
+  }
+};
 
-  // ---- simulate ----
-  auto* sim = app.add_subcommand("simulate", "Export a simulated sequence in the TUM RGB-D layout");
-  std::string scene_name, noise = "none", sim_out;
-  int sim_frames = -1;
-  std::uint64_t sim_seed = 1;
-  sim->add_option("scene", scene_name, "Scene JSON file or built-in scene name")->required();
-  sim->add_option("--frames", sim_frames, "Number of frames (default: the scene's)")->check(CLI::Range(1, 1000000));
-  sim->add_option("--noise", noise, "none | zbuffer | kinect | structured_light")->capture_default_str();
-  sim->add_option("--seed", sim_seed, "Noise seed")->capture_default_str();
-  std::string sim_pose_error;
-  bool sim_pose_walk = false;
-  sim->add_option("--pose-error", sim_pose_error,
-                  "Pose error of the written poses: a preset (exact, mocap) or \"T_MM,ROT_DEG\" (white noise per axis and frame)");
-  sim->add_flag("--pose-walk", sim_pose_walk, "The pose error as a random walk (its steps of --pose-error)");
-  sim->add_option("--out", sim_out, "Output folder")->required();
+struct SimulateCommand {
+  CLI::App* cmd = nullptr;
+  std::string scene_name, noise = "none", out, pose_error;
+  int frames = -1;
+  std::uint64_t seed = 1;
+  bool pose_walk = false;
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("simulate", "Export a simulated sequence in the TUM RGB-D layout");
+    cmd->add_option("scene", scene_name, "Scene JSON file or built-in scene name")->required();
+    cmd->add_option("--frames", frames, "Number of frames (default: the scene's)")->check(CLI::Range(1, 1000000));
+    cmd->add_option("--noise", noise, "none | zbuffer | kinect | structured_light")->capture_default_str();
+    cmd->add_option("--seed", seed, "Noise seed")->capture_default_str();
+    cmd->add_option("--pose-error", pose_error,
+                    "Pose error of the written poses: a preset (exact, mocap) or \"T_MM,ROT_DEG\" (white noise per axis and frame)");
+    cmd->add_flag("--pose-walk", pose_walk, "The pose error as a random walk (its steps of --pose-error)");
+    cmd->add_option("--out", out, "Output folder")->required();
+  }
+  int exec() { return simulate(scene_name, frames, noise, seed, pose_error, pose_walk, out); }
+};
 
-  // ---- twin ----
-  auto* twin = app.add_subcommand("twin", "Build the twin of a recorded clip (its TSDF mesh, poses and camera) and compare them");
+struct TwinCommand {
+  CLI::App* cmd = nullptr;
   TwinOptions tw;
-  twin->add_option("dataset", tw.dataset, "A recorded sequence folder (TUM RGB-D layout)")->required();
-  twin->add_option("--camera", tw.camera, "Intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
-  twin->add_option("--name", tw.name, "The clip's name in the results (default: its folder's)");
-  twin->add_option("--noise", tw.noises, "The twins' noise models (repeatable; default structured_light and kinect)")
-      ->check(CLI::IsMember({"none", "zbuffer", "kinect", "structured_light"}));
-  twin->add_option("--pose-error", tw.pose_error, "The twins' pose error: a preset (exact, mocap) or \"T_MM,ROT_DEG\"")
-      ->capture_default_str();
-  twin->add_option("--depth-camera-focal", tw.depth_camera_focal_px,
-                   "structured_light: the IR camera's focal length (px) when the clip's depth is registered to a wider camera; "
-                   "-1: 585.5 (the Kinect v1's) for the fr1/fr2/fr3 presets (TUM registers depth to colour), else 0")
-      ->capture_default_str()->check(CLI::Range(-1.0, 1e5));
-  twin->add_option("--voxel-size", tw.voxel_size_m, "The reconstruction's TSDF voxel size (m)")->capture_default_str()->check(CLI::Range(0.002, 0.2));
-  twin->add_option("--frames", tw.frames, "Frames of the clip (default: all)")->check(CLI::Range(1, 1000000));
-  twin->add_option("--seed", tw.seed, "The twins' noise seed")->capture_default_str();
-  twin->add_option("--threads", tw.threads, "Worker threads (default: all cores)")->check(CLI::Range(1, 1024));
-  twin->add_option("--out", tw.out_dir, "Output folder")->required();
-  bool twin_no_plots = false;
-  twin->add_flag("--no-plots", twin_no_plots, "Skip the plots");
+  bool no_plots = false;
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("twin", "Build the twin of a recorded clip (its TSDF mesh, poses and camera) and compare them");
+    cmd->add_option("dataset", tw.dataset, "A recorded sequence folder (TUM RGB-D layout)")->required();
+    cmd->add_option("--camera", tw.camera, "Intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
+    cmd->add_option("--name", tw.name, "The clip's name in the results (default: its folder's)");
+    cmd->add_option("--noise", tw.noises, "The twins' noise models (repeatable; default structured_light and kinect)")
+        ->check(CLI::IsMember({"none", "zbuffer", "kinect", "structured_light"}));
+    cmd->add_option("--pose-error", tw.pose_error, "The twins' pose error: a preset (exact, mocap) or \"T_MM,ROT_DEG\"")
+        ->capture_default_str();
+    cmd->add_option("--depth-camera-focal", tw.depth_camera_focal_px,
+                    "structured_light: the IR camera's focal length (px) when the clip's depth is registered to a wider camera; "
+                    "-1: 585.5 (the Kinect v1's) for the fr1/fr2/fr3 presets (TUM registers depth to colour), else 0")
+        ->capture_default_str()->check(CLI::Range(-1.0, 1e5));
+    cmd->add_option("--voxel-size", tw.voxel_size_m, "The reconstruction's TSDF voxel size (m)")->capture_default_str()->check(CLI::Range(0.002, 0.2));
+    cmd->add_option("--frames", tw.frames, "Frames of the clip (default: all)")->check(CLI::Range(1, 1000000));
+    cmd->add_option("--seed", tw.seed, "The twins' noise seed")->capture_default_str();
+    cmd->add_option("--threads", tw.threads, "Worker threads (default: all cores)")->check(CLI::Range(1, 1024));
+    cmd->add_option("--out", tw.out_dir, "Output folder")->required();
+    cmd->add_flag("--no-plots", no_plots, "Skip the plots");
+  }
+  int exec() {
+    tw.plots = !no_plots;
+    return runTwin(tw);
+  }
+};
 
-  // ---- methods ----
-  auto* methods_cmd = app.add_subcommand("methods", "List the methods (built-in and plugins') with their parameters and defaults");
+struct MethodsCommand {
+  CLI::App* cmd = nullptr;
   RunArgs ma;
-  std::string methods_name;
-  methods_cmd->add_option("name", methods_name, "Only this method");
-  methods_cmd->add_option("--plugin", ma.plugins, "Load a method plugin first (a .so or a name; repeatable)");
+  std::string name;
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("methods", "List the methods (built-in and plugins') with their parameters and defaults");
+    cmd->add_option("name", name, "Only this method");
+    cmd->add_option("--plugin", ma.plugins, "Load a method plugin first (a .so or a name; repeatable)");
+  }
+  int exec() {
+    ma.loadPlugins();
+    return printMethods(name);
+  }
+};
 
-  // ---- plot ----
-  auto* plot = app.add_subcommand("plot", "Redraw the plots from the reports under DIR");
-  std::string plot_dir;
-  plot->add_option("dir", plot_dir, "A run or suite results folder")->required();
+struct PlotCommand {
+  CLI::App* cmd = nullptr;
+  std::string dir;
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("plot", "Redraw the plots from the reports under DIR");
+    cmd->add_option("dir", dir, "A run or suite results folder")->required();
+  }
+  int exec() {
+    if (!fs::is_directory(dir)) throw IoError(dir + ": results folder not found");
+    return drawPlots(dir) ? 0 : 1;
+  }
+};
 
-  // ---- render ----
-  auto* ren = app.add_subcommand("render", "Draw the pictures of the meshes again from the PLY files of finished runs");
-  std::string render_dir, render_pose;
-  bool render_no_plots = false;
+struct RenderCommand {
+  CLI::App* cmd = nullptr;
+  std::string dir, pose;
+  bool no_plots = false;
   RedrawOptions ro;
-  ren->add_option("dir", render_dir, "A run or suite results folder")->required();
-  ren->add_option("--view", ro.view, "last | overview | pose | all")->capture_default_str()->check(CLI::IsMember({"last", "overview", "pose", "all"}));
-  ren->add_option("--pose", render_pose, "A camera as a TUM line: [timestamp] tx ty tz qx qy qz qw (camera-to-world)");
-  ren->add_option("--width", ro.render.width_px, "Picture width in pixels")->capture_default_str()->check(CLI::Range(16, 8192));
-  ren->add_option("--height", ro.render.height_px, "Picture height in pixels")->capture_default_str()->check(CLI::Range(16, 8192));
-  ren->add_flag("--no-plots", render_no_plots, "Only the panels (renders/), not meshes.png, error.png, progression.png");
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("render", "Draw the pictures of the meshes again from the PLY files of finished runs");
+    cmd->add_option("dir", dir, "A run or suite results folder")->required();
+    cmd->add_option("--view", ro.view, "last | overview | pose | all")->capture_default_str()->check(CLI::IsMember({"last", "overview", "pose", "all"}));
+    cmd->add_option("--pose", pose, "A camera as a TUM line: [timestamp] tx ty tz qx qy qz qw (camera-to-world)");
+    cmd->add_option("--width", ro.render.width_px, "Picture width in pixels")->capture_default_str()->check(CLI::Range(16, 8192));
+    cmd->add_option("--height", ro.render.height_px, "Picture height in pixels")->capture_default_str()->check(CLI::Range(16, 8192));
+    cmd->add_flag("--no-plots", no_plots, "Only the panels (renders/), not meshes.png, error.png, progression.png");
+  }
+  int exec() {
+    if (!pose.empty()) ro.pose = parseTumPose(pose, "--pose");
+    const int drawn = redrawPictures(dir, ro);
+    std::cout << "drew " << drawn << " pictures under " << dir << "\n";
+    return no_plots || drawPlots(dir) ? 0 : 1;
+  }
+};
 
+// The command line parsed: 0 to go on, else the exit status (help printed, or a wrong flag or
+// value: status 2 and the flag's message, its range, its form).
+int parseCommandLine(CLI::App& app, int argc, char** argv) {
   // An unknown subcommand is named, with the valid ones (CLI11 would only say one is required).
   const std::vector<std::string> subcommands = {"run", "simulate", "twin", "plot", "render", "cells", "merge", "compare", "slurm", "methods"};
   if (argc < 2 || (argv[1][0] != '-' && std::find(subcommands.begin(), subcommands.end(), argv[1]) == subcommands.end())) {
@@ -437,74 +535,61 @@ int main(int argc, char** argv) {
   } catch (const CLI::CallForAllHelp& e) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
-    // Every wrong flag or value: exit status 2 and the flag's message (its range, its form).
     std::cerr << "error: " << e.what() << " (mabdi-bench " << (argc > 1 ? argv[1] : "") << " --help)\n";
     return 2;
   }
+  return 0;
+}
 
+}  // namespace
+
+int main(int argc, char** argv) {
+  reexecWithHugePageMalloc(argv);  // large blocks on 2 MiB pages (MABDI_HUGE_PAGES=0: not)
+  binaryHash();  // now, before TBB or a plugin maps more (harness/sweep/cells.hpp)
+#ifdef MABDI_WITH_PYTHON
+  registerPythonMethods();  // "python": "FILE.py:Class" in suites; the interpreter starts on first use
+#endif
+  // glibc raises its mmap threshold whenever a large block is freed, after which big buffers (frame
+  // images, meshes in the making) come from the heap, where the space they leave stays resident.
+  // A fixed threshold (glibc's initial 128 KiB) keeps them mapped, so that a freed one goes back to
+  // the system and the resident set that the reports log follows the memory in use (long_run:
+  // MABDI's RSS beyond its map and index grew 8.3 MB per 1,000 frames with the moving threshold,
+  // 3.8 MB with the fixed one).
+  mallopt(M_MMAP_THRESHOLD, 128 * 1024);
+  CLI::App app{"mabdi-bench: map size, memory, time and quality of MABDI, append-everything and a TSDF"};
+  app.require_subcommand(1);
+  RunCommand run;
+  CellsCommand cells;
+  MergeCommand merge;
+  CompareCommand compare;
+  SlurmCommand slurm;
+  SimulateCommand simulate_cmd;
+  TwinCommand twin;
+  MethodsCommand methods;
+  PlotCommand plot;
+  RenderCommand render;
+  run.add(app);
+  cells.add(app);
+  merge.add(app);
+  compare.add(app);
+  slurm.add(app);
+  simulate_cmd.add(app);
+  twin.add(app);
+  methods.add(app);
+  plot.add(app);
+  render.add(app);
+  if (const int status = parseCommandLine(app, argc, argv); status != 0) return status;
   try {
-    if (*sim) return simulate(scene_name, sim_frames, noise, sim_seed, sim_pose_error, sim_pose_walk, sim_out);
-    if (*twin) {
-      tw.plots = !twin_no_plots;
-      return runTwin(tw);
-    }
-    if (*plot) {
-      if (!fs::is_directory(plot_dir)) throw IoError(plot_dir + ": results folder not found");
-      return drawPlots(plot_dir) ? 0 : 1;
-    }
-    if (*ren) {
-      if (!render_pose.empty()) ro.pose = parseTumPose(render_pose, "--pose");
-      const int drawn = redrawPictures(render_dir, ro);
-      std::cout << "drew " << drawn << " pictures under " << render_dir << "\n";
-      return render_no_plots || drawPlots(render_dir) ? 0 : 1;
-    }
-    if (*merge) {
-      MergeOptions mo;
-      mo.plots = !merge_no_plots;
-      return mergeResults(merge_dirs, merge_out.empty() ? merge_dirs.front() : merge_out, mo);
-    }
-    if (*cmp) return compareResults(cmp_a, cmp_b, co, std::cout);
-    if (*methods_cmd) {
-      ma.loadPlugins();
-      return printMethods(methods_name);
-    }
-    if (*cells_cmd) {
-      ca.suite_given = cells_cmd->count("suite") > 0;
-      const SuiteSpec suite = ca.suite();
-      std::cout << formatCellList(listCells(suite), suite, ca.out_dir);
-      return 0;
-    }
-    if (*slurm) {
-      sa.suite_given = slurm->count("suite") > 0;
-      const SuiteSpec suite = sa.suite();
-      so.out_dir = sa.outDir(suite);
-      return slurmSubmit(suite, sa.forward(), so);
-    }
-    // run
-    ra.suite_given = run->count("suite") > 0;
-    const SuiteSpec suite = ra.suite();
-    RunOptions opt;
-    opt.out_dir = ra.outDir(suite);
-    opt.threads = ra.threads;
-    opt.max_map_bytes = static_cast<std::size_t>(ra.max_map_mb * 1024.0 * 1024.0);
-    opt.progress = isatty(STDERR_FILENO) != 0;
-    opt.plots = !ra.no_plots;
-    opt.force = ra.force;
-    opt.cells = ra.cells;
-    if (!ra.shard.empty()) opt.shard = parseShard(ra.shard);
-    if (run_isolate && run_no_isolate) throw ConfigError("--isolate", "--isolate", "with --no-isolate", "one of the two");
-    if (run_no_isolate && cell_timeout_s > 0) throw ConfigError("--cell-timeout", "--cell-timeout", "with --no-isolate", "an isolated run (a limit kills a child process)");
-    opt.isolate = run_isolate;
-    opt.no_isolate = run_no_isolate;
-    opt.cell_timeout_s = cell_timeout_s;
-    opt.child_args = ra.forward();
-    if (const char* fd = std::getenv(kCellChildEnv)) {  // an isolated cell's child (harness/isolate.hpp)
-      opt.progress_fd = std::atoi(fd);
-      opt.cell_locks = false;
-      signal(SIGPIPE, SIG_IGN);  // a parent gone: the progress write fails, the cell still ends
-    }
-    installInterruptHandler();  // Ctrl-C: finish the frame, write what is done, mark the rest interrupted
-    return runSuite(suite, opt);
+    if (*simulate_cmd.cmd) return simulate_cmd.exec();
+    if (*twin.cmd) return twin.exec();
+    if (*plot.cmd) return plot.exec();
+    if (*render.cmd) return render.exec();
+    if (*merge.cmd) return merge.exec();
+    if (*compare.cmd) return compare.exec();
+    if (*methods.cmd) return methods.exec();
+    if (*cells.cmd) return cells.exec();
+    if (*slurm.cmd) return slurm.exec();
+    return run.exec();
   } catch (const std::exception& e) {
     std::cerr << "error: " << e.what() << "\n";
     return 2;

@@ -1,6 +1,6 @@
 #pragma once
 // A 64-bit FNV-1a hash of bytes, strings and files: the ids and cache keys of cells
-// (harness/cells.hpp). Not cryptographic: it tells versions apart, it does not defend against
+// (harness/sweep/cells.hpp). Not cryptographic: it tells versions apart, it does not defend against
 // collisions made on purpose.
 #include <cstdint>
 #include <string>

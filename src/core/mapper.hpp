@@ -1,6 +1,6 @@
 #pragma once
 // The one interface that every mapping method implements. The harness drives methods only through
-// it, never special-casing one. A factory (harness/registry.hpp) builds a Mapper from a name and
+// it, never special-casing one. A factory (harness/config/registry.hpp) builds a Mapper from a name and
 // JSON parameters.
 #include <cstddef>
 #include <optional>

@@ -123,6 +123,7 @@ std::string countText(double v) {
   return buf;
 }
 
+// Stays whole: one pass over the header's lines, whose elements and sizes the body checks use.
 std::string checkPlyHeader(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   std::string line;

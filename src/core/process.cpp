@@ -107,6 +107,7 @@ bool drain(int fd, std::string& out) {
 }
 }  // namespace
 
+// Stays whole: the spawn and the poll loop share the child's pid, its two pipes and the deadline.
 WatchedResult runWatched(const std::vector<std::string>& argv, const WatchOptions& opt) {
   WatchedResult res;
   if (argv.empty()) {

@@ -304,6 +304,78 @@ AdaptiveClassification classifyAdaptive(const DepthImage& D, const DepthImage& E
   return r;
 }
 
+namespace {
+
+// The fill of one run of pixels of r.set with `v`.
+void fillRun(AdaptiveClassification& r, int W, const detail::Run& run, PixelSet v) {
+  PixelSet* row = r.set.data() + static_cast<std::size_t>(run.row) * W;
+  std::fill(row + run.c0, row + run.c1, v);
+}
+
+// D_n regions below the blob size are supporting: back to the far plane for the corners; the
+// others are new.
+void keepNewBlobs(AdaptiveClassification& r, const PixelMask& is_new, int W, int H, std::size_t min_px) {
+  const detail::RunComponents rc = detail::runComponents(is_new, W, H);
+  for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+    const detail::Run& run = rc.runs[k];
+    if (rc.size_px[rc.comp[k]] < min_px) {
+      float* z = r.novel_zbuf.data() + static_cast<std::size_t>(run.row) * W;
+      std::fill(z + run.c0, z + run.c1, 1.0f);
+      continue;
+    }
+    fillRun(r, W, run, PixelSet::kNew);
+    r.new_object += static_cast<std::size_t>(run.c1 - run.c0);
+  }
+  r.supporting -= r.new_object;
+}
+
+// D_r regions count by their core after an opening (thin strips along silhouettes have none),
+// and are kept whole. The core lies inside its region, so only regions of at least min_px pixels
+// are opened (within their bounding box).
+void keepRemovalRegions(AdaptiveClassification& r, const DepthImage& D, const DepthImage& E, const Intrinsics& K,
+                        const AdaptiveParams& p, std::size_t min_px) {
+  const int W = D.width_px, H = D.height_px;
+  const PixelMask& is_removed = r.removal_candidates;
+  auto keptRegions = [&](const PixelMask& mask, const detail::RunComponents& rc) {
+    return detail::regionsWithCore(mask, W, H, rc, p.removal_erode_px, min_px);
+  };
+  detail::RunComponents rc = detail::runComponents(is_removed, W, H);
+  std::vector<std::uint8_t> keep = keptRegions(is_removed, rc);
+  if (p.removal_edge_guard_px > 0 && std::find(keep.begin(), keep.end(), std::uint8_t{1}) != keep.end()) {
+    // The D_r evidence: the candidates that do not overhang a silhouette (the map's rim
+    // continuing a surface the sensor sees right next to it). Evidence regions lie inside
+    // candidate regions and their cores inside candidate cores, so only the candidates of
+    // regions kept so far are tested. Remembered patches still take every candidate
+    // (removal_candidates).
+    std::vector<std::uint32_t> cand;
+    for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+      if (!keep[rc.comp[k]]) continue;
+      const detail::Run& run = rc.runs[k];
+      for (int c = run.c0; c < run.c1; ++c) cand.push_back(static_cast<std::uint32_t>(run.row * W + c));
+    }
+    const std::vector<std::uint8_t> over = detail::overhangFlags(D, E, K, p.classify_zbuf, p.removal_edge_guard_px, cand);
+    if (std::find(over.begin(), over.end(), std::uint8_t{1}) != over.end()) {
+      thread_local PixelMask evidence_scratch;  // reused (a fresh copy costs page faults)
+      PixelMask& evidence = evidence_scratch;
+      evidence = is_removed;
+      for (std::size_t k = 0; k < cand.size(); ++k)
+        if (over[k]) evidence[cand[k]] = 0;
+      rc = detail::runComponents(evidence, W, H);
+      keep = keptRegions(evidence, rc);
+    }
+  }
+  for (std::size_t k = 0; k < rc.runs.size(); ++k) {
+    if (!keep[rc.comp[k]]) continue;
+    const detail::Run& run = rc.runs[k];
+    const float* d = D.depth_m.data() + static_cast<std::size_t>(run.row) * W;
+    for (int c = run.c0; c < run.c1; ++c) r.supporting -= isValidDepth(d[c]) ? 1 : 0;  // was D_s
+    fillRun(r, W, run, PixelSet::kRemoved);
+    r.removed += static_cast<std::size_t>(run.c1 - run.c0);
+  }
+}
+
+}  // namespace
+
 void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics& K, const AdaptiveParams& p,
                       AdaptiveClassification& r) {
   const int W = D.width_px, H = D.height_px;
@@ -370,67 +442,9 @@ void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics
   r.unseen = any.unseen;
   r.supporting = any.supporting;
   const auto min_px = static_cast<std::size_t>(std::max(p.min_blob_px, 1));
-  auto fillRun = [&](const detail::Run& run, PixelSet v) {
-    PixelSet* row = r.set.data() + static_cast<std::size_t>(run.row) * W;
-    std::fill(row + run.c0, row + run.c1, v);
-  };
   // Blob analysis only when there are candidates (a static scene has few).
-  if (any.new_object > 0) {
-    // D_n regions below the blob size are supporting: back to the far plane for the corners.
-    const detail::RunComponents rc = detail::runComponents(is_new, W, H);
-    for (std::size_t k = 0; k < rc.runs.size(); ++k) {
-      const detail::Run& run = rc.runs[k];
-      if (rc.size_px[rc.comp[k]] < min_px) {
-        float* z = r.novel_zbuf.data() + static_cast<std::size_t>(run.row) * W;
-        std::fill(z + run.c0, z + run.c1, 1.0f);
-        continue;
-      }
-      fillRun(run, PixelSet::kNew);
-      r.new_object += static_cast<std::size_t>(run.c1 - run.c0);
-    }
-    r.supporting -= r.new_object;
-  }
-  if (any.removed >= min_px) {
-    // D_r regions count by their core after an opening (thin strips along silhouettes have none),
-    // and are kept whole. The core lies inside its region, so only regions of at least min_px
-    // pixels are opened (within their bounding box).
-    auto keptRegions = [&](const PixelMask& mask, const detail::RunComponents& rc) {
-      return detail::regionsWithCore(mask, W, H, rc, p.removal_erode_px, min_px);
-    };
-    detail::RunComponents rc = detail::runComponents(is_removed, W, H);
-    std::vector<std::uint8_t> keep = keptRegions(is_removed, rc);
-    if (p.removal_edge_guard_px > 0 && std::find(keep.begin(), keep.end(), std::uint8_t{1}) != keep.end()) {
-      // The D_r evidence: the candidates that do not overhang a silhouette (the map's rim
-      // continuing a surface the sensor sees right next to it). Evidence regions lie inside
-      // candidate regions and their cores inside candidate cores, so only the candidates of
-      // regions kept so far are tested. Remembered patches still take every candidate
-      // (removal_candidates).
-      std::vector<std::uint32_t> cand;
-      for (std::size_t k = 0; k < rc.runs.size(); ++k) {
-        if (!keep[rc.comp[k]]) continue;
-        const detail::Run& run = rc.runs[k];
-        for (int c = run.c0; c < run.c1; ++c) cand.push_back(static_cast<std::uint32_t>(run.row * W + c));
-      }
-      const std::vector<std::uint8_t> over = detail::overhangFlags(D, E, K, p.classify_zbuf, p.removal_edge_guard_px, cand);
-      if (std::find(over.begin(), over.end(), std::uint8_t{1}) != over.end()) {
-        thread_local PixelMask evidence_scratch;  // reused (a fresh copy costs page faults)
-        PixelMask& evidence = evidence_scratch;
-        evidence = is_removed;
-        for (std::size_t k = 0; k < cand.size(); ++k)
-          if (over[k]) evidence[cand[k]] = 0;
-        rc = detail::runComponents(evidence, W, H);
-        keep = keptRegions(evidence, rc);
-      }
-    }
-    for (std::size_t k = 0; k < rc.runs.size(); ++k) {
-      if (!keep[rc.comp[k]]) continue;
-      const detail::Run& run = rc.runs[k];
-      const float* d = D.depth_m.data() + static_cast<std::size_t>(run.row) * W;
-      for (int c = run.c0; c < run.c1; ++c) r.supporting -= isValidDepth(d[c]) ? 1 : 0;  // was D_s
-      fillRun(run, PixelSet::kRemoved);
-      r.removed += static_cast<std::size_t>(run.c1 - run.c0);
-    }
-  }
+  if (any.new_object > 0) keepNewBlobs(r, is_new, W, H, min_px);
+  if (any.removed >= min_px) keepRemovalRegions(r, D, E, K, p, min_px);
 }
 
 void novelUsable(const AdaptiveClassification& ac, int W, int H, const ClassifyParams& p, PixelMask& usable) {

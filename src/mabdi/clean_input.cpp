@@ -178,6 +178,90 @@ std::size_t keepAgreeing(const DepthImage& D, const Intrinsics& K, const Isometr
   return cleared;
 }
 
+namespace {
+
+// Only the far surface is eroded: a candidate within erode_px of a dropped edge pixel stays unless
+// one of them lies on its surface (within the allowance per pixel step).
+void keepNearSide(const DepthImage& D, const std::vector<std::uint8_t>& edge, const CleanParams& p, const EdgeAllowance& allow,
+                  std::vector<std::uint8_t>& near_edge) {
+  const int W = D.width_px, H = D.height_px;
+  parallelRows(H, [&](int row) {
+    for (int col = 0; col < W; ++col) {
+      const std::size_t i = static_cast<std::size_t>(row) * W + col;
+      if (!near_edge[i] || edge[i]) continue;
+      const float z = D.depth_m[i];
+      bool on_far = false;
+      for (int dr = -p.erode_px; dr <= p.erode_px && !on_far; ++dr)
+        for (int dc = -p.erode_px; dc <= p.erode_px && !on_far; ++dc) {
+          const int c = col + dc, rr = row + dr;
+          if (c < 0 || rr < 0 || c >= W || rr >= H) continue;
+          const std::size_t q = static_cast<std::size_t>(rr) * W + c;
+          on_far = edge[q] && std::abs(D.depth_m[q] - z) <= allow(z) * static_cast<float>(std::max(std::abs(dr), std::abs(dc)));
+        }
+      near_edge[i] = on_far;
+    }
+  });
+}
+
+// The grazing test: a surface at angle a to the ray changes the depth by about (z / f) tan(a) per
+// pixel; where the depth changes by less than half that for the steepest kept angle, along both
+// axes, the view cannot be grazing and the normal is not needed.
+struct GrazingTest {
+  GrazingTest(const DepthImage& depth, const Intrinsics& camera, const CleanParams& p)
+      : Z(depth), K(camera), W(depth.width_px), H(depth.height_px), rn(std::max(1, p.normal_px)),
+        min_cos(static_cast<float>(std::cos(std::min(p.max_angle_deg, 90.0) * kDeg))),
+        steep_per_px(0.5f * static_cast<float>(std::tan(std::min(p.max_angle_deg, 89.9) * kDeg) / std::max(camera.fx, camera.fy))) {}
+  bool mayBeSteep(int col, int row, float z) const {
+    const float lim = steep_per_px * z * static_cast<float>(rn);
+    auto steep = [&](int dc, int dr) {
+      const int c1 = col + dc * rn, r1 = row + dr * rn, c0 = col - dc * rn, r0 = row - dr * rn;
+      const float a = c1 >= 0 && r1 >= 0 && c1 < W && r1 < H ? Z.at(c1, r1) : 0.0f;
+      const float b = c0 >= 0 && r0 >= 0 && c0 < W && r0 < H ? Z.at(c0, r0) : 0.0f;
+      if (a > 0 && b > 0) return std::abs(a - b) > 2.0f * lim;
+      if (a > 0) return std::abs(a - z) > lim;
+      if (b > 0) return std::abs(b - z) > lim;
+      return false;
+    };
+    return steep(1, 0) || steep(0, 1);
+  }
+  bool grazing(int col, int row, float z, float allowance) const {
+    if (!mayBeSteep(col, row, z)) return false;
+    const float c = viewCosine(Z, K, col, row, rn, allowance);
+    return c >= 0 && c < min_cos;
+  }
+  const DepthImage& Z;
+  const Intrinsics& K;
+  int W, H, rn;
+  float min_cos, steep_per_px;
+};
+
+// Whether a measured pixel with fewer than min_neighbours 8-neighbours on its surface is isolated.
+bool isolated(const DepthImage& D, int col, int row, float z, float lim, int min_neighbours) {
+  int n = 0;
+  for (int dr = -1; dr <= 1; ++dr)
+    for (int dc = -1; dc <= 1; ++dc) {
+      if (!dr && !dc) continue;
+      const int c = col + dc, rr = row + dr;
+      if (c < 0 || rr < 0 || c >= D.width_px || rr >= D.height_px) continue;
+      const float zk = D.at(c, rr);
+      n += zk > 0 && std::abs(zk - z) <= (dr && dc ? 2.0f * lim : lim);
+    }
+  return n < min_neighbours;
+}
+
+void peripheryWeights(const Intrinsics& K, int W, int H, double periphery_px, std::vector<float>& weight) {
+  weight.resize(static_cast<std::size_t>(W) * H);
+  parallelRows(H, [&](int row) {
+    for (int col = 0; col < W; ++col) {
+      const double r = std::hypot(col - K.cx, row - K.cy) / periphery_px;
+      const double g = 1.0 + std::pow(r, 10.0);
+      weight[static_cast<std::size_t>(row) * W + col] = static_cast<float>(1.0 / (g * g));
+    }
+  });
+}
+
+}  // namespace
+
 CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel& sigma, const CleanParams& p,
                       DepthImage& out, std::vector<float>* weight) {
   const int W = D.width_px, H = D.height_px;
@@ -196,48 +280,10 @@ CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel
   for (std::size_t i = 0; i < D.size(); ++i) edge[i] = (sides[i] & drop_sides) != 0;
   std::vector<std::uint8_t>& near_edge = near_scratch;
   dilateInto(edge, W, H, p.erode_px, near_edge);
-  if (!p.erode_both_sides && p.erode_px > 0) {
-    // Only the far surface is eroded: a candidate stays unless a dropped edge pixel within reach
-    // lies on its surface (within the allowance per pixel step).
-    parallelRows(H, [&](int row) {
-      for (int col = 0; col < W; ++col) {
-        const std::size_t i = static_cast<std::size_t>(row) * W + col;
-        if (!near_edge[i] || edge[i]) continue;
-        const float z = D.depth_m[i];
-        bool on_far = false;
-        for (int dr = -p.erode_px; dr <= p.erode_px && !on_far; ++dr)
-          for (int dc = -p.erode_px; dc <= p.erode_px && !on_far; ++dc) {
-            const int c = col + dc, rr = row + dr;
-            if (c < 0 || rr < 0 || c >= W || rr >= H) continue;
-            const std::size_t q = static_cast<std::size_t>(rr) * W + c;
-            on_far = edge[q] && std::abs(D.depth_m[q] - z) <= allow(z) * static_cast<float>(std::max(std::abs(dr), std::abs(dc)));
-          }
-        near_edge[i] = on_far;
-      }
-    });
-  }
+  if (!p.erode_both_sides && p.erode_px > 0) keepNearSide(D, edge, p, allow, near_edge);
   const DepthImage smoothed = p.bilateral_px > 0 ? detail::bilateral(D, p.bilateral_px) : DepthImage();
-  const DepthImage& Zn = p.bilateral_px > 0 ? smoothed : D;
-  const float min_cos = static_cast<float>(std::cos(std::min(p.max_angle_deg, 90.0) * kDeg));
+  const GrazingTest graze(p.bilateral_px > 0 ? smoothed : D, K, p);
   const bool angle_test = p.max_angle_deg < 90.0;
-  // A surface at angle a to the ray changes the depth by about (z / f) tan(a) per pixel: where the
-  // depth changes by less than half that for the steepest kept angle, along both axes, the view
-  // cannot be grazing and the normal is not needed.
-  const int rn = std::max(1, p.normal_px);
-  const float steep_per_px = 0.5f * static_cast<float>(std::tan(std::min(p.max_angle_deg, 89.9) * kDeg) / std::max(K.fx, K.fy));
-  auto mayBeSteep = [&](const DepthImage& Z, int col, int row, float z) {
-    const float lim = steep_per_px * z * static_cast<float>(rn);
-    auto steep = [&](int dc, int dr) {
-      const int c1 = col + dc * rn, r1 = row + dr * rn, c0 = col - dc * rn, r0 = row - dr * rn;
-      const float a = c1 >= 0 && r1 >= 0 && c1 < W && r1 < H ? Z.at(c1, r1) : 0.0f;
-      const float b = c0 >= 0 && r0 >= 0 && c0 < W && r0 < H ? Z.at(c0, r0) : 0.0f;
-      if (a > 0 && b > 0) return std::abs(a - b) > 2.0f * lim;
-      if (a > 0) return std::abs(a - z) > lim;
-      if (b > 0) return std::abs(b - z) > lim;
-      return false;
-    };
-    return steep(1, 0) || steep(0, 1);
-  };
   out.width_px = W;
   out.height_px = H;
   out.depth_m.assign(D.size(), kInvalidDepth);
@@ -249,38 +295,12 @@ CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel
       const std::size_t i = static_cast<std::size_t>(row) * W + col;
       const float z = D.depth_m[i];
       if (!(z > 0)) continue;
-      if (edge[i]) {
-        why[i] = 1;
-        continue;
-      }
-      if (near_edge[i]) {
-        why[i] = 2;
-        continue;
-      }
-      if (p.min_neighbours > 0) {
-        const float lim = allow(z);
-        int n = 0;
-        for (int dr = -1; dr <= 1; ++dr)
-          for (int dc = -1; dc <= 1; ++dc) {
-            if (!dr && !dc) continue;
-            const int c = col + dc, rr = row + dr;
-            if (c < 0 || rr < 0 || c >= W || rr >= H) continue;
-            const float zk = D.at(c, rr);
-            n += zk > 0 && std::abs(zk - z) <= (dr && dc ? 2.0f * lim : lim);
-          }
-        if (n < p.min_neighbours) {
-          why[i] = 3;
-          continue;
-        }
-      }
-      if (angle_test && mayBeSteep(Zn, col, row, z)) {
-        const float c = viewCosine(Zn, K, col, row, std::max(1, p.normal_px), allow(z));
-        if (c >= 0 && c < min_cos) {
-          why[i] = 4;
-          continue;
-        }
-      }
-      out.depth_m[i] = z;
+      why[i] = edge[i] ? 1
+               : near_edge[i] ? 2
+               : p.min_neighbours > 0 && isolated(D, col, row, z, allow(z), p.min_neighbours) ? 3
+               : angle_test && graze.grazing(col, row, z, allow(z)) ? 4
+                                                                    : 0;
+      if (why[i] == 0) out.depth_m[i] = z;
     }
   });
   for (std::size_t i = 0; i < why.size(); ++i) {
@@ -292,16 +312,7 @@ CleanStats cleanInput(const DepthImage& D, const Intrinsics& K, const SigmaModel
       default: st.kept_px += out.depth_m[i] > 0; break;
     }
   }
-  if (weight && p.periphery_px > 0) {
-    weight->resize(D.size());
-    parallelRows(H, [&](int row) {
-      for (int col = 0; col < W; ++col) {
-        const double r = std::hypot(col - K.cx, row - K.cy) / p.periphery_px;
-        const double g = 1.0 + std::pow(r, 10.0);
-        (*weight)[static_cast<std::size_t>(row) * W + col] = static_cast<float>(1.0 / (g * g));
-      }
-    });
-  }
+  if (weight && p.periphery_px > 0) peripheryWeights(K, W, H, p.periphery_px, *weight);
   return st;
 }
 

@@ -107,15 +107,14 @@ void confirmedConflicts(const MeshMap& map, const Frame& frame, const RayHits& E
   }
 }
 
-EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
-                             const PixelMask& confirmed, const DepthUnits& u, double explained, double free_space,
-                             const EvidenceParams& p, int stamp, std::vector<std::vector<std::uint8_t>>& gone) {
-  EvidenceStats st;
+namespace {
+
+// 1. The pixels speak for the faces their rays meet first (serial: faces are shared by pixels):
+//    the faces they touched.
+std::vector<FaceRef> pixelsSpeak(MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
+                                 const PixelMask& confirmed, const EvidenceParams& p, std::uint16_t now, EvidenceStats& st) {
   const int W = frame.K.width_px, H = frame.K.height_px;
-  const std::uint16_t now = static_cast<std::uint16_t>(stamp & 0xFFFF);
   const std::size_t n_obj = map.numEvidenceObjects();
-  gone.assign(n_obj, {});
-  // 1. The pixels speak for the faces their rays meet first (serial: faces are shared by pixels).
   std::vector<FaceRef> touched;
   const int stride = std::max(1, p.stride_px);
   if (E.object_id.size() == set.size() && E.prim_id.size() == set.size()) {
@@ -143,12 +142,17 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
         }
       }
   }
+  return touched;
+}
+
+// 2. Each face the pixels spoke for settles its frame.
+void settleTouched(MeshMap& map, const std::vector<FaceRef>& touched, const EvidenceParams& p,
+                   std::vector<std::vector<std::uint8_t>>& gone, EvidenceStats& st) {
   auto mark = [&](std::uint32_t obj, std::uint32_t prim) {
     auto& g = gone[obj];
     if (g.empty()) g.assign(map.evidence(obj).size(), 0);
     g[prim] = 1;
   };
-  // 2. Each face the pixels spoke for settles its frame.
   for (const FaceRef& f : touched) {
     FaceEvidence& ev = map.evidence(f.obj)[f.prim];
     const bool supported = ev.now_support > 0 && ev.now_support >= ev.now_conflict;
@@ -163,9 +167,15 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
       st.faces_confirmed += confirmed_now;
     }
   }
-  // 3. The faces no pixel ray met (small ones, or those the rays pass at their corners, as the grid's
-  //    are), by their centroid's pixel, when they are the front-most surface there. In parallel over
-  //    the objects (each writes only its own faces' evidence and marks).
+}
+
+// 3. The faces no pixel ray met (small ones, or those the rays pass at their corners, as the grid's
+//    are), by their centroid's pixel, when they are the front-most surface there. In parallel over
+//    the objects (each writes only its own faces' evidence and marks).
+void unmetFaces(MeshMap& map, const Frame& frame, const RayHits& E, const PixelMask& confirmed, const DepthUnits& u,
+                double explained, double free_space, const EvidenceParams& p, std::uint16_t now,
+                std::vector<std::vector<std::uint8_t>>& gone, EvidenceStats& st) {
+  const std::size_t n_obj = map.numEvidenceObjects();
   const Projector look{frame, E, u, explained, free_space, confirmed, frame.T_W_C.inverse().matrix().cast<float>()};
   std::vector<std::size_t> expired_of(n_obj, 0), condemned_of(n_obj, 0), trusted_now_of(n_obj, 0), prov_of(n_obj, 0),
       trusted_of(n_obj, 0), supported_of(n_obj, 0), conflicted_of(n_obj, 0), confirmed_of(n_obj, 0);
@@ -212,6 +222,19 @@ EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E,
     st.faces_provisional += prov_of[obj];
     st.faces_trusted += trusted_of[obj];
   }
+}
+
+}  // namespace
+
+EvidenceStats updateEvidence(MeshMap& map, const Frame& frame, const RayHits& E, const std::vector<PixelSet>& set,
+                             const PixelMask& confirmed, const DepthUnits& u, double explained, double free_space,
+                             const EvidenceParams& p, int stamp, std::vector<std::vector<std::uint8_t>>& gone) {
+  EvidenceStats st;
+  const std::uint16_t now = static_cast<std::uint16_t>(stamp & 0xFFFF);
+  gone.assign(map.numEvidenceObjects(), {});
+  const std::vector<FaceRef> touched = pixelsSpeak(map, frame, E, set, confirmed, p, now, st);
+  settleTouched(map, touched, p, gone, st);
+  unmetFaces(map, frame, E, confirmed, u, explained, free_space, p, now, gone, st);
   return st;
 }
 

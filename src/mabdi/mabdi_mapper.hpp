@@ -237,6 +237,9 @@ class MabdiMapper : public Mapper {
   /// The pipeline with evidence (any mode): expected depth with bounded rays, the band's sets,
   /// vertex update, evidence and its removals, triangulation, map update.
   FrameResult integrateEvidence(const Frame& frame);
+  std::size_t removeByEvidence(const Frame& frame, const DepthUnits& u, const ModeThresholds& mt, double free_space,
+                               const EvidenceParams& evp, std::size_t& n_conflict_px, FrameResult& r);
+  std::size_t deferFlickering(const Frame& frame);
   /// Stage 0 (clean_input): `frame` with its depth cleaned into cleaned_, counters into `r`.
   const Frame& cleanFrame(const Frame& frame, FrameResult& r);
   /// Re-casts the conflict pixels whose faces were removed and classifies them anew.

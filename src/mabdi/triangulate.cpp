@@ -5,6 +5,8 @@
 
 namespace mabdi {
 
+// Stays whole: its two passes share the rows' usable spans and the scratch moved into locals
+// (which the compiler keeps in registers; a reference to a thread_local it cannot).
 TriangleMesh triangulateGrid(const DepthImage& D, const PixelMask& usable, const Intrinsics& K,
                              const Isometry3d& T_W_C, std::vector<std::uint32_t>* tri_pixel,
                              std::vector<std::uint32_t>* vertex_pixel) {

@@ -306,6 +306,91 @@ ObjectMotion parseMotion(const JsonObject& m) {
 
 }  // namespace
 
+namespace {
+
+// The scene's "events": objects that appear or disappear at a frame or a fraction of the run.
+void parseEvents(const JsonObject& top, SceneSpec& s) {
+  for (const auto& e : top.objects("events")) {
+    e.allowOnly({"object", "action", "frame", "fraction"});
+    SceneEvent ev;
+    ev.object = e.string("object");
+    if (s.objectIndex(ev.object) < 0) e.fail("object", "the name of an object of this scene");
+    const std::string a = e.string("action");
+    if (a != "appear" && a != "disappear") e.fail("action", "\"appear\" or \"disappear\"");
+    ev.appear = a == "appear";
+    if (e.has("frame") == e.has("fraction")) e.fail("frame", "exactly one of 'frame' (integer) or 'fraction' (0..1)");
+    if (e.has("frame")) {
+      ev.frame = e.integer("frame");
+      if (ev.frame < 0) e.fail("frame", "a frame index >= 0");
+    } else {
+      ev.fraction = e.number("fraction");
+      if (ev.fraction < 0 || ev.fraction > 1) e.fail("fraction", "a number in [0, 1]");
+    }
+    s.events.push_back(ev);
+  }
+}
+
+// The scene's "sensor": image size, field of view or focal lengths, principal point, range.
+void parseSensor(const JsonObject& top, const std::string& file, SceneSpec& s) {
+  const JsonObject so = top.object("sensor");
+  so.allowOnly({"width_px", "height_px", "vfov_deg", "fx", "fy", "cx", "cy", "min_depth_m", "max_depth_m"});
+  const int w = so.integer("width_px", 640), h = so.integer("height_px", 480);
+  if (w < 2 || w > 16384) so.fail("width_px", "an integer in [2, 16384]");
+  if (h < 2 || h > 16384) so.fail("height_px", "an integer in [2, 16384]");
+  const double vfov = so.number("vfov_deg", 60.0);
+  if (!(vfov > 0 && vfov < 180)) so.fail("vfov_deg", "a vertical field of view in (0, 180) degrees");
+  s.K = Intrinsics::fromVerticalFov(w, h, vfov, so.number("min_depth_m", 0.8), so.number("max_depth_m", 4.0));
+  s.K.fx = so.number("fx", s.K.fx);
+  s.K.fy = so.number("fy", s.K.fy);
+  s.K.cx = so.number("cx", s.K.cx);
+  s.K.cy = so.number("cy", s.K.cy);
+  s.K.validate(file + ": sensor");
+}
+
+// The scene's "trajectory": helix (its pads, heights and turns), line, static or a TUM file.
+void parseTrajectory(const JsonObject& top, const std::string& file, SceneSpec& s) {
+  const JsonObject t = top.object("trajectory");
+  s.trajectory.type = t.string("type", "helix");
+  if (s.trajectory.type == "helix") {
+    t.allowOnly({"type", "pad_x_m", "pad_z_m", "extent_pad_m", "y_m", "look_y_m", "turns"});
+    HelixParams& h = s.trajectory.helix;
+    h.pad_x_m = t.number("pad_x_m", h.pad_x_m);
+    h.pad_z_m = t.number("pad_z_m", h.pad_z_m);
+    h.extent_pad_m = t.number("extent_pad_m", h.extent_pad_m);
+    h.turns = t.number("turns", h.turns);
+    for (const char* key : {"y_m", "look_y_m"}) {
+      if (!t.has(key)) continue;
+      const json& v = t.raw(key);
+      if (!v.is_array() || v.size() != 2 || !v[0].is_number() || !v[1].is_number())
+        t.fail(key, "two numbers [start, end] in metres");
+      double& a = std::string(key) == "y_m" ? h.y0_m : h.look_y0_m;
+      double& b = std::string(key) == "y_m" ? h.y1_m : h.look_y1_m;
+      a = v[0].get<double>();
+      b = v[1].get<double>();
+    }
+  } else if (s.trajectory.type == "line") {
+    t.allowOnly({"type", "start_m", "end_m", "look_at_m"});
+    s.trajectory.start_m = t.vec3("start_m");
+    s.trajectory.end_m = t.vec3("end_m");
+    s.trajectory.look_at_m = t.vec3("look_at_m");
+  } else if (s.trajectory.type == "static") {
+    t.allowOnly({"type", "eye_m", "look_at_m"});
+    s.trajectory.start_m = s.trajectory.end_m = t.vec3("eye_m");
+    s.trajectory.look_at_m = t.vec3("look_at_m");
+    if ((s.trajectory.look_at_m - s.trajectory.start_m).norm() < 1e-9) t.fail("look_at_m", "a point other than eye_m");
+  } else if (s.trajectory.type == "tum") {
+    t.allowOnly({"type", "file"});
+    fs::path p = t.string("file");
+    if (p.is_relative()) p = fs::path(file).parent_path() / p;
+    s.trajectory.file = p.string();
+    if (!pathExists(p)) t.fail("file", "an existing TUM trajectory file (not found: " + p.string() + ")");
+  } else {
+    t.fail("type", "one of: helix, line, static, tum");
+  }
+}
+
+}  // namespace
+
 SceneSpec parseScene(const json& j, const std::string& file) {
   const JsonObject top(j, file, "");
   top.allowOnly({"name", "description", "objects", "events", "motions", "sensor", "trajectory", "frames"});
@@ -342,81 +427,9 @@ SceneSpec parseScene(const json& j, const std::string& file) {
     }
     s.objects.push_back(std::move(obj));
   }
-  if (top.has("events")) {
-    for (const auto& e : top.objects("events")) {
-      e.allowOnly({"object", "action", "frame", "fraction"});
-      SceneEvent ev;
-      ev.object = e.string("object");
-      if (s.objectIndex(ev.object) < 0) e.fail("object", "the name of an object of this scene");
-      const std::string a = e.string("action");
-      if (a != "appear" && a != "disappear") e.fail("action", "\"appear\" or \"disappear\"");
-      ev.appear = a == "appear";
-      if (e.has("frame") == e.has("fraction")) e.fail("frame", "exactly one of 'frame' (integer) or 'fraction' (0..1)");
-      if (e.has("frame")) {
-        ev.frame = e.integer("frame");
-        if (ev.frame < 0) e.fail("frame", "a frame index >= 0");
-      } else {
-        ev.fraction = e.number("fraction");
-        if (ev.fraction < 0 || ev.fraction > 1) e.fail("fraction", "a number in [0, 1]");
-      }
-      s.events.push_back(ev);
-    }
-  }
-  if (top.has("sensor")) {
-    const JsonObject so = top.object("sensor");
-    so.allowOnly({"width_px", "height_px", "vfov_deg", "fx", "fy", "cx", "cy", "min_depth_m", "max_depth_m"});
-    const int w = so.integer("width_px", 640), h = so.integer("height_px", 480);
-    if (w < 2 || w > 16384) so.fail("width_px", "an integer in [2, 16384]");
-    if (h < 2 || h > 16384) so.fail("height_px", "an integer in [2, 16384]");
-    const double vfov = so.number("vfov_deg", 60.0);
-    if (!(vfov > 0 && vfov < 180)) so.fail("vfov_deg", "a vertical field of view in (0, 180) degrees");
-    s.K = Intrinsics::fromVerticalFov(w, h, vfov, so.number("min_depth_m", 0.8), so.number("max_depth_m", 4.0));
-    s.K.fx = so.number("fx", s.K.fx);
-    s.K.fy = so.number("fy", s.K.fy);
-    s.K.cx = so.number("cx", s.K.cx);
-    s.K.cy = so.number("cy", s.K.cy);
-    s.K.validate(file + ": sensor");
-  }
-  if (top.has("trajectory")) {
-    const JsonObject t = top.object("trajectory");
-    s.trajectory.type = t.string("type", "helix");
-    if (s.trajectory.type == "helix") {
-      t.allowOnly({"type", "pad_x_m", "pad_z_m", "extent_pad_m", "y_m", "look_y_m", "turns"});
-      HelixParams& h = s.trajectory.helix;
-      h.pad_x_m = t.number("pad_x_m", h.pad_x_m);
-      h.pad_z_m = t.number("pad_z_m", h.pad_z_m);
-      h.extent_pad_m = t.number("extent_pad_m", h.extent_pad_m);
-      h.turns = t.number("turns", h.turns);
-      for (const char* key : {"y_m", "look_y_m"}) {
-        if (!t.has(key)) continue;
-        const json& v = t.raw(key);
-        if (!v.is_array() || v.size() != 2 || !v[0].is_number() || !v[1].is_number())
-          t.fail(key, "two numbers [start, end] in metres");
-        double& a = std::string(key) == "y_m" ? h.y0_m : h.look_y0_m;
-        double& b = std::string(key) == "y_m" ? h.y1_m : h.look_y1_m;
-        a = v[0].get<double>();
-        b = v[1].get<double>();
-      }
-    } else if (s.trajectory.type == "line") {
-      t.allowOnly({"type", "start_m", "end_m", "look_at_m"});
-      s.trajectory.start_m = t.vec3("start_m");
-      s.trajectory.end_m = t.vec3("end_m");
-      s.trajectory.look_at_m = t.vec3("look_at_m");
-    } else if (s.trajectory.type == "static") {
-      t.allowOnly({"type", "eye_m", "look_at_m"});
-      s.trajectory.start_m = s.trajectory.end_m = t.vec3("eye_m");
-      s.trajectory.look_at_m = t.vec3("look_at_m");
-      if ((s.trajectory.look_at_m - s.trajectory.start_m).norm() < 1e-9) t.fail("look_at_m", "a point other than eye_m");
-    } else if (s.trajectory.type == "tum") {
-      t.allowOnly({"type", "file"});
-      fs::path p = t.string("file");
-      if (p.is_relative()) p = fs::path(file).parent_path() / p;
-      s.trajectory.file = p.string();
-      if (!pathExists(p)) t.fail("file", "an existing TUM trajectory file (not found: " + p.string() + ")");
-    } else {
-      t.fail("type", "one of: helix, line, static, tum");
-    }
-  }
+  if (top.has("events")) parseEvents(top, s);
+  if (top.has("sensor")) parseSensor(top, file, s);
+  if (top.has("trajectory")) parseTrajectory(top, file, s);
   return s;
 }
 

@@ -85,23 +85,10 @@ Intrinsics loadCameraFile(const std::string& path, double* scale, SigmaModel* se
   return K;
 }
 
-TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(dir), scale_(opt.depth_scale) {
-  if (!isDirectory(dir)) throw IoError(dir + ": dataset folder not found (expected a TUM RGB-D sequence folder)");
-  if (!(opt.max_time_diff_s > 0)) throw ConfigError(dir, "max_time_diff_s", std::to_string(opt.max_time_diff_s), "a positive tolerance in seconds");
-  // Intrinsics.
-  if (opt.camera == "fr1" || opt.camera == "fr2" || opt.camera == "fr3") {
-    K_ = tumSensorIntrinsics(opt.camera);
-    sensor_ = tumKinectSensor();
-  } else {
-    const std::string cam = opt.camera.empty() ? (fs::path(dir) / "camera.json").string() : opt.camera;
-    if (!pathExists(cam))
-      throw IoError(cam + ": camera file not found; expected camera.json in the sequence (as `simulate` writes it) or --camera FILE|fr1|fr2|fr3");
-    K_ = loadCameraFile(cam, &scale_, &sensor_);
-  }
-  applySensorNames(sensor_, opt.sensor_model, opt.pose_error, dir);
-  sensor_.near_m = K_.min_depth_m;
-  sensor_.far_m = K_.max_depth_m;
-  // Depth listing.
+namespace {
+
+// The depth frames of the sequence, by timestamp: depth.txt's lines, or the PNG files in depth/.
+std::vector<std::pair<double, std::string>> depthListing(const std::string& dir) {
   std::vector<std::pair<double, std::string>> listing;
   const fs::path list = fs::path(dir) / "depth.txt";
   if (pathExists(list)) {
@@ -133,6 +120,42 @@ TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(d
     throw IoError(dir + ": neither depth.txt nor a depth/ folder found (expected the TUM RGB-D layout)");
   }
   if (listing.empty()) throw IoError(list.string() + ": no depth frames listed");
+  return listing;
+}
+
+// The motion about a pose: speed and turn rate over the poses a frame period (1/30 s) apart around it.
+void motionAt(const std::vector<StampedPose>& poses, int pi, TumFrameEntry& e) {
+  int a = pi, b = pi;
+  while (a > 0 && poses[pi].timestamp_s - poses[a].timestamp_s < 0.0167) --a;
+  while (b + 1 < static_cast<int>(poses.size()) && poses[b].timestamp_s - poses[pi].timestamp_s < 0.0167) ++b;
+  const double span = poses[b].timestamp_s - poses[a].timestamp_s;
+  if (span > 0) {
+    e.speed_mps = (poses[b].T_W_C.translation() - poses[a].T_W_C.translation()).norm() / span;
+    e.turn_radps = Eigen::AngleAxisd(poses[b].T_W_C.linear() * poses[a].T_W_C.linear().transpose()).angle() / span;
+  }
+}
+
+}  // namespace
+
+TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(dir), scale_(opt.depth_scale) {
+  if (!isDirectory(dir)) throw IoError(dir + ": dataset folder not found (expected a TUM RGB-D sequence folder)");
+  if (!(opt.max_time_diff_s > 0)) throw ConfigError(dir, "max_time_diff_s", std::to_string(opt.max_time_diff_s), "a positive tolerance in seconds");
+  // Intrinsics.
+  if (opt.camera == "fr1" || opt.camera == "fr2" || opt.camera == "fr3") {
+    K_ = tumSensorIntrinsics(opt.camera);
+    sensor_ = tumKinectSensor();
+  } else {
+    const std::string cam = opt.camera.empty() ? (fs::path(dir) / "camera.json").string() : opt.camera;
+    if (!pathExists(cam))
+      throw IoError(cam + ": camera file not found; expected camera.json in the sequence (as `simulate` writes it) or --camera FILE|fr1|fr2|fr3");
+    K_ = loadCameraFile(cam, &scale_, &sensor_);
+  }
+  applySensorNames(sensor_, opt.sensor_model, opt.pose_error, dir);
+  sensor_.near_m = K_.min_depth_m;
+  sensor_.far_m = K_.max_depth_m;
+  // Depth listing.
+  const std::vector<std::pair<double, std::string>> listing = depthListing(dir);
+  const fs::path list = fs::path(dir) / "depth.txt";
   // Poses.
   const fs::path gt = fs::path(dir) / "groundtruth.txt";
   if (!pathExists(gt)) throw IoError(gt.string() + ": ground-truth trajectory not found (expected camera-to-world poses)");
@@ -153,15 +176,7 @@ TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(d
     e.depth_file = listing[i].second;
     e.pose = poses[pi];
     e.pose_dt_s = std::abs(poses[pi].timestamp_s - e.timestamp_s);
-    // The motion there: the poses about a frame period (1/30 s) apart around it.
-    int a = pi, b = pi;
-    while (a > 0 && poses[pi].timestamp_s - poses[a].timestamp_s < 0.0167) --a;
-    while (b + 1 < static_cast<int>(poses.size()) && poses[b].timestamp_s - poses[pi].timestamp_s < 0.0167) ++b;
-    const double span = poses[b].timestamp_s - poses[a].timestamp_s;
-    if (span > 0) {
-      e.speed_mps = (poses[b].T_W_C.translation() - poses[a].T_W_C.translation()).norm() / span;
-      e.turn_radps = Eigen::AngleAxisd(poses[b].T_W_C.linear() * poses[a].T_W_C.linear().transpose()).angle() / span;
-    }
+    motionAt(poses, pi, e);  // the motion there
     frames_.push_back(e);
     ++kept;
   }

@@ -3,7 +3,7 @@
 #include <cmath>
 
 #include "core/errors.hpp"
-#include "harness/registry.hpp"
+#include "harness/config/registry.hpp"
 #include "python/host/py_host.hpp"
 #include "python/host/python_methods.hpp"
 

@@ -14,7 +14,7 @@
 
 namespace mabdi {
 
-/// Registers the provider of "python:" methods (harness/registry.hpp). Call once, at start.
+/// Registers the provider of "python:" methods (harness/config/registry.hpp). Call once, at start.
 void registerPythonMethods();
 
 namespace detail {

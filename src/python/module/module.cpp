@@ -12,9 +12,9 @@
 #include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/process.hpp"
-#include "harness/frame_source.hpp"
-#include "harness/registry.hpp"
-#include "harness/suite.hpp"
+#include "harness/run/frame_source.hpp"
+#include "harness/config/registry.hpp"
+#include "harness/config/suite.hpp"
 #include "scene/scene.hpp"
 #include "sensor/depth_sensor.hpp"
 
@@ -233,6 +233,7 @@ py::dict runSuiteCli(const std::string& suite, const std::string& out, const std
 }  // namespace
 }  // namespace mabdi
 
+// Stays whole: the module's table of bindings, one declaration per name.
 PYBIND11_MODULE(mabdi_bench, m) {
   using namespace mabdi;
   m.doc() = "mabdi-bench from Python: the simulator, the built-in mappers, suites and reports (README, \"Python\")";
