@@ -5,6 +5,7 @@
 
 #include <functional>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "scene/scene.hpp"
@@ -57,6 +58,23 @@ std::size_t walkSequence(benchmark::State& state, const std::function<std::uniqu
     ++k;
   }
   return k;
+}
+
+/// Runs the registered benchmarks with their repetitions interleaved in a random order unless the
+/// command line says otherwise, so that the heap's and the page cache's state late in the run does
+/// not fall on one side of a ratio. Returns main's exit status.
+inline int runInterleaved(int argc, char** argv) {
+  std::vector<char*> args(argv, argv + argc);
+  std::string interleave = "--benchmark_enable_random_interleaving=true";
+  bool given = false;
+  for (int i = 1; i < argc; ++i) given |= std::string(argv[i]).rfind("--benchmark_enable_random_interleaving", 0) == 0;
+  if (!given) args.insert(args.begin() + 1, interleave.data());
+  int n = static_cast<int>(args.size());
+  benchmark::Initialize(&n, args.data());
+  if (benchmark::ReportUnrecognizedArguments(n, args.data())) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
 }
 
 }  // namespace mabdi::bench

@@ -53,15 +53,5 @@ BENCHMARK(BM_AppendThroughAbi)->Unit(benchmark::kMillisecond)->UseRealTime()->It
 BENCHMARK(BM_AbiCallFloor)->Unit(benchmark::kMicrosecond)->UseRealTime()->Iterations(50)->Repetitions(10)->ReportAggregatesOnly(true);
 
 int main(int argc, char** argv) {
-  std::vector<char*> args(argv, argv + argc);
-  std::string interleave = "--benchmark_enable_random_interleaving=true";
-  bool given = false;
-  for (int i = 1; i < argc; ++i) given |= std::string(argv[i]).rfind("--benchmark_enable_random_interleaving", 0) == 0;
-  if (!given) args.insert(args.begin() + 1, interleave.data());
-  int n = static_cast<int>(args.size());
-  benchmark::Initialize(&n, args.data());
-  if (benchmark::ReportUnrecognizedArguments(n, args.data())) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  return 0;
+  return runInterleaved(argc, argv);
 }

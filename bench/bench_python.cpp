@@ -81,15 +81,5 @@ BENCHMARK(BM_CallFloorPython)->Unit(benchmark::kMicrosecond)->UseRealTime()->Ite
 int main(int argc, char** argv) {
   registerPythonMethods();
   bunniesSequence();  // rendered before any benchmark's clock
-  std::vector<char*> args(argv, argv + argc);
-  std::string interleave = "--benchmark_enable_random_interleaving=true";
-  bool given = false;
-  for (int i = 1; i < argc; ++i) given |= std::string(argv[i]).rfind("--benchmark_enable_random_interleaving", 0) == 0;
-  if (!given) args.insert(args.begin() + 1, interleave.data());
-  int n = static_cast<int>(args.size());
-  benchmark::Initialize(&n, args.data());
-  if (benchmark::ReportUnrecognizedArguments(n, args.data())) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  return 0;
+  return runInterleaved(argc, argv);
 }

@@ -130,7 +130,7 @@ struct RunArgs {
     c->add_option("--pose-error", pose_error,
                   "Dataset runs: the poses' error (exact, mocap, or \"T_MM,ROT_DEG[,TIME_MS]\") over camera.json's");
     c->add_option("--plugin", plugins, "Load a method plugin (a .so built against mabdi_bench/plugin.h, or a name N for libmabdi_N.so; repeatable)");
-    c->add_option("--python", pythons, "Run a Python method beside the suite's: FILE.py:Class (its label the class's name; repeatable)");
+    c->add_option("--python", pythons, "Run a Python method beside the suite's: FILE.py:Class or module:Class (its label the class's name; repeatable)");
     c->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
     c->add_option("--quality-every", quality_every, "Also measure quality every K frames (0: final mesh only)")->check(CLI::Range(0, 1000000));
     c->add_flag("--no-render", no_render, "Do not draw the pictures of the meshes (meshes.png, error.png, progression.png)");
@@ -216,14 +216,8 @@ struct RunArgs {
   std::vector<std::pair<std::string, std::string>> pythonMethods() const {
     std::vector<std::pair<std::string, std::string>> out;
     for (const auto& p : pythons) {
-      const std::size_t colon = p.rfind(':');
-      if (colon == std::string::npos || colon == 0 || colon + 1 == p.size() || !pathExists(p.substr(0, colon)))
-        throw ConfigError("--python", "--python", "\"" + p + "\"", "FILE.py:Class, an existing Python file and a class in it");
-      const std::string label = p.substr(colon + 1);
-      if (const std::string why = fileNameProblem(label); !why.empty())
-        throw ConfigError("--python", "--python", "the class \"" + label + "\" (" + why + ")", "a class name that is a valid label");
-      const std::string name = "python:" + fs::absolute(p.substr(0, colon)).lexically_normal().string() + ":" + label;
-      if (!providerOf(name)) throw ConfigError("--python: this mabdi-bench was built without Python (MABDI_BUILD_PYTHON=OFF)");
+      const std::string name = pythonMethodName(p, "", "--python", "--python");
+      const std::string label = name.substr(name.rfind(':') + 1);  // the class: letters, digits and _
       validateMethodParams(name, json::object(), "--python " + p);
       out.emplace_back(label, name);
     }

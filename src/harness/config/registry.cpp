@@ -73,11 +73,10 @@ void registerMethodProvider(std::shared_ptr<MethodProvider> provider) { provider
 
 MethodProvider* providerOf(const std::string& name) {
   for (const auto& p : providers())
-    if (hasProviderPrefix(name, p->prefix())) return p.get();
+    if (name.rfind(p->prefix(), 0) == 0) return p.get();
   return nullptr;
 }
 
-bool hasProviderPrefix(const std::string& name, const std::string& prefix) { return name.rfind(prefix, 0) == 0; }
 
 std::unique_ptr<Mapper> makeMapper(const std::string& name, const json& params, const std::string& context) {
   if (MethodProvider* p = providerOf(name)) return p->make(name, params, context);

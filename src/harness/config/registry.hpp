@@ -44,7 +44,5 @@ class MethodProvider {
 void registerMethodProvider(std::shared_ptr<MethodProvider> provider);
 /// The provider of `name` (its prefix), or nullptr.
 MethodProvider* providerOf(const std::string& name);
-/// The prefix-form names that no registered provider answers for ("python:"), for the message.
-bool hasProviderPrefix(const std::string& name, const std::string& prefix);
 
 }  // namespace mabdi

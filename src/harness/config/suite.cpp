@@ -39,6 +39,32 @@ std::string valueName(const json& v) {
 
 }  // namespace
 
+std::string pythonMethodName(const std::string& target, const std::string& base_dir, const std::string& file,
+                             const std::string& field) {
+  constexpr const char* kForm = "\"FILE.py:Class\" (FILE relative to the suite file) or \"module:Class\"";
+  const std::string got = "\"" + target + "\"";
+  const std::size_t colon = target.rfind(':');
+  if (colon == std::string::npos || colon == 0 || colon + 1 == target.size()) throw ConfigError(file, field, got, kForm);
+  std::string where = target.substr(0, colon);
+  const std::string cls = target.substr(colon + 1);
+  for (unsigned char c : cls)
+    if (!(std::isalnum(c) || c == '_')) throw ConfigError(file, field, got, std::string(kForm) + ": a class name of letters, digits and _");
+  if (where.find('/') != std::string::npos || fs::path(where).extension() == ".py") {
+    fs::path p(where);
+    const fs::path beside = fs::path(base_dir) / p;
+    if (!p.is_absolute() && !base_dir.empty() && pathExists(beside)) p = beside;
+    if (!pathExists(p))
+      throw IoError(file + ": " + field + ": " + where + ": no such file (looked " +
+                    (base_dir.empty() ? std::string() : "beside the suite file, " + beside.string() + ", and ") +
+                    "in the working folder); expected " + kForm);
+    where = fs::absolute(p).lexically_normal().string();
+  }
+  if (!providerOf("python:"))
+    throw ConfigError(file, field, got,
+                      std::string(kForm) + ", in a mabdi-bench built with Python (MABDI_BUILD_PYTHON=ON, the default of tools/bootstrap.sh); this one has none");
+  return "python:" + where + ":" + cls;
+}
+
 std::string fileNameProblem(const std::string& name) {
   if (name.empty()) return "it is empty";
   if (name == "." || name == "..") return "it names a folder ('" + name + "')";
@@ -52,30 +78,11 @@ std::string fileNameProblem(const std::string& name) {
 namespace {
 constexpr const char* kNameForm = "a name of letters, digits and _ - . = + , (it becomes a file or folder name under --out)";
 
-// A Python method's registry name from its entry's "python": "FILE.py:Class" (FILE relative to
-// the suite's folder, else to the working folder) or "module:Class" (on sys.path and PYTHONPATH):
-// "python:/abs/FILE.py:Class" or "python:module:Class".
-std::string pythonMethodName(const JsonObject& entry) {
-  constexpr const char* kForm = "\"FILE.py:Class\" (FILE relative to the suite file) or \"module:Class\"";
+// A Python method's registry name from its entry's "python" (pythonMethodName, suite.hpp).
+std::string pythonMethodOf(const JsonObject& entry) {
   if (entry.has("method")) entry.fail("method", "no \"method\" beside \"python\": the Python class is the method");
-  const std::string target = entry.string("python");
-  const std::size_t colon = target.rfind(':');
-  if (colon == std::string::npos || colon == 0 || colon + 1 == target.size()) entry.fail("python", kForm);
-  std::string where = target.substr(0, colon);
-  const std::string cls = target.substr(colon + 1);
-  for (unsigned char c : cls)
-    if (!(std::isalnum(c) || c == '_')) entry.fail("python", std::string(kForm) + ": a class name of letters, digits and _");
-  if (where.find('/') != std::string::npos || fs::path(where).extension() == ".py") {
-    fs::path p(where);
-    const fs::path beside = fs::path(entry.file()).parent_path() / p;
-    if (!p.is_absolute() && pathExists(beside)) p = beside;
-    if (!pathExists(p))
-      throw IoError(entry.file() + ": " + entry.fieldPath("python") + ": " + where + ": no such file (looked beside the suite file, " +
-                    beside.string() + ", and in the working folder); expected " + kForm);
-    where = fs::absolute(p).lexically_normal().string();
-  }
-  if (!providerOf("python:")) entry.fail("python", std::string(kForm) + ", in a mabdi-bench built with Python (MABDI_BUILD_PYTHON=ON, the default of tools/bootstrap.sh); this one has none");
-  return "python:" + where + ":" + cls;
+  return pythonMethodName(entry.string("python"), fs::path(entry.file()).parent_path().string(), entry.file(),
+                          entry.fieldPath("python"));
 }
 
 // Method specs from a "methods" object: label -> {"method": name?, params...} or {"python": ..., params...}.
@@ -91,7 +98,7 @@ std::vector<MethodSpec> parseMethods(const JsonObject& parent, const std::string
     spec.label = it.key();
     spec.params = it.value();
     if (entry.has("python")) {
-      spec.method = pythonMethodName(entry);
+      spec.method = pythonMethodOf(entry);
       spec.params.erase("python");
       out.push_back(spec);
       continue;

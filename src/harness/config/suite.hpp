@@ -81,6 +81,12 @@ struct SuiteSpec {
 /// Parse and validate a suite (structure, keys, types, method names and parameters). Throws
 /// ConfigError naming `file` and the field.
 SuiteSpec parseSuite(const json& j, const std::string& file);
+/// A Python method's registry name from "FILE.py:Class" (FILE relative to `base_dir` when it is
+/// there, else to the working folder; made absolute) or "module:Class": "python:WHERE:Class".
+/// ConfigError / IoError naming `file` and `field` for another form, a missing file, or a build
+/// without Python.
+std::string pythonMethodName(const std::string& target, const std::string& base_dir, const std::string& file,
+                             const std::string& field);
 /// Why `name` may not become a file or folder name under --out (empty: it may): only letters,
 /// digits and _ - . = + , are allowed, and not "." or "..", so a name cannot climb out of the
 /// output folder, name a device or hold a shell or control character.
