@@ -121,6 +121,8 @@ add_library(mabdi_method
   src/mabdi/triangulate.cpp
   src/mabdi/sampled_domain.cpp
   src/mabdi/map_update.cpp
+  src/mabdi/map_mesh.cpp
+  src/mabdi/map_rays.cpp
   src/mabdi/map_remove.cpp
   src/mabdi/vertex_update.cpp
   src/mabdi/vertex_filter.cpp

@@ -158,7 +158,7 @@ const SampledInputs& sampledInputs() {
   static SampledInputs in = [] {
     SampledInputs s;
     MabdiParams mp;
-    mp.triangulation = "sampled";
+    mp.triangulate.method = "sampled";
     MabdiMapper mapper(mp);
     const ClassifyParams cp = mp.classifyParams();
     for (const Frame& f : bunniesSequence().frames) {
@@ -198,9 +198,9 @@ static void BM_SampledTriangulate(benchmark::State& state) {
   const auto& seq = bunniesSequence();
   const SampledInputs& in = sampledInputs();
   MabdiParams mp;
-  mp.triangulation = "sampled";
-  if (state.range(1) == 1) mp.max_error_sigmas = 0;
-  if (state.range(1) == 2) mp.sample_floor = mp.sample_gain = 0;
+  mp.triangulate.method = "sampled";
+  if (state.range(1) == 1) mp.triangulate.max_error_sigmas = 0;
+  if (state.range(1) == 2) mp.triangulate.sample_floor = mp.triangulate.sample_gain = 0;
   const SampledParams p = mp.sampledParams();
   std::size_t k = 0, faces = 0, vertices = 0;
   for (auto _ : state) {
@@ -220,7 +220,7 @@ BENCHMARK(BM_SampledTriangulate)->ArgsProduct({{0, 1}, {0, 1, 2}})->Unit(benchma
 static void BM_MabdiSampledFrame(benchmark::State& state) {
   methodFrames<MabdiMapper>(state, [] {
     MabdiParams mp;
-    mp.triangulation = "sampled";
+    mp.triangulate.method = "sampled";
     return std::make_unique<MabdiMapper>(mp);
   });
 }

@@ -42,7 +42,7 @@ export SLURM_CONF="$T/cluster_state/slurm.conf"
 # repetitions; and a run whose scene does not exist (its tasks fail).
 cat > "$T/grid.json" <<JSON
 {"name": "tiny_grid", "repetitions": 2, "render": {"width_px": 160, "height_px": 120},
- "methods": {"mabdi": {"mode": "reference", "classify_zbuf": [0.005, 0.02]}, "append": {},
+ "methods": {"mabdi": {"units": "zbuffer", "classify.threshold_zbuf": [0.005, 0.02]}, "append": {},
              "tsdf": {"voxel_size_m": [0.04, 0.08], "extract_every": 2}},
  "runs": [{"name": "noisy", "scene": "$DATA/tiny_scene.json", "frames": 3, "noise": "kinect", "seed": 3},
           {"name": "broken", "scene": "$T/no_such_scene.json", "frames": 2, "repetitions": 1}]}

@@ -78,8 +78,8 @@ TEST(Adaptive, FourSetsFromExpectedAndMeasuredDepth) {
 namespace {
 MabdiParams adaptiveParams() {
   MabdiParams p;
-  p.mode = "adaptive";
-  p.min_blob_px = 10;
+  p.removal.method = "immediate";
+  p.removal.min_blob_px = 10;
   return p;
 }
 }  // namespace
@@ -139,9 +139,9 @@ TEST(Adaptive, RememberedPatchesLoseTheirSliversToo) {
   for (int memory : {10, 0}) {
     BoxWall s;
     MabdiParams p = adaptiveParams();
-    p.min_blob_px = 30;
-    p.removal_memory_frames = memory;
-    p.removal_free_space_faces = false;  // the memory alone (the free-space rule takes the strip too)
+    p.removal.min_blob_px = 30;
+    p.removal.memory_frames = memory;
+    p.removal.free_space_faces = false;  // the memory alone (the free-space rule takes the strip too)
     MabdiMapper m(p);
     m.integrate(renderFrame(s.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
     ASSERT_GT(facesOnBox(m.extractMesh(), s), 200);
@@ -166,9 +166,9 @@ TEST(Adaptive, FreeSpaceFacesGoWithoutAnyMemory) {
   const Intrinsics K = test::smallCamera(64, 48);
   BoxWall s;
   MabdiParams p = adaptiveParams();
-  p.min_blob_px = 30;
-  p.removal_memory_frames = 0;
-  p.removal_free_space_faces = true;
+  p.removal.min_blob_px = 30;
+  p.removal.memory_frames = 0;
+  p.removal.free_space_faces = true;
   MabdiMapper m(p);
   m.integrate(renderFrame(s.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
   s.world.setEnabled(s.box, false);
@@ -194,7 +194,7 @@ TEST(Adaptive, FreeSpaceFacesNeedAllThreeVerticesSeenThrough) {
   BoxWall s;
   const PushedPixels px(s.world);
   MabdiParams p = adaptiveParams();
-  p.removal_free_space_faces = true;
+  p.removal.free_space_faces = true;
   MabdiMapper m(p);
   m.integrate(px.f);
   const std::size_t faces = *m.stats().faces;
@@ -208,7 +208,7 @@ TEST(Adaptive, FreeSpaceFacesNeedAllThreeVerticesSeenThrough) {
   EXPECT_EQ(counter(m.integrate(px.cluster), "faces_removed_free_space"), 8.0);
   // Its own threshold: 0.5 m behind the box face at 1.7 m is 0.13 in z-buffer units, under 0.2.
   MabdiParams q = p;
-  q.removal_free_space_zbuf = 0.2;
+  q.removal.free_space_zbuf = 0.2;
   MabdiMapper m2(q);
   m2.integrate(px.f);
   EXPECT_EQ(counter(m2.integrate(px.cluster), "faces_removed_free_space"), 0.0);
@@ -262,10 +262,10 @@ TEST(Adaptive, NoiseBelowTheBlobSizeRemovesNothingAtTheBlobSizeItRemoves) {
   double removed[2] = {-1, -1};
   for (int blob : {10, 9}) {
     MabdiParams np = adaptiveParams();
-    np.removal_free_space_faces = false;  // the blob test alone (see FreeSpaceFacesNeedAllThreeVerticesSeenThrough)
-    np.removal_erode_px = 0;
-    np.removal_edge_guard_px = 0;
-    np.min_blob_px = blob;
+    np.removal.free_space_faces = false;  // the blob test alone (see FreeSpaceFacesNeedAllThreeVerticesSeenThrough)
+    np.removal.erode_px = 0;
+    np.removal.edge_guard_px = 0;
+    np.removal.min_blob_px = blob;
     MabdiMapper m(np);
     m.integrate(px.f);
     const std::size_t faces = *m.stats().faces;
@@ -288,9 +288,9 @@ TEST(Adaptive, RemovalMemoryExpiresAfterItsFrames) {
   for (int memory : {2, 1, 0}) {
     BoxWall s;
     MabdiParams p = adaptiveParams();
-    p.min_blob_px = 30;
-    p.removal_memory_frames = memory;
-    p.removal_free_space_faces = false;
+    p.removal.min_blob_px = 30;
+    p.removal.memory_frames = memory;
+    p.removal.free_space_faces = false;
     MabdiMapper m(p);
     m.integrate(renderFrame(s.world, K, kPoseMap, 0));
     s.world.setEnabled(s.box, false);
@@ -323,7 +323,7 @@ TEST(Adaptive, GarbageCollectionKeepsLaterRemovalsExact) {
     world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
     world.commit();
     MabdiParams p = adaptiveParams();
-    p.gc_fraction = gc ? 0.001 : 1.0;
+    p.map.gc_fraction = gc ? 0.001 : 1.0;
     MabdiMapper m(p);
     const Isometry3d T = lookAt(Vec3d(0.05, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
     auto onBoxes = [&](const TriangleMesh& mesh) {
@@ -373,8 +373,8 @@ TEST(Adaptive, APatchRebuiltOnceHalfHiddenCastsExactlyItsRemainingFaces) {
   const Intrinsics K = test::smallCamera(64, 48);
   BoxWall s;
   MabdiParams p = adaptiveParams();
-  p.min_blob_px = 30;
-  p.patch_px = 8;
+  p.removal.min_blob_px = 30;
+  p.map.patch_px = 8;
   MabdiMapper m(p);
   m.integrate(renderFrame(s.world, K, kPoseMap, 0));
   s.world.setEnabled(s.box, false);

@@ -24,7 +24,7 @@ namespace {
 const std::string kData = MABDI_TEST_DATA_DIR;
 
 // A suite beside a copy of the tiny scene (so that a test may change the scene's bytes).
-std::string writeSuite(const std::string& dir, const std::string& methods = R"({"mabdi": {"mode": "reference"}, "append": {}})",
+std::string writeSuite(const std::string& dir, const std::string& methods = R"({"mabdi": {"units": "zbuffer"}, "append": {}})",
                        const std::string& extra = "") {
   fs::copy_file(kData + "/tiny_scene.json", dir + "/scene.json", fs::copy_options::overwrite_existing);
   test::writeText(dir + "/s.json", R"({"name": "c", "quality": {"max_samples": 2000, "max_reference": 2000}, "render": {"enabled": false},
@@ -78,7 +78,7 @@ TEST(Cells, IdsFollowTheConfigurationAndKeysTheInputsToo) {
   // A parameter changes: another id.
   SuiteSpec s = loadSuite(suite);
   SuiteOverrides o;
-  o.sets = {"mabdi.classify_zbuf=0.02"};
+  o.sets = {"mabdi.classify.threshold_zbuf=0.02"};
   applyOverrides(s, o);
   EXPECT_EQ(listCells(s)[0].id, a[0].id);  // append: unchanged
   EXPECT_NE(listCells(s)[1].id, a[1].id);  // mabdi
@@ -114,7 +114,7 @@ TEST(Cells, ARerunSkipsFinishedCellsAndForceRunsThemAgain) {
 
 TEST(Cells, ShardsSplitTheCellsAndTheirMergeEqualsOneRun) {
   const std::string dir = test::tempDir("cells_shard");
-  const SuiteSpec s = loadSuite(writeSuite(dir, R"({"mabdi": {"classify_zbuf": [0.005, 0.02]}, "append": {}})"));
+  const SuiteSpec s = loadSuite(writeSuite(dir, R"({"mabdi": {"classify.threshold_zbuf": [0.005, 0.02]}, "append": {}})"));
   ASSERT_EQ(listCells(s).size(), 3u);
   RunOptions o = options(dir + "/sharded");
   std::string text;
@@ -139,7 +139,7 @@ TEST(Cells, ShardsSplitTheCellsAndTheirMergeEqualsOneRun) {
   int rows = 0;
   while (std::getline(csv, line)) ++rows;
   EXPECT_EQ(rows, 3);
-  EXPECT_NE(header.find("param.classify_zbuf"), std::string::npos) << header;
+  EXPECT_NE(header.find("param.classify.threshold_zbuf"), std::string::npos) << header;
   EXPECT_NE(header.find("fscore_1cm"), std::string::npos) << header;
   EXPECT_NE(header.find("git_sha"), std::string::npos) << header;
   EXPECT_THROW(parseShard("2/2"), ConfigError);

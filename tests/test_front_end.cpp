@@ -115,7 +115,7 @@ TEST(FrontEnd, OverAppendItAddsWhatMabdiAdds) {
   world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
   world.addMesh(makeBox(Vec3d(0.6, 0.6, 0.6), Vec3d(0, 0, -2.0)));
   world.commit();
-  auto mabdi = makeMapper("mabdi", {{"mode", "reference"}});
+  auto mabdi = makeMapper("mabdi", {{"units", "zbuffer"}});
   auto filtered = makeMapper("filtered", {{"inner", "append"}});
   for (int k = 0; k < 3; ++k) {
     const Frame f = render(world, K, lookAt(Vec3d(0.3 * k, 0.1 * k, 0), Vec3d(0, 0, -2.0), Vec3d::UnitY()), k);
@@ -131,19 +131,23 @@ TEST(FrontEnd, ItsParametersAreValidatedLikeEveryMethods) {
   EXPECT_NE(makeError({{"inner", "filtered"}}).find("inner"), std::string::npos);
   std::string e = makeError({{"thresh", 1}});
   EXPECT_NE(e.find("thresh"), std::string::npos) << e;
-  EXPECT_NE(e.find("classify_zbuf"), std::string::npos) << e;  // the list of valid ones
+  EXPECT_NE(e.find("classify.threshold_zbuf"), std::string::npos) << e;  // the list of valid ones
   e = makeError({{"inner", "tsdf"}, {"inner_params", {{"voxel_size", 0.01}}}});
   EXPECT_NE(e.find("inner_params"), std::string::npos) << e;
   EXPECT_NE(e.find("voxel_size"), std::string::npos) << e;
   EXPECT_NE(makeError({{"pass", "all"}}).find("pass"), std::string::npos);
   EXPECT_NE(makeError({{"inner_params", 3}}).find("inner_params"), std::string::npos);
-  EXPECT_NE(makeError({{"classify_zbuf", -1}}).find("classify_zbuf"), std::string::npos);
+  EXPECT_NE(makeError({{"classify.threshold_zbuf", -1}}).find("classify.threshold_zbuf"), std::string::npos);
+  // The flat names before the grouping are refused with their new ones, as MABDI's are.
+  EXPECT_NE(makeError({{"classify_zbuf", 0.02}}).find("its new name: classify.threshold_zbuf"), std::string::npos);
+  EXPECT_NE(makeError({{"mode", "metric"}}).find("its new name: units"), std::string::npos);
+  EXPECT_NE(makeError({{"units", "reference"}}).find("\"zbuffer\" or \"metric\""), std::string::npos);
   EXPECT_EQ(makeError({{"inner", "tsdf"}, {"inner_params", {{"voxel_size_m", 0.02}}}}), "");
   // Dropped pixels are invalid, not free space: an inner method that carves misses is refused.
   e = makeError({{"inner", "tsdf"}, {"inner_params", {{"space_carving", true}, {"carve_misses", true}}}});
   EXPECT_NE(e.find("carve_misses"), std::string::npos) << e;
-  e = makeError({{"inner", "mabdi"}, {"inner_params", {{"mode", "adaptive"}, {"miss_is_free_space", true}}}});
-  EXPECT_NE(e.find("miss_is_free_space"), std::string::npos) << e;
+  e = makeError({{"inner", "mabdi"}, {"inner_params", {{"removal.method", "immediate"}, {"classify.miss_is_free_space", true}}}});
+  EXPECT_NE(e.find("classify.miss_is_free_space"), std::string::npos) << e;
   const json d = defaultParams("filtered");
   EXPECT_EQ(d["inner"], "append");
   EXPECT_TRUE(d["inner_params"].is_object());

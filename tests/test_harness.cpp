@@ -108,8 +108,8 @@ TEST(Harness, OneAndTwoThreadsGiveIdenticalCountersAndPlyBytesForEveryMethod) {
   scene["sensor"]["height_px"] = 120;
   writeJsonFileAtomic(dir + "/scene.json", scene);
   test::writeText(dir + "/suite.json", R"({"name": "threads",
-    "methods": {"mabdi": {"mode": "reference"}, "mabdi_adaptive": {"method": "mabdi", "mode": "adaptive"},
-                "mabdi_sampled_qem": {"method": "mabdi", "mode": "adaptive", "triangulation": "sampled", "vertex_update": "qem"},
+    "methods": {"mabdi": {"units": "zbuffer"}, "mabdi_adaptive": {"method": "mabdi", "removal.method": "immediate"},
+                "mabdi_sampled_qem": {"method": "mabdi", "removal.method": "immediate", "triangulate.method": "sampled", "adapt.method": "qem"},
                 "append": {}, "tsdf": {"voxel_size_m": 0.04, "extract_every": 2}},
     "runs": [{"name": "r", "scene": "scene.json", "frames": 5, "noise": "kinect", "seed": 7, "quality": {"enabled": false},
               "render": {"enabled": false}}]})");
@@ -287,14 +287,14 @@ TEST(Suite, RepetitionsRepeatEveryRunWithTheNextSeeds) {
   SuiteOverrides o;
   o.repetitions = 2;
   o.seed = 100;
-  o.sets = {"mabdi.classify_zbuf=[0.005,0.02]"};
+  o.sets = {"mabdi.classify.threshold_zbuf=[0.005,0.02]"};
   applyOverrides(s, o);
   ASSERT_EQ(s.runs.size(), 4u);
   EXPECT_EQ(s.runs[1].name, "r+rep=1");
   EXPECT_EQ(s.runs[1].seed, 101u);
   ASSERT_EQ(s.runs[1].methods.size(), 2u);
-  EXPECT_EQ(s.runs[1].methods[1].label, "mabdi+classify_zbuf=0.02");
-  EXPECT_EQ(s.runs[1].methods[1].params["classify_zbuf"], 0.02);
+  EXPECT_EQ(s.runs[1].methods[1].label, "mabdi+classify.threshold_zbuf=0.02");
+  EXPECT_EQ(s.runs[1].methods[1].params["classify.threshold_zbuf"], 0.02);
   test::writeText(dir + "/bad.json", R"({"repetitions": 0, "methods": {"mabdi": {}}, "runs": [{"name": "r", "scene": "table"}]})");
   EXPECT_THROW(loadSuite(dir + "/bad.json"), ConfigError);
 }
@@ -356,14 +356,14 @@ TEST(Suite, OverridesFilterAndSetParameters) {
   o.methods = {"mabdi", "tsdf"};
   o.frames = 3;
   o.seed = 9;
-  o.sets = {"tsdf.voxel_size_m=0.05", "mabdi.mode=metric"};
+  o.sets = {"tsdf.voxel_size_m=0.05", "mabdi.units=metric"};
   applyOverrides(s, o);
   ASSERT_EQ(s.runs.size(), 1u);
   EXPECT_EQ(s.runs[0].frames, 3);
   EXPECT_EQ(s.runs[0].seed, 9u);
   ASSERT_EQ(s.runs[0].methods.size(), 2u);
   EXPECT_EQ(s.runs[0].methods[1].params["voxel_size_m"], 0.05);
-  EXPECT_EQ(s.runs[0].methods[0].params["mode"], "metric");
+  EXPECT_EQ(s.runs[0].methods[0].params["units"], "metric");
   SuiteOverrides bad;
   bad.sets = {"tsdf.voxel=1"};
   EXPECT_THROW(applyOverrides(s, bad), ConfigError);
@@ -438,8 +438,8 @@ TEST(Suite, RunNamesAndLabelsCannotLeaveTheOutputFolder) {
       {R"({"methods": {"mabdi": {}}, "runs": [{"name": "tab\there", "scene": "table"}]})", "code 9"},
       {R"({"methods": {"../../x": {"method": "mabdi"}}, "runs": [{"name": "a", "scene": "table"}]})", "methods.../../x"},
       {R"({"methods": {"": {"method": "mabdi"}}, "runs": [{"name": "a", "scene": "table"}]})", "it is empty"},
-      {R"({"methods": {"mabdi": {"mode": ["reference", "x;y"]}}, "runs": [{"name": "a", "scene": "table"}]})",
-       "the grid's label \"mabdi+mode=x;y\""},
+      {R"({"methods": {"mabdi": {"units": ["zbuffer", "x;y"]}}, "runs": [{"name": "a", "scene": "table"}]})",
+       "the grid's label \"mabdi+units=x;y\""},
       {R"({"methods": {"mabdi": {}}, "runs": [{"name": "a", "scene": ["table", "x;y"]}]})", "the grid's run name \"a+scene=x;y\""},
   };
   for (const auto& [text, needle] : bad) {
@@ -481,8 +481,8 @@ TEST(Report, PercentileAndTable) {
 
 TEST(Harness, StaleFacesAreCountedAgainstTheSceneOfEachFrame) {
   const std::string dir = test::tempDir("stale");
-  test::writeText(dir + "/s.json", R"({"name": "st", "quality": {"enabled": false}, "methods": {"mabdi": {}, "adaptive": {"method": "mabdi", "mode": "adaptive",
-      "min_blob_px": 5, "miss_is_free_space": true}},
+  test::writeText(dir + "/s.json", R"({"name": "st", "quality": {"enabled": false}, "methods": {"mabdi": {}, "adaptive": {"method": "mabdi", "removal.method": "immediate",
+      "removal.min_blob_px": 5, "classify.miss_is_free_space": true}},
     "runs": [{"name": "r", "scene": ")" + kData + R"(/tiny_removed.json", "frames": 5, "stale_faces": true}]})");
   const SuiteSpec suite = loadSuite(dir + "/s.json");
   RunOptions opt = options(dir + "/out");

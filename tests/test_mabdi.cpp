@@ -1,7 +1,10 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <utility>
+#include <vector>
 
 #include "baselines/append_mapper.hpp"
 #include "core/errors.hpp"
@@ -230,12 +233,12 @@ TEST(RayScene, ContinuedRaysFindTheFirstHitOverTheWholeInterval) {
 }
 
 TEST(Mabdi, SecondIdenticalFrameAddsOnlyTheTrianglesItsBoundaryRaysMiss) {
-  for (const char* mode : {"reference", "metric"}) {
+  for (const char* mode : {"zbuffer", "metric"}) {
     const Intrinsics K = test::smallCamera(64, 48);
     const BoxWall s(Vec3d(-0.2, -0.3, -2.3), Vec3d(0.4, 0.3, -1.7));
     const Frame f = renderFrame(s.world, K, lookAt(Vec3d(0.3, 0.4, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY()));
     MabdiParams p;
-    p.mode = mode;
+    p.units = mode;
     MabdiMapper m(p);
     const FrameResult r1 = m.integrate(f);
     const std::size_t faces1 = *m.stats().faces;
@@ -244,12 +247,12 @@ TEST(Mabdi, SecondIdenticalFrameAddsOnlyTheTrianglesItsBoundaryRaysMiss) {
     // The second frame's rays pass exactly through the first frame's vertices. Where those lie on
     // the map's boundary (the image border, and the box's silhouette, where triangles spanning
     // the depth jump were dropped) Embree's edge test lets them miss: 234 of the 3072 pixels come
-    // out novel. The reference erodes every novel region by its right and lower border, so none
-    // of them can be a triangle: 0 faces. Metric mode keeps borders: two L-shaped triples of
+    // out novel. The z-buffer units (the reference) erode every novel region by its right and lower border, so none
+    // of them can be a triangle: 0 faces. Metric units keep borders: two L-shaped triples of
     // missed pixels, (p, p+1, p+W) at the image's top-left corner (0, 0) and at the box face's
     // top-left corner (25, 20), each make exactly one triangle: 2 faces, 6 vertices.
     const std::size_t added = *m.stats().faces - faces1;
-    EXPECT_EQ(added, std::string(mode) == "reference" ? 0u : 2u) << mode;
+    EXPECT_EQ(added, std::string(mode) == "zbuffer" ? 0u : 2u) << mode;
     for (const auto& c : r2.counters)
       if (c.first == "novel_pixels") {
         EXPECT_EQ(c.second, 234.0) << mode;
@@ -372,10 +375,11 @@ TEST(Registry, UnknownNamesAndParametersListTheValidOnes) {
   } catch (const ConfigError& e) {
     const std::string m = e.what();
     EXPECT_NE(m.find("treshold"), std::string::npos) << m;
-    EXPECT_NE(m.find("classify_zbuf"), std::string::npos) << m;
+    EXPECT_NE(m.find("classify.threshold_zbuf"), std::string::npos) << m;
   }
-  EXPECT_THROW(makeMapper("mabdi", json{{"mode", "fast"}}), ConfigError);
-  EXPECT_THROW(makeMapper("mabdi", json{{"classify_zbuf", -0.1}}), ConfigError);
+  EXPECT_THROW(makeMapper("mabdi", json{{"units", "fast"}}), ConfigError);
+  EXPECT_THROW(makeMapper("mabdi", json{{"removal.method", "sometimes"}}), ConfigError);
+  EXPECT_THROW(makeMapper("mabdi", json{{"classify.threshold_zbuf", -0.1}}), ConfigError);
 }
 
 TEST(Blobs, KeepLargeBlobsCountsFourConnectedComponents) {
@@ -440,4 +444,98 @@ TEST(Blobs, RunComponentsJoinAcrossRowsAndOpeningInABoxIsExact) {
         ASSERT_EQ(box[i], inside ? full[i] : 0) << "r " << r << " at " << row << "," << col;
       }
   }
+}
+
+// ---- the parameters grouped by stage (issue 34) ---------------------------------------------
+
+namespace {
+std::string mabdiParamError(const json& params) {
+  try {
+    makeMapper("mabdi", params, "suite.json");
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+}  // namespace
+
+TEST(MabdiParamNames, EveryOldNameIsRefusedNamingItsReplacement) {
+  // Written out here, apart from the table in mabdi_params.cpp that the error reads.
+  const std::vector<std::pair<const char*, const char*>> renamed = {
+      {"classify_zbuf", "classify.threshold_zbuf"}, {"discontinuity_zbuf", "classify.discontinuity_zbuf"},
+      {"far_plane_zbuf", "classify.far_plane_zbuf"}, {"classify_m", "classify.threshold_m"},
+      {"discontinuity_m", "classify.discontinuity_m"}, {"scale_by_z2", "classify.scale_by_z2"},
+      {"classify_sigmas", "classify.threshold_sigmas"}, {"free_space_sigmas", "classify.free_space_sigmas"},
+      {"discontinuity_sigmas", "classify.discontinuity_sigmas"}, {"miss_is_free_space", "classify.miss_is_free_space"},
+      {"patch_px", "map.patch_px"}, {"bvh_quality", "map.bvh_quality"}, {"bvh_compact", "map.bvh_compact"},
+      {"merge_ratio", "map.merge_ratio"}, {"max_patches", "map.max_patches"}, {"gc_fraction", "map.gc_fraction"},
+      {"min_blob_px", "removal.min_blob_px"}, {"removal_erode_px", "removal.erode_px"},
+      {"removal_edge_guard_px", "removal.edge_guard_px"}, {"removal_memory_frames", "removal.memory_frames"},
+      {"removal_free_space_faces", "removal.free_space_faces"}, {"removal_free_space_zbuf", "removal.free_space_zbuf"},
+      {"triangulation", "triangulate.method"}, {"max_error_sigmas", "triangulate.max_error_sigmas"},
+      {"sample_floor", "triangulate.sample_floor"}, {"sample_gain", "triangulate.sample_gain"},
+      {"feature_small_px", "triangulate.feature_small_px"}, {"feature_large_px", "triangulate.feature_large_px"},
+      {"feature_sigma_px", "triangulate.feature_sigma_px"}, {"smooth_vertices", "triangulate.smooth_vertices"},
+      {"min_region_px", "triangulate.min_region_px"}, {"join_borders", "triangulate.join_borders"},
+      {"prune_contours", "triangulate.prune_contours"}, {"seed", "triangulate.seed"},
+      {"temporal_agreement", "triangulate.temporal_agreement"}, {"vertex_update", "adapt.method"},
+      {"qem_normal_px", "adapt.normal_px"}, {"qem_stride_px", "adapt.stride_px"},
+      {"qem_max_move_sigmas", "adapt.max_move_sigmas"}, {"qem_min_move_sigmas", "adapt.min_move_sigmas"},
+      {"qem_min_sigma_n", "adapt.min_sigma_n"}, {"sensor_model", "sensor.model"},
+      {"sensor_sigma_zbuf", "sensor.sigma_zbuf"}, {"sensor_sigma_m", "sensor.sigma_m"}, {"sensor_c0_m", "sensor.c0_m"},
+      {"sensor_c2_per_m", "sensor.c2_per_m"}, {"sensor_z0_m", "sensor.z0_m"}, {"pose_sigma_mm", "sensor.pose_sigma_mm"},
+      {"pose_sigma_deg", "sensor.pose_sigma_deg"}, {"sigma_floor_mm", "sensor.sigma_floor_mm"},
+      {"clean_input", "clean.enabled"}, {"clean_max_angle_deg", "clean.max_angle_deg"},
+      {"clean_edge_sigmas", "clean.edge_sigmas"}, {"clean_edge_slope_deg", "clean.edge_slope_deg"},
+      {"clean_erode_px", "clean.erode_px"}, {"clean_erode_both_sides", "clean.erode_both_sides"},
+      {"clean_min_neighbours", "clean.min_neighbours"}, {"clean_bilateral_px", "clean.bilateral_px"},
+      {"clean_periphery_px", "clean.periphery_px"}, {"trust_frames", "evidence.trust_frames"},
+      {"expire_frames", "evidence.expire_frames"}, {"conflict_frames", "evidence.conflict_frames"},
+      {"support_cap", "evidence.support_cap"}, {"evidence_stride_px", "evidence.stride_px"},
+      // the two that were one choice each, and the one choice that was two
+      {"mode", "removal.method"}, {"evidence", "removal.method \"evidence\""}, {"evidence_removal", "evidence.track"},
+  };
+  EXPECT_EQ(renamed.size(), 67u);  // every field of the flat MabdiParams before the grouping
+  const json defaults = defaultParams("mabdi");
+  for (const auto& [old_name, new_name] : renamed) {
+    const std::string e = mabdiParamError(json{{old_name, 1}});
+    EXPECT_NE(e.find(std::string("field '") + old_name + "'"), std::string::npos) << old_name << ": " << e;
+    EXPECT_NE(e.find("old name"), std::string::npos) << old_name << ": " << e;
+    EXPECT_NE(e.find(new_name), std::string::npos) << old_name << " should name " << new_name << ": " << e;
+    EXPECT_EQ(defaults.contains(old_name), false) << old_name;
+  }
+  EXPECT_NE(mabdiParamError(json{{"mode", "adaptive"}}).find("units"), std::string::npos);
+  // Names that never were parameters stay unknown ones, listing the valid names.
+  EXPECT_NE(mabdiParamError(json{{"treshold", 1}}).find("an unknown parameter"), std::string::npos);
+}
+
+TEST(MabdiParamNames, EveryParameterIsUnitsOrStageDotField) {
+  const std::vector<std::string> stages = {"clean", "sensor", "classify", "removal", "evidence", "adapt", "triangulate", "map"};
+  const json defaults = defaultParams("mabdi");
+  std::size_t grouped = 0;
+  for (auto it = defaults.begin(); it != defaults.end(); ++it) {
+    if (it.key() == "units") continue;
+    const auto dot = it.key().find('.');
+    ASSERT_NE(dot, std::string::npos) << it.key();
+    EXPECT_NE(std::find(stages.begin(), stages.end(), it.key().substr(0, dot)), stages.end()) << it.key();
+    ++grouped;
+  }
+  EXPECT_EQ(grouped + 1, defaults.size());
+  EXPECT_EQ(defaults["units"], "zbuffer");
+  EXPECT_EQ(defaults["removal.method"], "none");
+}
+
+TEST(MabdiParamNames, UnitsAndRemovalAreTwoChoicesAndTheirImpossibleCombinationsAreRefused) {
+  EXPECT_EQ(mabdiParamError(json{{"units", "metric"}, {"removal.method", "evidence"}}), "");
+  EXPECT_EQ(mabdiParamError(json{{"units", "zbuffer"}, {"removal.method", "immediate"}}), "");
+  EXPECT_EQ(mabdiParamError(json{{"units", "metric"}, {"removal.method", "immediate"}, {"sensor.model", "auto"}}), "");
+  EXPECT_EQ(mabdiParamError(json{{"removal.method", "none"}, {"evidence.track", true}}), "");
+  std::string e = mabdiParamError(json{{"units", "metric"}, {"removal.method", "immediate"}});
+  EXPECT_NE(e.find("units zbuffer"), std::string::npos) << e;
+  e = mabdiParamError(json{{"removal.method", "immediate"}, {"evidence.track", true}});
+  EXPECT_NE(e.find("evidence.track"), std::string::npos) << e;
+  e = mabdiParamError(json{{"units", "reference"}});
+  EXPECT_NE(e.find("one of: zbuffer, metric"), std::string::npos) << e;
+  e = mabdiParamError(json{{"removal.method", "adaptive"}});
+  EXPECT_NE(e.find("one of: none, immediate, evidence"), std::string::npos) << e;
 }

@@ -177,8 +177,8 @@ TEST(SceneTruth, StaleFacesAndMissingSurfaceAreExactForACubeThatJumpsByItsWidth)
 TEST(SceneTruth, ASuiteReportsTheFiguresAndTheMotion) {
   const std::string dir = test::tempDir("motion_suite");
   test::writeText(dir + "/cube.json", cubeScene(R"("line": {"from_m": [-0.3, 0, 0], "to_m": [0.3, 0, 0], "frames": [1, 5]})", 7));
-  test::writeText(dir + "/suite.json", R"({"name": "m", "methods": {"mabdi_adaptive": {"method": "mabdi", "mode": "adaptive",
-      "miss_is_free_space": true}, "append": {}},
+  test::writeText(dir + "/suite.json", R"({"name": "m", "methods": {"mabdi_adaptive": {"method": "mabdi", "removal.method": "immediate",
+      "classify.miss_is_free_space": true}, "append": {}},
       "runs": [{"name": "slide", "scene": "cube.json", "noise": "none", "stale_faces": true, "missing_surface": true,
                 "quality": {"enabled": false}}]})");
   const SuiteSpec suite = loadSuite(dir + "/suite.json");

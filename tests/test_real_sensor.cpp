@@ -46,12 +46,12 @@ double meanOffset(const TriangleMesh& mesh, double z) {
 // A sensor of constant sigma (coefficients), in the metric mode.
 MabdiParams sigmaParams(double sigma_m) {
   MabdiParams p;
-  p.mode = "metric";
-  p.sensor_model = "coefficients";
-  p.sensor_c0_m = sigma_m;
-  p.sensor_c2_per_m = 0;
-  p.pose_sigma_mm = 0;
-  p.pose_sigma_deg = 0;
+  p.units = "metric";
+  p.sensor.model = "coefficients";
+  p.sensor.c0_m = sigma_m;
+  p.sensor.c2_per_m = 0;
+  p.sensor.pose_sigma_mm = 0;
+  p.sensor.pose_sigma_deg = 0;
   return p;
 }
 
@@ -86,9 +86,9 @@ TEST(VertexFilter, AWallMadeOneCentimetreOffMovesToTheMeasurementsAverage) {
   const Intrinsics K = test::smallCamera(64, 48);
   const Wall off(2.01), wall(2.0);
   MabdiParams p = sigmaParams(0.005);
-  p.vertex_update = "kalman";
-  p.qem_stride_px = 1;
-  p.qem_min_move_sigmas = 0;
+  p.adapt.method = "kalman";
+  p.adapt.stride_px = 1;
+  p.adapt.min_move_sigmas = 0;
   MabdiMapper m(p);
   m.integrate(renderFrame(off.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
   EXPECT_NEAR(meanOffset(m.extractMesh(), 2.0), 0.01, 1e-4);
@@ -105,8 +105,8 @@ namespace {
 // A real-sensor configuration on a sensor of constant sigma: evidence, no cleaning, the grid.
 MabdiParams evidenceParams(double sigma_m) {
   MabdiParams p = sigmaParams(sigma_m);
-  p.evidence = true;
-  p.evidence_stride_px = 1;
+  p.removal.method = "evidence";
+  p.evidence.stride_px = 1;
   return p;
 }
 
@@ -129,15 +129,15 @@ TEST(Evidence, APlaneSeenTenTimesWithQuantisedNoiseAddsNoSecondLayer) {
   const Intrinsics K = test::smallCamera(96, 72);
   const Wall wall(1.5);
   MabdiParams p;
-  p.mode = "metric";
-  p.sensor_model = "kinect_nguyen";
-  p.pose_sigma_mm = 2;
-  p.pose_sigma_deg = 0.1;
-  p.clean_input = true;
-  p.evidence = true;
-  p.triangulation = "sampled";
-  p.vertex_update = "kalman";
-  p.free_space_sigmas = 10;
+  p.units = "metric";
+  p.sensor.model = "kinect_nguyen";
+  p.sensor.pose_sigma_mm = 2;
+  p.sensor.pose_sigma_deg = 0.1;
+  p.clean.enabled = true;
+  p.removal.method = "evidence";
+  p.triangulate.method = "sampled";
+  p.adapt.method = "kalman";
+  p.classify.free_space_sigmas = 10;
   MabdiMapper m(p);
   std::size_t faces0 = 0;
   for (int k = 0; k < 10; ++k) {
@@ -158,8 +158,8 @@ TEST(Evidence, AFaceSeenThroughOnceStaysAndSeenThroughInKFramesGoes) {
   const Wall near(1.5), far(2.0);
   const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
   MabdiParams p = evidenceParams(0.002);
-  p.conflict_frames = 3;
-  p.support_cap = 0;  // a support frame clears the conflicts
+  p.evidence.conflict_frames = 3;
+  p.evidence.support_cap = 0;  // a support frame clears the conflicts
   MabdiMapper m(p);
   m.integrate(renderFrame(near.world, K, T, 0));
   const std::size_t grid = 2u * 63 * 47;
@@ -190,7 +190,7 @@ TEST(Evidence, WithASupportCapConflictsMustOutnumberSupports) {
   const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
   for (int cap : {3, 5}) {
     MabdiParams p = evidenceParams(0.002);
-    p.support_cap = cap;
+    p.evidence.support_cap = cap;
     MabdiMapper m(p);
     for (int k = 0; k < 4; ++k) m.integrate(renderFrame(near.world, K, T, k));
     int removed_at = -1;
@@ -209,7 +209,7 @@ TEST(Evidence, OnlyTheFrontMostFaceOnARayIsCharged) {
   const Wall a(1.7), b(1.5), c(2.0);
   const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
   MabdiParams p = evidenceParams(0.002);
-  p.min_blob_px = 10;
+  p.removal.min_blob_px = 10;
   MabdiMapper m(p);
   m.integrate(renderFrame(a.world, K, T, 0));
   const std::size_t grid = 2u * 63 * 47;
@@ -240,9 +240,9 @@ TEST(Evidence, ProvisionalFacesWithoutSupportExpireTrustedOnesDoNot) {
   const Wall wall(1.5), behind(1.53);
   const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
   MabdiParams p = evidenceParams(0.005);
-  p.free_space_sigmas = 10;
-  p.trust_frames = 3;
-  p.expire_frames = 4;
+  p.classify.free_space_sigmas = 10;
+  p.evidence.trust_frames = 3;
+  p.evidence.expire_frames = 4;
   const std::size_t grid = 2u * 63 * 47;
   {
     MabdiMapper m(p);  // provisional: made at frame 0, then idle
@@ -286,10 +286,10 @@ TEST(CleanInput, ADepthEdgeWithFlyingPixelsLeavesNoFaceInTheFreeSpaceBetween) {
   ASSERT_GT(flying, 100u);
   for (const char* triangulation : {"grid", "sampled"}) {
     MabdiParams p;
-    p.mode = "metric";
-    p.sensor_model = "kinect_nguyen";
-    p.clean_input = true;
-    p.triangulation = triangulation;
+    p.units = "metric";
+    p.sensor.model = "kinect_nguyen";
+    p.clean.enabled = true;
+    p.triangulate.method = triangulation;
     MabdiMapper m(p);
     const FrameResult r = m.integrate(f);
     std::size_t between = 0;
@@ -308,8 +308,8 @@ TEST(Evidence, OnlyTrustedGeometryRemovesAtOnce) {
   const Isometry3d T = test::lookingDownMinusZ(Vec3d::Zero());
   const Wall wall(2.0), panel(1.5), far_wall(2.5);
   MabdiParams p = evidenceParams(0.002);
-  p.trust_frames = 3;
-  p.min_blob_px = 10;
+  p.evidence.trust_frames = 3;
+  p.removal.min_blob_px = 10;
   const std::size_t grid = 2u * 63 * 47;
   {
     MabdiMapper m(p);
@@ -339,8 +339,8 @@ TEST(VertexFilter, AVertexKeepsLessThanHalfOfWhatTheQuadricsKeep) {
   const Intrinsics K = test::smallCamera(64, 48);
   const Wall wall(2.0);
   MabdiParams kalman = sigmaParams(0.005), qem = sigmaParams(0.005);
-  kalman.vertex_update = "kalman";
-  qem.vertex_update = "qem";
+  kalman.adapt.method = "kalman";
+  qem.adapt.method = "qem";
   MabdiMapper a(kalman), b(qem);
   a.integrate(renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));
   b.integrate(renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d::Zero()), 0));

@@ -198,7 +198,7 @@ std::size_t cracksAfterTwoRegions(const std::string& triangulation, std::size_t*
   const Intrinsics K = test::smallCamera(160, 120);
   SlantedWall wall;
   MabdiParams mp;
-  mp.triangulation = triangulation;
+  mp.triangulate.method = triangulation;
   MabdiMapper mapper(mp);
   Frame f0 = renderFrame(wall.world, K, test::lookingDownMinusZ(Vec3d(0, 0, 0)), 0);
   for (int r = 0; r < K.height_px; ++r)
@@ -254,10 +254,11 @@ TEST(Sampled, ASecondIdenticalFrameAddsNothingInEveryMode) {
   world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
   world.commit();
   const Frame f = renderFrame(world, K, lookAt(Vec3d(0.3, 0.4, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY()));
-  for (const char* mode : {"reference", "metric", "adaptive"}) {
+  for (const char* mode : {"zbuffer", "metric", "immediate removal"}) {
     MabdiParams p;
-    p.mode = mode;
-    p.triangulation = "sampled";
+    if (std::string(mode) == "immediate removal") p.removal.method = "immediate";
+    else p.units = mode;
+    p.triangulate.method = "sampled";
     MabdiMapper m(p);
     m.integrate(f);
     const std::size_t faces1 = *m.stats().faces;
@@ -281,20 +282,20 @@ TEST(Sampled, UnknownTriangulationAndImpossibleParametersAreErrors) {
     return std::string();
   };
   MabdiParams p;
-  p.triangulation = "delaunay";
+  p.triangulate.method = "delaunay";
   EXPECT_NE(message(p).find("one of: grid, sampled"), std::string::npos) << message(p);
   p = MabdiParams{};
-  p.sample_floor = 1.5;
+  p.triangulate.sample_floor = 1.5;
   EXPECT_NE(message(p).find("sample_floor"), std::string::npos);
   p = MabdiParams{};
-  p.feature_large_px = 0;
+  p.triangulate.feature_large_px = 0;
   EXPECT_NE(message(p).find("feature_large_px"), std::string::npos);
   p = MabdiParams{};
-  p.merge_ratio = -2;
+  p.map.merge_ratio = -2;
   EXPECT_NE(message(p).find("merge_ratio"), std::string::npos);
   p = MabdiParams{};
-  p.triangulation = "sampled";
-  p.sample_floor = p.sample_gain = p.max_error_sigmas = 0;
+  p.triangulate.method = "sampled";
+  p.triangulate.sample_floor = p.triangulate.sample_gain = p.triangulate.max_error_sigmas = 0;
   EXPECT_NE(message(p).find("outlines only"), std::string::npos) << message(p);
 }
 

@@ -30,9 +30,9 @@ double counter(const FrameResult& r, const std::string& name) {
 
 MabdiParams qemParams(const char* triangulation = "grid") {
   MabdiParams p;
-  p.vertex_update = "qem";
-  p.triangulation = triangulation;
-  p.qem_stride_px = 1;
+  p.adapt.method = "qem";
+  p.triangulate.method = triangulation;
+  p.adapt.stride_px = 1;
   return p;
 }
 
@@ -212,8 +212,8 @@ TEST(VertexUpdate, RemovedFacesTakeTheirVerticesQuadricsAlong) {
   world.addMesh(makePlane(Vec3d(0, 0, -3.0), Vec3d::UnitZ(), 20, 20));
   world.commit();
   MabdiParams p = qemParams();
-  p.mode = "adaptive";
-  p.min_blob_px = 10;
+  p.removal.method = "immediate";
+  p.removal.min_blob_px = 10;
   MabdiMapper m(p);
   const Isometry3d T0 = lookAt(Vec3d(0.1, 0.1, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());
   const Isometry3d T1 = lookAt(Vec3d(-0.1, 0.05, 0), Vec3d(0, 0, -2.5), Vec3d::UnitY());

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "core/errors.hpp"
@@ -75,6 +76,11 @@ void assignParam(const std::string& context, const char* name, const json& v, fl
 void assignParam(const std::string& context, const char* name, const json& v, int& out);
 void assignParam(const std::string& context, const char* name, const json& v, bool& out);
 void assignParam(const std::string& context, const char* name, const json& v, std::string& out);
+/// P::renamedParam(name) exists: the struct names the replacements of its old parameters.
+template <class P, class = void>
+struct HasRenamed : std::false_type {};
+template <class P>
+struct HasRenamed<P, std::void_t<decltype(P::renamedParam(std::string()))>> : std::true_type {};
 struct FromJsonVisitor {
   const json* in;
   const std::string* context;
@@ -115,6 +121,12 @@ void paramsFromJson(P& p, const json& j, const std::string& context) {
     int matched = 0;
     std::string key = it.key();
     p.forEachField(detail::FromJsonVisitor{&it.value(), &context, &matched, &key});
+    if constexpr (detail::HasRenamed<P>::value) {
+      if (matched == 0)
+        if (const char* now = P::renamedParam(key))
+          throw ConfigError(context, key, "a parameter's old name (renamed when the parameters were grouped by stage)",
+                            std::string("its new name: ") + now);
+    }
     if (matched == 0)
       throw ConfigError(context, key, "an unknown parameter",
                         "one of: " + joinNames(paramNames<P>()));

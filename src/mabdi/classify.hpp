@@ -58,7 +58,7 @@ ClassifyResult classify(const DepthImage& D, const DepthImage& E, const Intrinsi
 void classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K, const ClassifyParams& p,
               ClassifyResult& out);
 
-// ---- adaptive mode (the 2013 proposal): four sets and removals --------------------------------
+// ---- with removal (the 2013 proposal): four sets and removals ----------------------------------
 
 enum class PixelSet : std::uint8_t { kInvalid = 0, kUnseen, kSupporting, kNew, kRemoved };
 
@@ -146,7 +146,7 @@ void classifyAdaptive(const DepthImage& D, const DepthImage& E, const Intrinsics
 /// of their pixels survive an opening by `erode_px` (detail::regionsWithCore; speckle and thin
 /// strips of noise or pose error are no new object); the rest, and a pixel between the two
 /// thresholds, are kInvalid (they speak for nothing and add nothing). Thresholds through `u`
-/// (the mode's units, or sigmas of its sensor model). novel_zbuf is not filled.
+/// (the run's units, or sigmas of its sensor model). novel_zbuf is not filled.
 void classifyBand(const DepthImage& D, const DepthImage& E, const DepthUnits& u, double explained, double free_space,
                   int min_blob_px, int erode_px, AdaptiveClassification& out);
 /// Grid corners of the novel pixels (D_u and D_n of `ac`): novel, and no jump above

@@ -1,4 +1,4 @@
-// Step 2 of a MABDI frame, adaptive mode (the 2013 proposal): the four sets D_u, D_s, D_n, D_r, with
+// Step 2 of a MABDI frame with removal.method immediate (the 2013 proposal): the four sets D_u, D_s, D_n, D_r, with
 // blob analysis of the changes.
 #include "mabdi/classify.hpp"
 

@@ -1,6 +1,6 @@
 #pragma once
 // The units a MABDI mode measures depth in: z-buffer values d = f/(f-n)(1 - n/z) of the sensor's
-// range n..f (reference and adaptive modes, as the 2016 code), or metres (metric mode, thresholds
+// range n..f (units zbuffer, as the 2016 code), or metres (units metric, thresholds
 // times z^2 when scaled).
 #include <algorithm>
 #include <cmath>
@@ -9,7 +9,7 @@
 
 namespace mabdi {
 
-/// A mode's units and thresholds, as the stages after classification need them (the sampled
+/// The units and thresholds, as the stages after classification need them (the sampled
 /// triangulation, the crack measure, the vertex update).
 struct ModeThresholds {
   bool zbuffer_units = true;    // z-buffer values (reference, adaptive) or metres (metric)
@@ -18,7 +18,7 @@ struct ModeThresholds {
   double discontinuity = 0.01;  // neighbours farther apart (per pixel step) are two surfaces
   double sensor_sigma = 0.002;  // the sensor's noise (z-buffer: constant)
   /// With a sensor model (MABDI's sensor_model), every threshold above is a multiple of its
-  /// sigma(z) at each pixel's depth (sensor_sigma is 1), converted to the mode's units.
+  /// sigma(z) at each pixel's depth (sensor_sigma is 1), converted to the run's units.
   SigmaModel sigma;
   double sigma_floor_m = 0.0005;  // the least sigma: a noise-free source still has float rounding
 };
@@ -51,7 +51,7 @@ struct DepthUnits {
   float sigmaM(float z) const {
     return sigma.enabled() ? std::max(static_cast<float>(sigma.at(z)), sigma_floor) : 0.0f;
   }
-  /// The depth z (metres) in the mode's units.
+  /// The depth z (metres) in the run's units.
   float code(float z) const { return zbuf ? za - zb / z : z; }
   /// A value affine in the image coordinates over a plane: the z-buffer value, or 1/z.
   float affine(float z) const { return zbuf ? za - zb / z : 1.0f / z; }
@@ -79,7 +79,7 @@ struct DepthUnits {
   /// (discontinuities): thrAxial(t, z), and for a noise-free source at least the step of a surface
   /// seen at kGrazingDeg.
   float thrJump(double t, float z) const { return std::max(thrAxial(t, z), grazingStep(z)); }
-  /// The same step of a surface at kGrazingDeg in the mode's units (0 unless noise-free).
+  /// The same step of a surface at kGrazingDeg in the run's units (0 unless noise-free).
   float grazingStep(float z) const {
     const float m = grazing_step_per_m * z;
     return zbuf ? m * zb / (z * z) : m;

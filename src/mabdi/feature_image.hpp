@@ -10,7 +10,7 @@
 
 namespace mabdi::detail {
 
-/// Scratch of one evaluation: D in the mode's units (`code`, 0 where unmeasured) and |D * K_S| +
+/// Scratch of one evaluation: D in the run's units (`code`, 0 where unmeasured) and |D * K_S| +
 /// |D * K_L| (`lap`) on the tiles that need them, and F at the pixels asked for.
 struct FeatureWork {
   std::vector<float> code, lap, F;

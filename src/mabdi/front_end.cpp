@@ -1,24 +1,42 @@
 #include "mabdi/front_end.hpp"
 
+#include <utility>
+
 #include "core/errors.hpp"
 #include "core/timing.hpp"
 #include "sensor/ray_scene.hpp"
 
 namespace mabdi {
 
+const char* FrontEndParams::renamedParam(const std::string& old_name) {
+  // The flat names before MABDI's parameters were grouped by stage (issue 34).
+  static const std::pair<const char*, const char*> kRenamed[] = {
+      {"mode", "units (mode reference is units zbuffer, metric is units metric)"},
+      {"classify_zbuf", "classify.threshold_zbuf"},
+      {"discontinuity_zbuf", "classify.discontinuity_zbuf"},
+      {"far_plane_zbuf", "classify.far_plane_zbuf"},
+      {"classify_m", "classify.threshold_m"},
+      {"discontinuity_m", "classify.discontinuity_m"},
+      {"scale_by_z2", "classify.scale_by_z2"},
+  };
+  for (const auto& [old_n, new_n] : kRenamed)
+    if (old_name == old_n) return new_n;
+  return nullptr;
+}
+
 void FrontEndParams::validate() const {
   const ClassifyParams& c = classify;
-  if (c.mode != "reference" && c.mode != "metric")
-    throw ConfigError("filtered params", "mode", "\"" + c.mode + "\"", "\"reference\" or \"metric\" (MABDI's classification)");
+  if (units != "zbuffer" && units != "metric")
+    throw ConfigError("filtered params", "units", "\"" + units + "\"", "\"zbuffer\" or \"metric\" (MABDI's classification)");
   if (pass != "usable" && pass != "novel")
     throw ConfigError("filtered params", "pass", "\"" + pass + "\"", "\"usable\" (MABDI's corners) or \"novel\"");
   if (inner == "filtered") throw ConfigError("filtered params", "inner", "\"filtered\"", "a method other than filtered itself");
-  for (const auto& [name, v] : {std::pair<const char*, double>{"classify_zbuf", c.classify_zbuf},
-                                {"discontinuity_zbuf", c.discontinuity_zbuf}, {"classify_m", c.classify_m},
-                                {"discontinuity_m", c.discontinuity_m}})
+  for (const auto& [name, v] : {std::pair<const char*, double>{"classify.threshold_zbuf", c.classify_zbuf},
+                                {"classify.discontinuity_zbuf", c.discontinuity_zbuf}, {"classify.threshold_m", c.classify_m},
+                                {"classify.discontinuity_m", c.discontinuity_m}})
     if (!(v > 0)) throw ConfigError("filtered params", name, std::to_string(v), "a positive threshold");
   if (!(c.far_plane_zbuf > 0 && c.far_plane_zbuf <= 1))
-    throw ConfigError("filtered params", "far_plane_zbuf", std::to_string(c.far_plane_zbuf), "a z-buffer value in (0, 1]");
+    throw ConfigError("filtered params", "classify.far_plane_zbuf", std::to_string(c.far_plane_zbuf), "a z-buffer value in (0, 1]");
 }
 
 namespace detail {

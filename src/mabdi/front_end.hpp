@@ -13,7 +13,10 @@ namespace mabdi {
 
 struct FrontEndParams {
   std::string inner = "append";  // the registered method behind the filter
-  /// MABDI's classification (classify.hpp), under its own field names; `corners` follows `pass`.
+  /// zbuffer | metric: the classification's units, as MABDI's `units`.
+  std::string units = "zbuffer";
+  /// MABDI's classification (classify.hpp), under MABDI's names (classify.*); `mode` follows
+  /// `units`, `corners` follows `pass`.
   ClassifyParams classify;
   /// usable: the pixels MABDI's grid triangulation would use as corners (what MABDI adds);
   /// novel: every novel pixel (borders and discontinuities too).
@@ -22,18 +25,21 @@ struct FrontEndParams {
   template <class V>
   void forEachField(V&& v) {
     v("inner", inner);
-    v("mode", classify.mode);
-    v("classify_zbuf", classify.classify_zbuf);
-    v("discontinuity_zbuf", classify.discontinuity_zbuf);
-    v("far_plane_zbuf", classify.far_plane_zbuf);
-    v("classify_m", classify.classify_m);
-    v("discontinuity_m", classify.discontinuity_m);
-    v("scale_by_z2", classify.scale_by_z2);
+    v("units", units);
+    v("classify.threshold_zbuf", classify.classify_zbuf);
+    v("classify.discontinuity_zbuf", classify.discontinuity_zbuf);
+    v("classify.far_plane_zbuf", classify.far_plane_zbuf);
+    v("classify.threshold_m", classify.classify_m);
+    v("classify.discontinuity_m", classify.discontinuity_m);
+    v("classify.scale_by_z2", classify.scale_by_z2);
     v("pass", pass);
   }
+  /// The new name of an old (flat) parameter, as MabdiParams::renamedParam; nullptr if none.
+  static const char* renamedParam(const std::string& old_name);
   void validate() const;
   ClassifyParams classifyParams() const {
     ClassifyParams c = classify;
+    c.mode = units == "metric" ? "metric" : "reference";
     c.corners = pass == "usable";
     return c;
   }

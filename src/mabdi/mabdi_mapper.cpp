@@ -21,21 +21,21 @@ MabdiMapper::~MabdiMapper() = default;
 
 void MabdiMapper::reset() {
   MeshMapParams mp;
-  mp.patch_px = params_.patch_px;
-  mp.quality = params_.bvh_quality == "high"     ? RayScene::BuildQuality::kHigh
-               : params_.bvh_quality == "medium" ? RayScene::BuildQuality::kMedium
+  mp.patch_px = params_.map.patch_px;
+  mp.quality = params_.map.bvh_quality == "high"     ? RayScene::BuildQuality::kHigh
+               : params_.map.bvh_quality == "medium" ? RayScene::BuildQuality::kMedium
                                                  : RayScene::BuildQuality::kLow;
-  mp.compact = params_.bvh_compact;
-  mp.removable = params_.mode == "adaptive" || params_.evidence;  // only these remove faces
+  mp.compact = params_.map.bvh_compact;
+  mp.removable = params_.removes() || params_.tracksEvidence();  // only these remove faces
   // The band pipeline's removals go through the faces' evidence: with evidence on, over frames; in
-  // the adaptive mode without it, at the first conflict (the proposal's D_r rule, in sigmas).
-  mp.evidence = params_.evidence || (params_.mode == "adaptive" && params_.sensor_model != "none");
-  mp.gc_fraction = params_.gc_fraction;
-  mp.vertex_state = params_.vertex_update != "none";
-  mp.quadrics = params_.vertex_update == "qem";
-  mp.filters = params_.vertex_update == "kalman";
-  mp.merge_ratio = params_.merge_ratio >= 0 ? params_.merge_ratio : (params_.triangulation == "sampled" ? 0.25 : 0.0);
-  mp.max_patches = static_cast<std::size_t>(params_.max_patches);
+  // immediate removal with a sensor model, at the first conflict (the proposal's D_r rule, in sigmas).
+  mp.evidence = params_.tracksEvidence() || (params_.removal.method == "immediate" && params_.sensor.model != "none");
+  mp.gc_fraction = params_.map.gc_fraction;
+  mp.vertex_state = params_.adapt.method != "none";
+  mp.quadrics = params_.adapt.method == "qem";
+  mp.filters = params_.adapt.method == "kalman";
+  mp.merge_ratio = params_.map.merge_ratio >= 0 ? params_.map.merge_ratio : (params_.triangulate.method == "sampled" ? 0.25 : 0.0);
+  mp.max_patches = static_cast<std::size_t>(params_.map.max_patches);
   map_ = std::make_unique<MeshMap>(mp);
   frame_counter_ = 0;
   has_previous_ = false;
@@ -49,7 +49,7 @@ void MabdiMapper::measureCracks(const Frame& frame, FrameResult& r) const {
 }
 
 void MabdiMapper::adaptVertices(const Frame& frame, FrameResult& r) {
-  if (params_.vertex_update == "kalman") {
+  if (params_.adapt.method == "kalman") {
     const auto t0 = Clock::now();
     const VertexFilterStats st = filterVertices(*map_, frame, expected_, params_.vertexFilterParams(&frame), frame_counter_,
                                                 weight_.empty() ? nullptr : &weight_);
@@ -66,7 +66,7 @@ void MabdiMapper::adaptVertices(const Frame& frame, FrameResult& r) {
     r.counter("filter_move_ms", st.move_ms);
     return;
   }
-  if (params_.vertex_update != "qem") return;
+  if (params_.adapt.method != "qem") return;
   const auto t0 = Clock::now();
   const VertexUpdateStats st = updateVertices(*map_, frame, expected_, params_.vertexUpdateParams(&frame), frame_counter_);
   r.stage("adapt", msSince(t0));
@@ -83,17 +83,17 @@ void MabdiMapper::adaptVertices(const Frame& frame, FrameResult& r) {
 }
 
 std::size_t MabdiMapper::addSurface(const Frame& frame, const TriangleMesh& S) {
-  if (params_.vertex_update == "kalman") {
+  if (params_.adapt.method == "kalman") {
     const std::vector<FirstObservation> first = filterFirstObservations(frame, S, params_.vertexFilterParams(&frame));
     return map_->add(S, tri_pixel_, frame.K.width_px, &first);
   }
-  if (params_.vertex_update != "qem") return map_->add(S, tri_pixel_, frame.K.width_px);
+  if (params_.adapt.method != "qem") return map_->add(S, tri_pixel_, frame.K.width_px);
   const std::vector<FirstObservation> first = firstObservations(frame, S, vertex_pixel_, params_.vertexUpdateParams(&frame));
   return map_->add(S, tri_pixel_, frame.K.width_px, &first);
 }
 
 TriangleMesh MabdiMapper::triangulate(const Frame& frame, const PixelMask& novel, const PixelMask& usable, FrameResult& r) {
-  if (params_.triangulation == "grid")
+  if (params_.triangulate.method == "grid")
     return triangulateGrid(frame.depth, usable, frame.K, frame.T_W_C, &tri_pixel_, &vertex_pixel_);
   SampledStats st;
   TriangleMesh S = triangulateSampled(frame.depth, expected_.depth, novel, frame.K, frame.T_W_C, params_.sampledParams(&frame),
@@ -119,11 +119,11 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   auto t0 = Clock::now();
   // Ids are rendered only while the removal memory needs them for every candidate; otherwise the
   // D_r rays are cast again for theirs (a static scene has few D_r pixels, often none).
-  const std::vector<std::uint8_t> remembered = map_->rememberedPatches(frame_counter_, params_.removal_memory_frames);
-  const bool qem = params_.vertex_update != "none";
+  const std::vector<std::uint8_t> remembered = map_->rememberedPatches(frame_counter_, params_.removal.memory_frames);
+  const bool qem = params_.adapt.method != "none";
   const bool want_ids = !remembered.empty() || qem;  // qem, kalman: every supporting ray's face
   expected_.fill_barycentrics = qem;
-  expectedDepthAdaptive(map_->rays(), frame, expected_, params_.classify_zbuf, params_.miss_is_free_space, want_ids);
+  expectedDepthAdaptive(map_->rays(), frame, expected_, params_.classify.threshold_zbuf, params_.classify.miss_is_free_space, want_ids);
   r.stage("expected", msSince(t0));
   measureCracks(frame, r);
 
@@ -142,13 +142,13 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
   std::size_t removed = 0, removed_free = 0;
   const std::size_t rebuilds_before = map_->numRebuilds();
   RemovalParams rp;
-  rp.classify_zbuf = params_.classify_zbuf;
-  rp.min_blob_px = params_.min_blob_px;
-  rp.miss_is_free_space = params_.miss_is_free_space;
+  rp.classify_zbuf = params_.classify.threshold_zbuf;
+  rp.min_blob_px = params_.removal.min_blob_px;
+  rp.miss_is_free_space = params_.classify.miss_is_free_space;
   if (ac.removed > 0) removed = map_->removeHitFaces(frame, ac, expected_, promoted, want_ids, rp, frame_counter_);
-  if (params_.removal_free_space_faces) {
+  if (params_.removal.free_space_faces) {
     RemovalParams fp = rp;
-    if (params_.removal_free_space_zbuf > 0) fp.classify_zbuf = params_.removal_free_space_zbuf;
+    if (params_.removal.free_space_zbuf > 0) fp.classify_zbuf = params_.removal.free_space_zbuf;
     removed_free = map_->removeFreeSpaceFaces(frame, fp, frame_counter_);
   }
   removed += removed_free;
@@ -159,7 +159,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
 
   t0 = Clock::now();
   const std::size_t n_novel = ac.unseen + ac.new_object;  // removals keep both in step
-  if (params_.triangulation == "grid") {
+  if (params_.triangulate.method == "grid") {
     novelUsable(ac, frame.K.width_px, frame.K.height_px, params_.classifyParams(), usable_);
   } else {
     novel_.resize(ac.set.size());  // D_u and D_n are added
@@ -170,7 +170,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
 
   t0 = Clock::now();
   const std::size_t added = addSurface(frame, S);
-  map_->mergeIfDue(map_->rememberedPatches(frame_counter_ + 1, params_.removal_memory_frames).empty());
+  map_->mergeIfDue(map_->rememberedPatches(frame_counter_ + 1, params_.removal.memory_frames).empty());
   r.stage("append", msSince(t0));
 
   r.counter("valid_pixels", static_cast<double>(frame.depth.countValid()));
@@ -189,7 +189,7 @@ FrameResult MabdiMapper::integrateAdaptive(const Frame& frame) {
 }
 
 const Frame& MabdiMapper::cleanFrame(const Frame& frame, FrameResult& r) {
-  if (!params_.clean_input) {
+  if (!params_.clean.enabled) {
     weight_.clear();
     return frame;
   }
@@ -230,7 +230,7 @@ void MabdiMapper::recastRemoved(const Frame& frame, const DepthUnits& u, const M
   if (px.empty()) return;
   RayScene::PixelHits again;
   map_->rays().castPixels(frame.K, frame.T_W_C, px, {}, t_far, again);
-  const double free_space = u.sigma.enabled() ? params_.free_space_sigmas : mt.explained;
+  const double free_space = u.sigma.enabled() ? params_.classify.free_space_sigmas : mt.explained;
   for (std::size_t j = 0; j < px.size(); ++j) {
     const std::size_t i = px[j];
     expected_.depth.depth_m[i] = again.depth_m[j];
@@ -274,7 +274,7 @@ std::size_t MabdiMapper::removeByEvidence(const Frame& frame, const DepthUnits& 
   n_conflict_px = ac.removed;  // before the recast of the removed faces' pixels reclassifies them
   t0 = Clock::now();
   std::size_t removed = 0;
-  if (!params_.evidence || params_.evidence_removal) removed = map_->removeMarked(gone_);
+  if (params_.removes()) removed = map_->removeMarked(gone_);
   if (removed > 0) recastRemoved(frame, u, mt);
   map_->collectGarbageIfDue();
   r.stage("remove", msSince(t0));
@@ -299,7 +299,7 @@ std::size_t MabdiMapper::deferFlickering(const Frame& frame) {
     for (std::size_t i = 0; i < ac.set.size(); ++i) novel[i] = ac.set[i] == PixelSet::kUnseen || ac.set[i] == PixelSet::kNew;
     const PixelMask before = novel;
     deferred = keepAgreeing(frame.depth, frame.K, frame.T_W_C, previous_.depth, previous_.K, previous_.T_W_C,
-                            params_.temporal_agreement, novel);
+                            params_.triangulate.temporal_agreement, novel);
     for (std::size_t i = 0; i < ac.set.size(); ++i) {
       if (!before[i] || novel[i]) continue;
       (ac.set[i] == PixelSet::kUnseen ? ac.unseen : ac.new_object) -= 1;
@@ -317,13 +317,13 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
   FrameResult r;
   const ModeThresholds mt = params_.modeThresholds(&frame);
   const DepthUnits u(mt, frame.K);
-  const double free_space = mt.sigma.enabled() ? params_.free_space_sigmas : mt.explained;
-  const bool adapt = params_.vertex_update != "none";
-  // Removal by evidence: over frames (evidence), or at the first conflict (the adaptive mode with a
+  const double free_space = mt.sigma.enabled() ? params_.classify.free_space_sigmas : mt.explained;
+  const bool adapt = params_.adapt.method != "none";
+  // Removal by evidence: over frames (evidence), or at the first conflict (immediate removal with a
   // sensor model and no evidence: the proposal's D_r rule); none in the thesis' modes without it.
-  const bool ev = params_.evidence || params_.mode == "adaptive";
+  const bool ev = params_.tracksEvidence() || params_.removes();
   EvidenceParams evp = params_.evidenceParams();
-  if (!params_.evidence) {
+  if (!params_.tracksEvidence()) {
     evp.conflict_frames = 1;
     evp.expire_frames = 0;  // nothing expires
   }
@@ -336,8 +336,8 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
   t0 = Clock::now();
   AdaptiveClassification& ac = classification_;
   // Without evidence (the thesis' rule) every pixel the map does not explain is novel: no blobs.
-  classifyBand(frame.depth, expected_.depth, u, mt.explained, free_space, ev ? params_.min_blob_px : 1,
-               ev ? params_.removal_erode_px : 0, ac);
+  classifyBand(frame.depth, expected_.depth, u, mt.explained, free_space, ev ? params_.removal.min_blob_px : 1,
+               ev ? params_.removal.erode_px : 0, ac);
   const std::size_t n_support_px = ac.supporting, n_unseen_px = ac.unseen, n_new_px = ac.new_object;
   std::size_t n_conflict_px = ac.removed;
   r.stage("classify", msSince(t0));
@@ -355,10 +355,10 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
     ac.removed = 0;
   }
 
-  const std::size_t deferred = params_.temporal_agreement > 0 ? deferFlickering(frame) : 0;
+  const std::size_t deferred = params_.triangulate.temporal_agreement > 0 ? deferFlickering(frame) : 0;
   r.counter("novel_deferred_px", static_cast<double>(deferred));
   t0 = Clock::now();
-  if (params_.triangulation == "grid") {
+  if (params_.triangulate.method == "grid") {
     novelCorners(ac, frame.depth, u, mt.discontinuity, usable_);
   } else {
     novel_.resize(ac.set.size());
@@ -389,10 +389,10 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
 FrameResult MabdiMapper::integrate(const Frame& frame_in) {
   FrameResult clean_r;
   const Frame& frame = cleanFrame(frame_in, clean_r);
-  const bool sigma = params_.sensor_model != "none";
-  FrameResult r = params_.evidence || sigma ? integrateEvidence(frame)
-                  : params_.mode == "adaptive"                            ? integrateAdaptive(frame)
-                                                                          : integrateThesis(frame);
+  const bool sigma = params_.sensor.model != "none";
+  FrameResult r = params_.tracksEvidence() || sigma       ? integrateEvidence(frame)
+                  : params_.removal.method == "immediate" ? integrateAdaptive(frame)
+                                                          : integrateThesis(frame);
   r.stages_ms.insert(r.stages_ms.begin(), clean_r.stages_ms.begin(), clean_r.stages_ms.end());
   r.counters.insert(r.counters.end(), clean_r.counters.begin(), clean_r.counters.end());
   return r;
@@ -402,7 +402,7 @@ FrameResult MabdiMapper::integrateThesis(const Frame& frame) {
   FrameResult r;
   auto t0 = Clock::now();
   const ClassifyParams cp = params_.classifyParams();
-  const bool qem = params_.vertex_update != "none";
+  const bool qem = params_.adapt.method != "none";
   expected_.fill_barycentrics = qem;  // qem: every supporting ray's face and where it hit it
   expectedDepth(map_->rays(), frame, expected_, qem, &cp);
   r.stage("expected", msSince(t0));

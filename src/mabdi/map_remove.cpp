@@ -247,16 +247,6 @@ std::size_t MeshMap::removeMarked(const std::vector<std::vector<std::uint8_t>>& 
   return removed;
 }
 
-void MeshMap::requestStatus() {
-  if (mesh_.has_face_status()) return;
-  // Deleting faces needs status flags on faces, edges and vertices (OpenMesh's delete_face and
-  // garbage_collection; halfedges need none). They are added at the first removal: until then
-  // every append would carry them for nothing.
-  mesh_.request_face_status();
-  mesh_.request_edge_status();
-  mesh_.request_vertex_status();
-}
-
 std::size_t MeshMap::removeFreeSpaceFaces(const Frame& frame, const RemovalParams& p, int frame_index) {
   const int W = frame.K.width_px, H = frame.K.height_px;
   const double zn = frame.K.min_depth_m, zf = frame.K.max_depth_m, t = p.classify_zbuf;
@@ -308,17 +298,6 @@ std::size_t MeshMap::removeFreeSpaceFaces(const Frame& frame, const RemovalParam
   }
   if (removed > 0) rays_->commit();
   return removed;
-}
-
-std::vector<std::uint8_t> MeshMap::rememberedPatches(int frame_index, int memory_frames) const {
-  std::vector<std::uint8_t> remembered;
-  if (memory_frames <= 0) return remembered;
-  for (std::size_t o = 0; o < removed_at_.size(); ++o) {
-    if (removed_at_[o] < 0 || frame_index - removed_at_[o] > memory_frames) continue;
-    if (remembered.empty()) remembered.assign(removed_at_.size(), 0);
-    remembered[o] = 1;
-  }
-  return remembered;  // empty: none
 }
 
 }  // namespace mabdi

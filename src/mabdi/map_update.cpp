@@ -1,11 +1,12 @@
-// Step 4 of a MABDI frame, the map update: surfaces added to the OpenMesh map and to its Embree
-// patches, vertices moved, patches merged, garbage collected. Removal is in map_remove.cpp.
+// Step 4 of a MABDI frame, the map update, where it changes both sides of the map at once: a
+// surface added to OpenMesh and to its Embree patches with the links between them, vertices moved
+// in both, the map's bytes. The OpenMesh side alone: map_mesh.cpp; the ray-cast side alone:
+// map_rays.cpp; removal: map_remove.cpp.
 #include "mabdi/map_update.hpp"
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
-#include <OpenMesh/Core/System/omstream.hh>
 #include <algorithm>
 #include <cmath>
 
@@ -13,117 +14,6 @@
 #include "sensor/noise.hpp"
 
 namespace mabdi {
-
-std::vector<SurfacePatch> splitByImageTiles(const TriangleMesh& S, const std::vector<std::uint32_t>& tri_pixel,
-                                            int width_px, int tile_px) {
-  std::vector<SurfacePatch> out;
-  if (S.empty()) return out;
-  const int tiles_x = (width_px + tile_px - 1) / tile_px;
-  std::vector<int> patch_of_tile;
-  // Per vertex of S, its copies so far: (patch, local index), at most one per patch. Triangles come
-  // in raster order, so a vertex on a tile border is used by a patch again after another one.
-  struct Copies {
-    int patch[4] = {-1, -1, -1, -1};
-    std::uint32_t local[4] = {0, 0, 0, 0};
-  };
-  std::vector<Copies> copies(S.vertices_W.size());
-  for (std::size_t f = 0; f < S.triangles.size(); ++f) {
-    const std::uint32_t p = tri_pixel[f];
-    const int tile = static_cast<int>((p / width_px) / tile_px) * tiles_x + static_cast<int>((p % width_px) / tile_px);
-    if (tile >= static_cast<int>(patch_of_tile.size())) patch_of_tile.resize(tile + 1, -1);
-    if (patch_of_tile[tile] < 0) {
-      patch_of_tile[tile] = static_cast<int>(out.size());
-      out.emplace_back();
-    }
-    const int pi = patch_of_tile[tile];
-    SurfacePatch& patch = out[pi];
-    std::array<std::uint32_t, 3> t{};
-    for (int k = 0; k < 3; ++k) {
-      const std::uint32_t v = S.triangles[f][k];
-      Copies& c = copies[v];
-      int slot = 0;
-      while (slot < 4 && c.patch[slot] != pi && c.patch[slot] >= 0) ++slot;
-      if (slot < 4 && c.patch[slot] == pi) {
-        t[k] = c.local[slot];
-        continue;
-      }
-      // A new copy in this patch (a fifth patch, which pixel tiles never give, just copies again).
-      const auto l = static_cast<std::uint32_t>(patch.mesh.vertices_W.size());
-      patch.mesh.vertices_W.push_back(S.vertices_W[v]);
-      patch.source_vertex.push_back(v);
-      if (slot < 4) {
-        c.patch[slot] = pi;
-        c.local[slot] = l;
-      }
-      t[k] = l;
-    }
-    patch.mesh.triangles.push_back(t);
-    patch.source_face.push_back(static_cast<std::uint32_t>(f));
-  }
-  return out;
-}
-
-namespace {
-// Appends S's vertices and faces to M; a face OpenMesh cannot link non-manifoldly is added on its
-// own copies of its vertices, listed in `fallbacks` (face index, the copies).
-struct Fallback {
-  std::uint32_t face;
-  OmMesh::VertexHandle copies[3];
-};
-std::size_t appendFaces(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces,
-                        std::vector<OmMesh::VertexHandle>& vh, std::vector<Fallback>* fallbacks) {
-  if (faces) faces->clear();
-  vh.resize(S.vertices_W.size());
-  if (S.empty()) return 0;
-  // OpenMesh prints every refused add_face; the fallback below handles them, so keep it quiet.
-  static const bool quiet = [] {
-    omerr().disable();
-    return true;
-  }();
-  (void)quiet;
-  for (std::size_t i = 0; i < S.vertices_W.size(); ++i) {
-    const Vec3f& v = S.vertices_W[i];
-    vh[i] = M.add_vertex(OmMesh::Point(v.x(), v.y(), v.z()));
-  }
-  std::size_t added = 0;
-  for (std::size_t fi = 0; fi < S.triangles.size(); ++fi) {
-    const auto& t = S.triangles[fi];
-    auto f = M.add_face(vh[t[0]], vh[t[1]], vh[t[2]]);
-    if (!f.is_valid()) {
-      // Non-manifold configuration for OpenMesh: give this face its own vertices.
-      Fallback fb;
-      fb.face = static_cast<std::uint32_t>(fi);
-      for (int k = 0; k < 3; ++k) fb.copies[k] = M.add_vertex(M.point(vh[t[k]]));
-      f = M.add_face(fb.copies[0], fb.copies[1], fb.copies[2]);
-      if (fallbacks) fallbacks->push_back(fb);
-    }
-    added += f.is_valid() ? 1 : 0;
-    if (faces) faces->push_back(f);
-  }
-  return added;
-}
-}  // namespace
-
-std::size_t appendSurface(OmMesh& M, const TriangleMesh& S, std::vector<OmMesh::FaceHandle>* faces) {
-  std::vector<OmMesh::VertexHandle> vh;
-  return appendFaces(M, S, faces, vh, nullptr);
-}
-
-std::size_t appendSurfaceMirrored(OmMesh& M, TriangleMesh& S, std::vector<OmMesh::FaceHandle>& faces,
-                                  std::vector<OmMesh::VertexHandle>& verts, std::vector<std::uint32_t>& copy_of) {
-  std::vector<Fallback> fallbacks;
-  const std::size_t added = appendFaces(M, S, &faces, verts, &fallbacks);
-  copy_of.clear();
-  for (const Fallback& fb : fallbacks)
-    for (int k = 0; k < 3; ++k) {
-      const std::uint32_t original = S.triangles[fb.face][k];
-      copy_of.push_back(original);
-      S.triangles[fb.face][k] = static_cast<std::uint32_t>(S.vertices_W.size());
-      S.vertices_W.push_back(S.vertices_W[original]);
-      verts.push_back(fb.copies[k]);
-    }
-  return added;
-}
 
 MeshMap::MeshMap(const MeshMapParams& params) : params_(params) { clear(); }
 
@@ -149,13 +39,6 @@ void MeshMap::clear() {
   merged_tris_ = recent_tris_ = merges_ = rebuilds_ = 0;
 }
 
-namespace {
-template <class T>
-void setAt(std::vector<T>& v, std::size_t i, T value) {
-  if (v.size() <= i) v.resize(i + 1);
-  v[i] = std::move(value);
-}
-}  // namespace
 
 // Stays whole: one loop over the patches keeps OpenMesh's faces, the Embree patches and the vertex
 // state in step (each patch's handles are written as it is added).
@@ -186,12 +69,12 @@ std::size_t MeshMap::add(const TriangleMesh& S_in, const std::vector<std::uint32
       std::vector<OmMesh::FaceHandle> pf;
       pf.reserve(patch.source_face.size());
       for (std::uint32_t f : patch.source_face) pf.push_back(handles[f]);
-      setAt(patch_faces_, id, std::move(pf));
+      detail::setAt(patch_faces_, id, std::move(pf));
       if (params_.evidence) {
         // New faces are provisional, with the measurement that made them as their first support.
         FaceEvidence fresh;
         fresh.support = 1;
-        setAt(patch_evidence_, id, std::vector<FaceEvidence>(patch.source_face.size(), fresh));
+        detail::setAt(patch_evidence_, id, std::vector<FaceEvidence>(patch.source_face.size(), fresh));
       }
     }
     if (!vstate) continue;
@@ -208,9 +91,9 @@ std::size_t MeshMap::add(const TriangleMesh& S_in, const std::vector<std::uint32
         siblings_[home[v]].push_back(id);
       }
     }
-    setAt(obj_verts_, id, std::move(ov));
-    setAt(siblings_, id, std::move(sib));
-    setAt(obj_direct_, id, std::uint8_t{1});
+    detail::setAt(obj_verts_, id, std::move(ov));
+    detail::setAt(siblings_, id, std::move(sib));
+    detail::setAt(obj_direct_, id, std::uint8_t{1});
   }
   if (vstate) {
     const std::size_t n_orig = S_in.vertices_W.size();
@@ -330,99 +213,6 @@ std::size_t MeshMap::moveVertices(const std::vector<Move>& moves, int frame_inde
   }
   rays_->commit();
   return updated;
-}
-
-bool MeshMap::mergeIfDue(bool allowed) {
-  if (!allowed || recent_tris_ == 0) return false;
-  const bool by_ratio = params_.merge_ratio > 0 &&
-                        static_cast<double>(recent_tris_) > params_.merge_ratio * static_cast<double>(merged_tris_);
-  const bool by_count = params_.max_patches > 0 && rays_->numLiveObjects() > params_.max_patches;
-  if (!by_ratio && !by_count) return false;
-  // Every live object's vertices and remaining triangles (removed ones are left out) into one
-  // mesh, with its faces' handles and its vertices' in the same order.
-  TriangleMesh all;
-  std::vector<OmMesh::FaceHandle> handles;
-  std::vector<FaceEvidence> evidence;
-  std::vector<OmMesh::VertexHandle> verts;
-  std::vector<std::uint32_t> merged;
-  // With vertex state, every map vertex enters once (border vertices had a copy in each patch):
-  // merged_index[vertex] + 1, 0 while not yet entered.
-  std::vector<std::uint32_t> merged_index(params_.vertex_state ? mesh_.n_vertices() : 0, 0);
-  std::vector<std::uint32_t> remap;
-  for (std::uint32_t obj = 0; obj < rays_->numObjects(); ++obj) {
-    const RayScene::MeshView mv = rays_->meshView(obj);
-    if (mv.num_triangles == 0) continue;
-    merged.push_back(obj);
-    remap.resize(mv.num_vertices);
-    for (std::size_t v = 0; v < mv.num_vertices; ++v) {
-      if (params_.vertex_state) {
-        const OmMesh::VertexHandle vh = obj_verts_[obj][v];
-        if (vh.is_valid() && merged_index[vh.idx()]) {
-          remap[v] = merged_index[vh.idx()] - 1;
-          continue;
-        }
-        if (vh.is_valid()) merged_index[vh.idx()] = static_cast<std::uint32_t>(all.vertices_W.size()) + 1;
-        verts.push_back(vh);
-      }
-      remap[v] = static_cast<std::uint32_t>(all.vertices_W.size());
-      all.vertices_W.emplace_back(mv.vertices_xyz[3 * v], mv.vertices_xyz[3 * v + 1], mv.vertices_xyz[3 * v + 2]);
-    }
-    for (std::size_t prim = 0; prim < mv.num_triangles; ++prim) {
-      if (params_.removable) {
-        const OmMesh::FaceHandle fh = prim < patch_faces_[obj].size() ? patch_faces_[obj][prim] : OmMesh::FaceHandle();
-        if (!fh.is_valid()) continue;
-        handles.push_back(fh);
-        if (params_.evidence) evidence.push_back(patch_evidence_[obj][prim]);
-      }
-      const std::uint32_t* t = mv.triangles + 3 * prim;
-      all.triangles.push_back({remap[t[0]], remap[t[1]], remap[t[2]]});
-    }
-  }
-  for (std::uint32_t obj : merged) {
-    rays_->clearObject(obj);
-    if (params_.removable) patch_faces_[obj].clear();
-    if (params_.evidence) std::vector<FaceEvidence>().swap(patch_evidence_[obj]);
-    if (params_.vertex_state) {
-      obj_verts_[obj].clear();
-      siblings_[obj].clear();
-    }
-  }
-  const std::uint32_t id = rays_->addMesh(all);
-  if (params_.removable) setAt(patch_faces_, id, std::move(handles));
-  if (params_.evidence) setAt(patch_evidence_, id, std::move(evidence));
-  if (params_.vertex_state) {
-    // Each vertex once now.
-    for (std::size_t l = 0; l < verts.size(); ++l) {
-      if (!verts[l].is_valid()) continue;
-      VertexLink& st = link(verts[l]);
-      st.home = id;
-      st.home_local = static_cast<std::uint32_t>(l);
-    }
-    setAt(obj_verts_, id, std::move(verts));
-    setAt(siblings_, id, std::vector<std::uint32_t>());
-    setAt(obj_direct_, id, std::uint8_t{1});
-  }
-  rays_->commit();
-  merged_tris_ = all.numFaces();
-  recent_tris_ = 0;
-  ++merges_;
-  return true;
-}
-
-void MeshMap::collectGarbageIfDue() {
-  if (deleted_faces_ == 0 || static_cast<double>(deleted_faces_) < params_.gc_fraction * mesh_.n_faces()) return;
-  // Amortised: the handles the patches hold are updated in place.
-  std::vector<OmMesh::VertexHandle*> vh;
-  std::vector<OmMesh::HalfedgeHandle*> hh;
-  std::vector<OmMesh::FaceHandle*> fh;
-  for (auto& pf : patch_faces_)
-    for (auto& f : pf)
-      if (f.is_valid()) fh.push_back(&f);  // removed faces keep their invalid handle
-  for (auto& ov : obj_verts_)
-    for (auto& v : ov)
-      if (v.is_valid()) vh.push_back(&v);  // deleted vertices become invalid
-  mesh_.garbage_collection(vh, hh, fh, true, true, true);
-  deleted_faces_ = deleted_vertices_ = 0;
 }
 
 }  // namespace mabdi

@@ -1,12 +1,15 @@
 #pragma once
-// Step 4 of a MABDI frame: the map update. The map is the global mesh M in OpenMesh and its
-// ray-cast copy in Embree: each frame's novel surface is split into image-tile patches, each its
-// own small BVH instanced under a top-level scene, so adding a surface costs a BVH build over its
-// new triangles plus a top-level recommit, never a rebuild over the whole map. Removals (adaptive
-// MABDI) delete faces from OpenMesh and hide their triangles from the rays.
+// Step 4 of a MABDI frame: the map update. The map is the global mesh M in OpenMesh (its side:
+// map_mesh.cpp) and its ray-cast copy in Embree (map_rays.cpp); what changes both is in
+// map_update.cpp (add, move) and map_remove.cpp (removal). The ray-cast copy: each frame's novel
+// surface is split into image-tile patches, each its own small BVH instanced under a top-level
+// scene, so adding a surface costs a BVH build over its new triangles plus a top-level recommit,
+// never a rebuild over the whole map. Removals delete faces from OpenMesh and hide their triangles
+// from the rays.
 #include <array>
 #include <cstdint>
 #include <memory>
+#include <utility>
 #include <vector>
 
 #include "core/mesh.hpp"
@@ -15,6 +18,15 @@
 #include "sensor/ray_scene.hpp"
 
 namespace mabdi {
+
+namespace detail {
+/// v[i] = value, growing v as needed (the map's per-object tables, indexed by Embree object id).
+template <class T>
+void setAt(std::vector<T>& v, std::size_t i, T value) {
+  if (v.size() <= i) v.resize(i + 1);
+  v[i] = std::move(value);
+}
+}  // namespace detail
 
 /// A piece of a surface: its triangles (local vertex indices) and, per triangle, its index in the
 /// surface it came from.
@@ -173,12 +185,13 @@ class MeshMap {
   /// stays. Returns the faces removed; a patch that loses at least min_blob_px is remembered.
   std::size_t removeFreeSpaceFaces(const Frame& frame, const RemovalParams& p, int frame_index);
   /// Per map object: whether it lost faces to a removal within `memory_frames` of `frame_index`;
-  /// empty if none did.
+  /// empty if none did. (The ray-cast side, map_rays.cpp.)
   std::vector<std::uint8_t> rememberedPatches(int frame_index, int memory_frames) const;
-  /// Garbage-collects OpenMesh once gc_fraction of its faces are deleted (amortised).
+  /// Garbage-collects OpenMesh once gc_fraction of its faces are deleted (amortised; the OpenMesh
+  /// side, map_mesh.cpp).
   void collectGarbageIfDue();
   /// Merges the patches into one BVH when merge_ratio says so (see MeshMapParams) and `allowed`
-  /// (no patch is remembered by a removal). Returns whether it merged.
+  /// (no patch is remembered by a removal). Returns whether it merged. (map_rays.cpp)
   bool mergeIfDue(bool allowed);
   std::size_t numMerges() const { return merges_; }
   /// Patches rebuilt over their remaining triangles (once half of one was hidden) since clear().
@@ -229,7 +242,7 @@ class MeshMap {
   std::size_t bytes() const;
 
  private:
-  void requestStatus();  // the status flags that deleting faces needs, at the first removal
+  void requestStatus();  // the status flags that deleting faces needs, at the first removal (map_mesh.cpp)
   struct Hit {
     std::uint32_t prim;
     bool confirmed;  // by a blob-confirmed pixel (not only a remembered one)

@@ -3,7 +3,7 @@
 // the novel part of D from a few vertices instead of every pixel.
 //   1. where more vertices are needed: the feature image F = (|D * K_S| + |D * K_L|) * K_G, with
 //      K_S and K_L Laplacian stencils at a small and a large spacing and K_G a Gaussian, over the
-//      novel pixels only, in the mode's units (z-buffer values, or metres);
+//      novel pixels only, in the run's units (z-buffer values, or metres);
 //   2. the vertices: the outline of every region and both sides of every depth discontinuity,
 //      always; inside, pixels drawn with a probability that grows with F above its noise floor,
 //      at a floor density; optionally refined by greedy insertion (the pixel of largest error goes

@@ -25,7 +25,7 @@ namespace mabdi {
 struct VertexFilterParams : ModeThresholds {
   // ModeThresholds: a measurement supports the map where |D - E| <= explained (units or sigmas).
   int stride_px = 2;
-  /// Measurements out to this band (the mode's units or sigmas) refine the vertices too, with the
+  /// Measurements out to this band (the run's units or sigmas) refine the vertices too, with the
   /// Huber weight explained / |D - E| beyond the supporting band: a surface made from a frame whose
   /// pose was off is drawn back to what the other frames see. 0: the supporting band only.
   double refine_band = 0;

@@ -31,7 +31,7 @@ bool depthNormalIn(const DepthImage& D, const Intrinsics& K, const DepthUnits& u
     return false;
   const float z0 = D.at(col, row);
   if (!isValidDepth(z0)) return false;
-  // Continuity in the mode's units: z-buffer values differ by b |1/z - 1/z0| (d = a - b / z).
+  // Continuity in the run's units: z-buffer values differ by b |1/z - 1/z0| (d = a - b / z).
   const double t = u.thrJump(p.discontinuity, z0) * static_cast<double>(r + 1);
   const double inv0 = inv_z ? inv_z[static_cast<std::size_t>(row) * W + col] : 1.0 / z0, b = static_cast<double>(u.zb);
   double du = 0, dv = 0;  // sums of 1/z differences over three rows / columns

@@ -45,7 +45,7 @@ namespace mabdi {
 
 struct VertexUpdateParams : ModeThresholds {
   // ModeThresholds: a measurement supports the map where |D - E| <= explained; sensor_sigma is
-  // the noise in the mode's units.
+  // the noise in the run's units.
   int normal_px = 3;            // the normal of D from the inverse-depth gradient over +-normal_px
   int stride_px = 2;            // every stride_px-th pixel of each row and column is a measurement
   double max_move_sigmas = 3.0;
@@ -79,7 +79,7 @@ double axialSigma(const VertexUpdateParams& p, const Intrinsics& K, double z_m);
 /// `inv_z`, if given, holds 1/z of every pixel (0 where unmeasured), computed once for a frame.
 bool depthNormal(const DepthImage& D, const Intrinsics& K, int col, int row, int r, const VertexUpdateParams& p,
                  double sigma_z, Vec3d& n_C, double& sigma_n2, const float* inv_z = nullptr);
-/// The same with the mode's units built once by the caller.
+/// The same with the run's units built once by the caller.
 bool depthNormalIn(const DepthImage& D, const Intrinsics& K, const DepthUnits& u, int col, int row, int r,
                    const VertexUpdateParams& p, double sigma_z, Vec3d& n_C, double& sigma_n2, const float* inv_z);
 /// Adds the probabilistic plane quadric (normal n, anchor a, normal variance sigma_n2) with weight

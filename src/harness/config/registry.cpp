@@ -54,7 +54,7 @@ std::unique_ptr<Mapper> makeFiltered(const json& params, const std::string& cont
   // The pixels the filter drops reach the inner method as invalid: a method that reads a missing
   // measurement as free space would carve away exactly the surface the filter found known.
   const json ip = inner->params();
-  for (const char* k : {"miss_is_free_space", "carve_misses"})
+  for (const char* k : {"classify.miss_is_free_space", "carve_misses"})  // MABDI's, the TSDF's
     if (ip.contains(k) && ip[k].is_boolean() && ip[k].get<bool>())
       throw ConfigError(ctx + ".inner_params", k, "true",
                         "false behind a filter: the pixels it drops are invalid, not free space");

@@ -94,7 +94,7 @@ struct RunState {
   int interrupted_at = -1;      // the first frame not integrated after an interrupt
   std::string interrupt_note;
   double setup_s = 0, frames_s = 0;
-  // The end (finishRun).
+  // The end (prepareEnd, then finishMethod, measureQuality, drawFinalPictures per method).
   Clock::time_point end0;
   std::vector<Vec3f> ref_end;
   std::unique_ptr<RayScene> truth_rays;

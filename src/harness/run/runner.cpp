@@ -1,6 +1,6 @@
 // One run (runOne) as the sequence of its stages: the plan (the frame source, the methods, scene
 // truth, pictures), the frames (each read once and integrated by every method, with what is
-// measured between frames), the end (finish, export, quality, final pictures), the report
+// measured between frames), the end (per method: finish and export, quality, final pictures), the report
 // (run_report.cpp) and its outputs. A suite's cells: suite_runner.cpp.
 #include "harness/outputs/plots.hpp"
 #include "harness/run/runner.hpp"
@@ -101,66 +101,27 @@ std::string fmtSeconds(double s) {
     std::snprintf(buf, sizeof buf, "%dm%02ds", static_cast<int>(s) / 60, static_cast<int>(s) % 60);
   return buf;
 }
-// What the end of every method of a run shares.
-struct RunEnd {
-  const fs::path& run_dir;
-  bool export_meshes;
-  const QualityParams& qp;
-  bool sim_quality;
-  int n_read;
-  const RayScene* truth_rays;  // simulated runs with quality or pictures
-  const std::vector<Vec3f>& reference;
-  FrameSource& source;
-  RunPictures& pictures;
-};
-// One method's end: finish(), its PLY, its quality and its final pictures, timed into `t`.
-void finishMethod(MethodRun& mr, const RunEnd& e, EndTimes& t) {
-  auto t0 = Clock::now();
-  mr.mapper->finish();
-  mr.finish_ms = msSince(t0);
-  t.finish_s += mr.finish_ms / 1000.0;
-  mr.last = mr.mapper->stats();
-  t0 = Clock::now();
-  TriangleMesh mesh = mr.mapper->extractMesh();
-  // Spare capacity for Embree's reads past the last vertex: its BVH reads this mesh, uncopied.
-  mesh.vertices_W.reserve(mesh.vertices_W.size() + 2);
-  if (e.export_meshes) {
-    const std::string ply = mr.spec.label + ".ply";
-    writePlyBinary(mesh, (e.run_dir / ply).string());
-    mr.mesh_file = ply;
-  }
-  t.export_s += msSince(t0) / 1000.0;
-  // One BVH of the final mesh for the quality's queries and the pictures (which come last: they
-  // hide triangles in it). Low build quality: the queries are exact whatever the tree, and the
-  // build of append's 18 M faces is most of its quality time.
-  std::unique_ptr<RayScene> mesh_rays;
+// One method's final mesh, from finish to its pictures, with one BVH of it built on first use
+// for the quality's queries and the pictures (which come last: they hide triangles in it). Low
+// build quality: the queries are exact whatever the tree, and the build of append's 18 M faces
+// is most of its quality time.
+struct FinalMesh {
+  TriangleMesh mesh;
+  bool hideable = false;
+  std::unique_ptr<RayScene> rays;
   double bvh_ms = 0;
-  auto meshRays = [&]() -> RayScene& {
-    if (!mesh_rays) {
+  RayScene& meshRays() {
+    if (!rays) {
       const auto tb = Clock::now();
-      mesh_rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow, /*hideable=*/true);
-      const std::uint32_t id = mesh_rays->addMeshShared(mesh);
-      if (e.pictures.enabled()) mesh_rays->installHideFilter(id);  // the progression hides triangles later
-      mesh_rays->commit();
+      rays = std::make_unique<RayScene>(RayScene::Layout::kFlat, RayScene::BuildQuality::kLow, /*hideable=*/true);
+      const std::uint32_t id = rays->addMeshShared(mesh);
+      if (hideable) rays->installHideFilter(id);  // the progression hides triangles later
+      rays->commit();
       bvh_ms = msSince(tb);
     }
-    return *mesh_rays;
-  };
-  if (e.qp.enabled && e.n_read > 0) {
-    t0 = Clock::now();
-    mr.quality = e.sim_quality ? meshQuality(mesh, meshRays(), *e.truth_rays, e.reference, e.qp)
-                               : depthConsistency(meshRays(), e.source, e.n_read, e.qp);
-    mr.quality["kind"] = e.sim_quality ? "ground_truth" : "depth_consistency";
-    if (e.sim_quality && e.qp.depth_consistency)
-      mr.quality["depth_consistency"] = depthConsistency(meshRays(), e.source, e.n_read, e.qp);
-    mr.quality["time_s"] = msSince(t0) / 1000.0;
-    t.quality_s += mr.quality["time_s"].get<double>();
-    if (e.sim_quality) mr.quality["stage_s"]["bvh"] = bvh_ms / 1000.0;
+    return *rays;
   }
-  t0 = Clock::now();
-  if (e.pictures.enabled()) picturesSafely([&] { e.pictures.drawFinal(mr.spec.label, mesh, meshRays(), e.n_read - 1); });
-  t.pictures_s += msSince(t0) / 1000.0;
-}
+};
 // ---- the plan ----
 void planRun(RunState& st) {
   const RunSpec& run = st.run;
@@ -367,9 +328,9 @@ void runFrames(RunState& st) {
 }
 
 // ---- the end ----
-// Finish (the TSDF extracts its final mesh), export meshes, measure quality. One BVH of the true
-// surface at the end for the reference cloud, every method's quality and the pictures.
-void finishRun(RunState& st) {
+// The true surface at the end, once per run: its BVH for the reference cloud, every method's
+// quality and the pictures.
+void prepareEnd(RunState& st) {
   st.end0 = Clock::now();
   FrameSource& source = *st.source;
   if ((st.sim_quality || (st.pictures->enabled() && source.simulated())) && st.n_read > 0) {
@@ -379,27 +340,64 @@ void finishRun(RunState& st) {
     st.pictures->setTruth(st.truth_rays.get());
     if (st.sim_quality) st.ref_end = st.cloud.onSurface(*st.truth_rays);
   }
-  const RunEnd end{st.run_dir, st.run.export_meshes, st.qp, st.sim_quality, st.n_read, st.truth_rays.get(), st.ref_end, source, *st.pictures};
-  for (auto& mr : st.methods) {
-    if (mr.status != "ok") continue;
-    if (st.tty && st.qp.enabled && st.n_read > 0)
-      std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s quality", st.run_index + 1, st.run_count, st.run.name.c_str(), mr.spec.label.c_str());
-    try {
-      finishMethod(mr, end, st.end_t);
-    } catch (const std::exception& e) {
-      mr.status = "failed";
-      mr.error = std::string("finish: ") + e.what();
-    }
+}
+
+// Finish (the TSDF extracts its final mesh), the final stats and mesh, its PLY when asked.
+FinalMesh finishMethod(RunState& st, MethodRun& mr) {
+  auto t0 = Clock::now();
+  mr.mapper->finish();
+  mr.finish_ms = msSince(t0);
+  st.end_t.finish_s += mr.finish_ms / 1000.0;
+  mr.last = mr.mapper->stats();
+  t0 = Clock::now();
+  FinalMesh fm;
+  fm.mesh = mr.mapper->extractMesh();
+  fm.hideable = st.pictures->enabled();
+  // Spare capacity for Embree's reads past the last vertex: its BVH reads this mesh, uncopied.
+  fm.mesh.vertices_W.reserve(fm.mesh.vertices_W.size() + 2);
+  if (st.run.export_meshes) {
+    const std::string ply = mr.spec.label + ".ply";
+    writePlyBinary(fm.mesh, (st.run_dir / ply).string());
+    mr.mesh_file = ply;
   }
+  st.end_t.export_s += msSince(t0) / 1000.0;
+  return fm;
+}
+
+// The final mesh's quality: against the true surface (simulated runs) or the frames' depth.
+void measureQuality(RunState& st, MethodRun& mr, FinalMesh& fm) {
+  if (!st.qp.enabled || st.n_read <= 0) return;
+  if (st.tty)
+    std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s quality", st.run_index + 1, st.run_count, st.run.name.c_str(), mr.spec.label.c_str());
+  const auto t0 = Clock::now();
+  mr.quality = st.sim_quality ? meshQuality(fm.mesh, fm.meshRays(), *st.truth_rays, st.ref_end, st.qp)
+                              : depthConsistency(fm.meshRays(), *st.source, st.n_read, st.qp);
+  mr.quality["kind"] = st.sim_quality ? "ground_truth" : "depth_consistency";
+  if (st.sim_quality && st.qp.depth_consistency)
+    mr.quality["depth_consistency"] = depthConsistency(fm.meshRays(), *st.source, st.n_read, st.qp);
+  mr.quality["time_s"] = msSince(t0) / 1000.0;
+  st.end_t.quality_s += mr.quality["time_s"].get<double>();
+  if (st.sim_quality) mr.quality["stage_s"]["bvh"] = fm.bvh_ms / 1000.0;
+}
+
+// The final pictures of the method's mesh (last: they hide triangles in its BVH).
+void drawFinalPictures(RunState& st, MethodRun& mr, FinalMesh& fm) {
+  if (!st.pictures->enabled()) return;
+  const auto t0 = Clock::now();
+  picturesSafely([&] { st.pictures->drawFinal(mr.spec.label, fm.mesh, fm.meshRays(), st.n_read - 1); });
+  st.end_t.pictures_s += msSince(t0) / 1000.0;
+}
+
+// A frame source that failed mid-run fails every method, keeping the frames before it.
+void failOnInputError(RunState& st) {
   if (st.tty) std::fprintf(stderr, "\r\033[K");
-  if (!st.input_error.empty()) {
-    std::cerr << "run " << st.run.name << ": " << st.input_error << "\n";
-    for (auto& mr : st.methods)
-      if (mr.status == "ok") {
-        mr.status = "failed";
-        mr.error = st.input_error + " (the " + std::to_string(st.n_read) + " frames before it are kept)";
-      }
-  }
+  if (st.input_error.empty()) return;
+  std::cerr << "run " << st.run.name << ": " << st.input_error << "\n";
+  for (auto& mr : st.methods)
+    if (mr.status == "ok") {
+      mr.status = "failed";
+      mr.error = st.input_error + " (the " + std::to_string(st.n_read) + " frames before it are kept)";
+    }
 }
 
 // ---- the outputs ----
@@ -417,7 +415,20 @@ json runOne(const RunSpec& run, const RunOptions& opt, int run_index, int run_co
   RunState st(run, opt, run_index, run_count);
   planRun(st);
   runFrames(st);
-  finishRun(st);
+  prepareEnd(st);
+  // finish, quality and pictures one method at a time: one final mesh (append's: ~1 GB) alive at once
+  for (auto& mr : st.methods) {
+    if (mr.status != "ok") continue;
+    try {
+      FinalMesh fm = finishMethod(st, mr);
+      measureQuality(st, mr, fm);
+      drawFinalPictures(st, mr, fm);
+    } catch (const std::exception& e) {
+      mr.status = "failed";
+      mr.error = std::string("finish: ") + e.what();
+    }
+  }
+  failOnInputError(st);
   json report = runReport(st);
   writeOutputs(st, report);
   return report;

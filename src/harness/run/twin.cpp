@@ -200,7 +200,7 @@ json twinSuite(const TwinOptions& opt, const std::string& name, const json& real
   }
   return {{"name", "twin_" + name},
           {"description", "A recorded clip and its twins (mabdi-bench twin)."},
-          {"methods", {{"mabdi", {{"mode", "reference"}}}, {"tsdf", tsdf_params}}},
+          {"methods", {{"mabdi", {{"units", "zbuffer"}}}, {"tsdf", tsdf_params}}},
           {"runs", runs}};
 }
 
