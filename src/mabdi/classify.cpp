@@ -1,5 +1,5 @@
-// Step 2 of a MABDI frame, reference and metric modes: which pixels of D are novel, and which may be
-// grid-triangle corners.
+// Step 2 of a MABDI frame without removal (ClassifyParams::mode reference for units zbuffer, or
+// metric): which pixels of D are novel, and which may be grid-triangle corners.
 #include "mabdi/classify.hpp"
 
 #include <tbb/blocked_range.h>
@@ -147,7 +147,7 @@ void classify(const DepthImage& D, const DepthImage& E, const Intrinsics& K, con
       r.usable[i] = novel && p.corners && !disc[i];
     });
   } else {
-    throw ConfigError("mabdi", "mode", "\"" + p.mode + "\"", "one of: reference, metric, adaptive");
+    throw ConfigError("mabdi", "mode", "\"" + p.mode + "\"", "one of: reference, metric");
   }
   r.valid_pixels = D.countValid();
   r.novel_pixels = countSet(r.novel);

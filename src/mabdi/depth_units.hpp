@@ -17,7 +17,7 @@ struct ModeThresholds {
   double explained = 0.01;      // the map explains a pixel where |D - E| <= this
   double discontinuity = 0.01;  // neighbours farther apart (per pixel step) are two surfaces
   double sensor_sigma = 0.002;  // the sensor's noise (z-buffer: constant)
-  /// With a sensor model (MABDI's sensor_model), every threshold above is a multiple of its
+  /// With a sensor model (MABDI's sensor.model), every threshold above is a multiple of its
   /// sigma(z) at each pixel's depth (sensor_sigma is 1), converted to the run's units.
   SigmaModel sigma;
   double sigma_floor_m = 0.0005;  // the least sigma: a noise-free source still has float rounding

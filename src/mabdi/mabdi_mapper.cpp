@@ -320,7 +320,7 @@ FrameResult MabdiMapper::integrateEvidence(const Frame& frame) {
   const double free_space = mt.sigma.enabled() ? params_.classify.free_space_sigmas : mt.explained;
   const bool adapt = params_.adapt.method != "none";
   // Removal by evidence: over frames (evidence), or at the first conflict (immediate removal with a
-  // sensor model and no evidence: the proposal's D_r rule); none in the thesis' modes without it.
+  // sensor model and no evidence: the proposal's D_r rule); none without removal or evidence.
   const bool ev = params_.tracksEvidence() || params_.removes();
   EvidenceParams evp = params_.evidenceParams();
   if (!params_.tracksEvidence()) {

@@ -13,7 +13,8 @@ const char* MabdiParams::renamedParam(const std::string& old_name) {
   // The flat names before the grouping by stage (issue 34), and what replaced them.
   static const std::pair<const char*, const char*> kRenamed[] = {
       {"mode", "units (zbuffer | metric) and removal.method (none | immediate | evidence): mode reference is units zbuffer, "
-               "metric is units metric, adaptive is units zbuffer with removal.method immediate"},
+               "metric is units metric, adaptive is units zbuffer with removal.method immediate (with evidence "
+               "true, whatever the mode: removal.method evidence)"},
       {"evidence", "removal.method \"evidence\" (evidence true), or evidence.track true with removal.method \"none\" "
                    "(evidence true with evidence_removal false)"},
       {"evidence_removal", "removal.method: \"evidence\" (evidence_removal true) or \"none\" with evidence.track true (false)"},

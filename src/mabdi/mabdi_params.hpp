@@ -66,7 +66,7 @@ struct MabdiParams {
     double threshold_sigmas = 5;
     double free_space_sigmas = 5;      // one beyond the map by more sees through it (a conflict)
     double discontinuity_sigmas = 5;   // neighbours farther apart (in the sensor's own noise) are two surfaces
-    bool miss_is_free_space = false;   // with removal: a pixel with no measurement is free space to the far limit
+    bool miss_is_free_space = false;   // removal.method immediate without a sensor model: a pixel with no measurement is free space to the far limit
     void validate() const;  // throws ConfigError naming the field (classify.*) and its range
   } classify;
 

@@ -30,7 +30,7 @@ namespace mabdi {
 
 struct SampledParams : ModeThresholds {
   // ModeThresholds: the units of every depth value and threshold below (z-buffer values in
-  // reference and adaptive modes, metres in metric mode); `explained` makes a known pixel part of
+  // units zbuffer, metres in units metric); `explained` makes a known pixel part of
   // the ring, `sensor_sigma` sets F's noise floor and the refinement tolerance.
   double far_plane = 0.99;      // z-buffer units: novel pixels at or beyond it are not meshed
   // The feature image F.

@@ -18,7 +18,7 @@ Intrinsics tumSensorIntrinsics(const std::string& name) {
   Intrinsics K;
   K.width_px = 640;
   K.height_px = 480;
-  // The Kinect v1's useful range; it also sets the z-buffer range of MABDI's reference mode.
+  // The Kinect v1's useful range; it also sets the z-buffer range of MABDI's units zbuffer.
   K.min_depth_m = 0.5;
   K.max_depth_m = 4.0;
   if (name == "fr1") {

@@ -344,6 +344,8 @@ void prepareEnd(RunState& st) {
 
 // Finish (the TSDF extracts its final mesh), the final stats and mesh, its PLY when asked.
 FinalMesh finishMethod(RunState& st, MethodRun& mr) {
+  if (st.tty && st.qp.enabled && st.n_read > 0)
+    std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s quality", st.run_index + 1, st.run_count, st.run.name.c_str(), mr.spec.label.c_str());
   auto t0 = Clock::now();
   mr.mapper->finish();
   mr.finish_ms = msSince(t0);
@@ -367,8 +369,6 @@ FinalMesh finishMethod(RunState& st, MethodRun& mr) {
 // The final mesh's quality: against the true surface (simulated runs) or the frames' depth.
 void measureQuality(RunState& st, MethodRun& mr, FinalMesh& fm) {
   if (!st.qp.enabled || st.n_read <= 0) return;
-  if (st.tty)
-    std::fprintf(stderr, "\r\033[K[run %d/%d %s] %s quality", st.run_index + 1, st.run_count, st.run.name.c_str(), mr.spec.label.c_str());
   const auto t0 = Clock::now();
   mr.quality = st.sim_quality ? meshQuality(fm.mesh, fm.meshRays(), *st.truth_rays, st.ref_end, st.qp)
                               : depthConsistency(fm.meshRays(), *st.source, st.n_read, st.qp);
