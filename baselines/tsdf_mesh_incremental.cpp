@@ -4,6 +4,8 @@
 #include <array>
 #include <cstring>
 
+#include <openvdb/tools/VolumeToMesh.h>
+
 #include "baselines/tsdf_vdb.hpp"
 #include "core/errors.hpp"
 #include "core/timing.hpp"

@@ -1,11 +1,10 @@
 #pragma once
 // Private to the TSDF's files (baselines/tsdf_*.cpp, the only includers of openvdb/): OpenVDB's
-// types, the leaf keys, the surface masks and the mesher's wrapper, the stages' functions, and
-// TsdfMapper::Impl. tsdf_mapper.cpp: the Mapper's calls; tsdf_integrate.cpp: a frame's blocks and
-// voxels; tsdf_mesh_full.cpp: volumeToMesh of the grid; tsdf_mesh_incremental.cpp: the leaves'
+// types, the leaf keys, the surface masks, the stages' functions, and TsdfMapper::Impl. OpenVDB's
+// VolumeToMesh.h, the costliest header to compile, reaches the two meshing files only.
+// tsdf_mapper.cpp: the Mapper's calls; tsdf_integrate.cpp: a frame's blocks and voxels; tsdf_mesh_full.cpp: volumeToMesh of the grid; tsdf_mesh_incremental.cpp: the leaves'
 // meshes; leaf_mesh_store.hpp: the store they live in.
 #include <openvdb/openvdb.h>
-#include <openvdb/tools/VolumeToMesh.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
@@ -70,35 +69,6 @@ VoxelMask surfaceMaskOfLeaf(const FloatLeaf& wl, Accessor& acc, float min_w) {
     if (ok) m.setOn(it.pos());
   }
   return m;
-}
-
-// volumeToMesh (isovalue 0, no adaptivity) of `grid` under `mask`; quads are split into two
-// triangles (a0 a1 a2, a0 a2 a3). `emit(corners, n)` gets each polygon's n = 3 or 4 corner indices
-// into `points`, in the mesher's order.
-template <class Emit>
-void meshUnderMask(const FloatGrid& grid, const BoolGrid::Ptr& mask, std::vector<Vec3f>& points, Emit&& emit) {
-  points.clear();
-  if (mask->tree().empty()) return;
-  openvdb::tools::VolumeToMesh mesher(0.0, 0.0);
-  mesher.setSurfaceMask(mask);
-  mesher(grid);
-  points.resize(mesher.pointListSize());
-  const auto& pts = mesher.pointList();
-  for (std::size_t i = 0; i < mesher.pointListSize(); ++i) points[i] = Vec3f(pts[i].x(), pts[i].y(), pts[i].z());
-  auto& pools = mesher.polygonPoolList();
-  for (std::size_t n = 0; n < mesher.polygonPoolListSize(); ++n) {
-    const auto& pool = pools[n];
-    for (std::size_t q = 0; q < pool.numQuads(); ++q) {
-      const auto& a = pool.quad(q);
-      const std::uint32_t c[4] = {a[0], a[1], a[2], a[3]};
-      emit(c, 4);
-    }
-    for (std::size_t t = 0; t < pool.numTriangles(); ++t) {
-      const auto& a = pool.triangle(t);
-      const std::uint32_t c[4] = {a[0], a[1], a[2], 0};
-      emit(c, 3);
-    }
-  }
 }
 
 // ---- the stages of a frame (tsdf_integrate.cpp) ----
