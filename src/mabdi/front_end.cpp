@@ -1,27 +1,23 @@
 #include "mabdi/front_end.hpp"
 
+#include <algorithm>
 #include <utility>
 
 #include "core/errors.hpp"
 #include "core/timing.hpp"
+#include "mabdi/mabdi_params.hpp"
 #include "sensor/ray_scene.hpp"
 
 namespace mabdi {
 
 const char* FrontEndParams::renamedParam(const std::string& old_name) {
-  // The flat names before MABDI's parameters were grouped by stage (issue 34).
-  static const std::pair<const char*, const char*> kRenamed[] = {
-      {"mode", "units (mode reference is units zbuffer, metric is units metric)"},
-      {"classify_zbuf", "classify.threshold_zbuf"},
-      {"discontinuity_zbuf", "classify.discontinuity_zbuf"},
-      {"far_plane_zbuf", "classify.far_plane_zbuf"},
-      {"classify_m", "classify.threshold_m"},
-      {"discontinuity_m", "classify.discontinuity_m"},
-      {"scale_by_z2", "classify.scale_by_z2"},
-  };
-  for (const auto& [old_n, new_n] : kRenamed)
-    if (old_name == old_n) return new_n;
-  return nullptr;
+  // MABDI's old flat names of the fields the filter shares with it (its classification), from
+  // MABDI's own table; `mode`'s replacement here is `units` alone (the filter removes nothing).
+  if (old_name == "mode") return "units (mode reference is units zbuffer, metric is units metric)";
+  const char* now = MabdiParams::renamedParam(old_name);
+  if (!now) return nullptr;
+  const auto own = paramNames<FrontEndParams>();
+  return std::find(own.begin(), own.end(), now) != own.end() ? now : nullptr;
 }
 
 void FrontEndParams::validate() const {

@@ -317,29 +317,6 @@ VertexFilterParams MabdiParams::vertexFilterParams(const Frame* frame) const {
   return v;
 }
 
-CleanParams MabdiParams::cleanParams() const {
-  CleanParams c;
-  c.max_angle_deg = clean.max_angle_deg;
-  c.edge_sigmas = clean.edge_sigmas;
-  c.edge_slope_deg = clean.edge_slope_deg;
-  c.erode_px = clean.erode_px;
-  c.erode_both_sides = clean.erode_both_sides;
-  c.min_neighbours = clean.min_neighbours;
-  c.bilateral_px = clean.bilateral_px;
-  c.periphery_px = clean.periphery_px;
-  return c;
-}
-
-EvidenceParams MabdiParams::evidenceParams() const {
-  EvidenceParams e;
-  e.trust_frames = evidence.trust_frames;
-  e.expire_frames = evidence.expire_frames;
-  e.conflict_frames = evidence.conflict_frames;
-  e.support_cap = evidence.support_cap;
-  e.stride_px = evidence.stride_px;
-  return e;
-}
-
 VertexUpdateParams MabdiParams::vertexUpdateParams(const Frame* frame) const {
   VertexUpdateParams v;
   static_cast<ModeThresholds&>(v) = modeThresholds(frame);

@@ -20,17 +20,10 @@ struct MabdiParams {
   /// classify.scale_by_z2). With a sensor model (sensor.model) the thresholds are in its sigmas.
   std::string units = "zbuffer";
 
-  /// Stage 0, input cleaning (mabdi/clean_input.hpp), before the expected depth.
-  struct Clean {
+  /// Stage 0, input cleaning, before the expected depth: the stage's own parameters
+  /// (CleanParams, mabdi/clean_input.hpp, their defaults and meaning) and whether it runs.
+  struct Clean : CleanParams {
     bool enabled = false;
-    double max_angle_deg = 85;      // SurfelMeshing
-    double edge_sigmas = 3;
-    double edge_slope_deg = 75;
-    int erode_px = 2;               // SurfelMeshing
-    bool erode_both_sides = false;  // false: only the far side of an edge is dropped and eroded
-    int min_neighbours = 5;
-    double bilateral_px = 0;        // > 0: normals from a bilateral-smoothed copy (SurfelMeshing: 3)
-    double periphery_px = 0;        // > 0: weights fall off past this radius (ScalableFusion: 300)
     void validate() const;  // throws ConfigError naming the field (clean.*) and its range
   } clean;
 
@@ -97,15 +90,11 @@ struct MabdiParams {
   } removal;
 
   /// Evidence per face (mabdi/evidence.hpp): new faces provisional, conflicts counted over frames.
-  struct Evidence {
+  /// The stage's own parameters (EvidenceParams, their defaults and meaning) and `track`.
+  struct Evidence : EvidenceParams {
     /// With removal.method none: keep the evidence anyway (what is trusted), removing nothing, to
     /// measure what removal costs or gains. Implied by removal.method evidence.
     bool track = false;
-    int trust_frames = 10;     // ElasticFusion
-    int expire_frames = 20;    // ElasticFusion
-    int conflict_frames = 2;
-    int support_cap = 5;       // conflicts must outnumber supports (up to this cap: SurfelMeshing 5) to remove; 0: a support clears them
-    int stride_px = 2;
     void validate() const;  // throws ConfigError naming the field (evidence.*) and its range
   } evidence;
 
@@ -258,8 +247,8 @@ struct MabdiParams {
   CrackParams crackParams(const Frame* frame = nullptr) const;
   VertexUpdateParams vertexUpdateParams(const Frame* frame = nullptr) const;
   VertexFilterParams vertexFilterParams(const Frame* frame = nullptr) const;
-  CleanParams cleanParams() const;
-  EvidenceParams evidenceParams() const;
+  const CleanParams& cleanParams() const { return clean; }
+  const EvidenceParams& evidenceParams() const { return evidence; }
 };
 
 }  // namespace mabdi
