@@ -108,6 +108,16 @@ add_library(mabdi_scene
 target_link_libraries(mabdi_scene PUBLIC mabdi_sensor PRIVATE mabdi_warnings)
 target_compile_definitions(mabdi_scene PUBLIC MABDI_SCENE_DIR="${CMAKE_SOURCE_DIR}/scenes")
 
+# ---- calibration from the frames: a recording's noise, quantisation, clock offset and pose error ----
+add_library(mabdi_calib
+  src/calib/noise_fit.cpp
+  src/calib/quantisation.cpp
+  src/calib/frame_pairs.cpp
+  src/calib/clock_offset.cpp
+  src/calib/pose_error.cpp
+  src/calib/calibrate.cpp)
+target_link_libraries(mabdi_calib PUBLIC mabdi_scene PRIVATE mabdi_warnings)
+
 # ---- MABDI: one file per stage; CGAL (Delaunay) only in the sampled triangulation's unit ----
 add_library(mabdi_sampled OBJECT src/mabdi/triangulate_sampled.cpp)
 target_link_libraries(mabdi_sampled PUBLIC mabdi_sensor PRIVATE CGAL::CGAL mabdi_warnings)
@@ -180,7 +190,7 @@ add_library(mabdi_harness
   src/harness/run/twin.cpp
   src/harness/run/isolate.cpp
   src/harness/outputs/plots.cpp)
-target_link_libraries(mabdi_harness PUBLIC mabdi_scene mabdi_baselines mabdi_plugin PRIVATE mabdi_warnings)
+target_link_libraries(mabdi_harness PUBLIC mabdi_scene mabdi_calib mabdi_baselines mabdi_plugin PRIVATE mabdi_warnings)
 target_compile_definitions(mabdi_harness PUBLIC
   MABDI_GIT_SHA="${MABDI_GIT_SHA}"
   MABDI_BUILD_TYPE="${CMAKE_BUILD_TYPE}"
@@ -225,7 +235,7 @@ endif()
 # from this build tree (-Dmabdi_bench_DIR=build) ----
 # The program with its libraries (shared in this build: CGAL's config turns BUILD_SHARED_LIBS on).
 install(TARGETS mabdi-bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-install(TARGETS mabdi_core mabdi_sensor mabdi_scene mabdi_method mabdi_baselines mabdi_plugin mabdi_harness
+install(TARGETS mabdi_core mabdi_sensor mabdi_scene mabdi_calib mabdi_method mabdi_baselines mabdi_plugin mabdi_harness
         LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS mabdi_plugin_abi EXPORT mabdi_benchTargets)
 install(FILES src/plugin/abi/mabdi_bench/plugin.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mabdi_bench)

@@ -18,7 +18,8 @@ set(MABDI_TEST_SOURCES
   test_cells.cpp
   test_real_sensor.cpp
   test_structured_light.cpp
-  test_plugin.cpp)
+  test_plugin.cpp
+  test_calibration.cpp)
 foreach(src ${MABDI_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})

@@ -2,6 +2,7 @@
 //   run [SUITE] ...          run a benchmark suite (default: main) or a recorded --dataset
 //   simulate SCENE ...       export a simulated sequence in the TUM RGB-D layout
 //   twin DATASET ...         the twin of a recorded clip (its TSDF mesh, poses, camera) and the comparison
+//   calibrate DATASET ...    a recording's noise, quantisation, pose error and clock offset, from its frames
 //   plot DIR                 redraw the plots from the reports under DIR
 //   render DIR ...           draw the pictures of the meshes again from the PLY files under DIR
 //   cells [SUITE] ...        list the suite's cells (id, run, method; their state with --out)
@@ -23,6 +24,7 @@
 #include "core/interrupt.hpp"
 #include "core/png_io.hpp"
 #include "core/process.hpp"
+#include "calib/calibration.hpp"
 #include "harness/outputs/plots.hpp"
 #include "harness/sweep/cells.hpp"
 #include "harness/sweep/compare.hpp"
@@ -59,15 +61,18 @@ std::vector<std::string> splitCsv(const std::string& s) {
 }
 
 int simulate(const std::string& scene_name, int frames, const std::string& noise, std::uint64_t seed,
-             const std::string& pose_error, bool pose_walk, const std::string& out) {
+             const std::string& pose_error, bool pose_walk, double clock_offset_ms, const std::string& out) {
   // The run as a suite would give it (the same checks, the same frames as `run`).
   json run = {{"name", "simulate"}, {"scene", scene_name}, {"noise", noise}, {"seed", seed}};
   if (frames > 0) run["frames"] = frames;
-  if (!pose_error.empty()) {
-    if (pose_walk) {
+  if (pose_walk && pose_error.empty())
+    throw ConfigError("--pose-walk", "--pose-error", "none", "--pose-walk with --pose-error \"T_MM,ROT_DEG\" (the walk's steps)");
+  if (!pose_error.empty() || clock_offset_ms != 0) {
+    if (pose_walk || clock_offset_ms != 0) {
       SigmaModel m;
-      applySensorNames(m, "", pose_error, "--pose-error");
-      run["pose_error"] = {{"model", "walk"},
+      if (!pose_error.empty()) applySensorNames(m, "", pose_error, "--pose-error");
+      run["pose_error"] = {{"model", pose_walk ? "walk" : "white"},
+                           {"clock_offset_ms", clock_offset_ms},
                            {"t_mm", m.pose_t_m * 1000.0},
                            {"rot_deg", m.pose_rot_rad * 180.0 / SigmaModel::kPi},
                            {"time_ms", m.pose_time_s * 1000.0}};
@@ -98,7 +103,8 @@ int simulate(const std::string& scene_name, int frames, const std::string& noise
     writeTumTrajectory((fs::path(out) / "groundtruth_true.txt").string(), true_poses);
   }
   std::cout << "wrote " << n << " frames of scene '" << scene_name << "' (noise " << noise
-            << (pose_error.empty() ? "" : ", pose error " + pose_error + (pose_walk ? " (walk)" : "")) << ") to " << out << "\n";
+            << (pose_error.empty() ? "" : ", pose error " + pose_error + (pose_walk ? " (walk)" : ""))
+            << (clock_offset_ms != 0 ? ", clock offset " + std::to_string(clock_offset_ms) + " ms" : "") << ") to " << out << "\n";
   return 0;
 }
 
@@ -106,6 +112,8 @@ int simulate(const std::string& scene_name, int frames, const std::string& noise
 struct RunArgs {
   std::string suite_name = "main", out_dir, runs_csv, methods_csv, dataset, format = "tum", camera, shard;
   std::string sensor_model, pose_error;
+  bool no_calibrate = false;
+  std::optional<double> clock_offset_ms;
   int frames = -1, threads = 0, quality_every = -1, repetitions = 0;
   long long seed = -1;
   double max_map_mb = 0;
@@ -129,6 +137,11 @@ struct RunArgs {
                   "Dataset runs: the sensor's noise model (none, zbuffer, kinect, kinect_nguyen, coefficients) over camera.json's");
     c->add_option("--pose-error", pose_error,
                   "Dataset runs: the poses' error (exact, mocap, or \"T_MM,ROT_DEG[,TIME_MS]\") over camera.json's");
+    c->add_flag("--no-calibrate", no_calibrate,
+                "Dataset runs: do not measure an unnamed sensor from the frames (MABDI's sensor.model auto then takes it as noise-free)");
+    c->add_option("--clock-offset-ms", clock_offset_ms,
+                  "Dataset runs: the clock offset between depth and poses (a frame's pose is read at its stamp + this), over the calibration's")
+        ->check(CLI::Range(-1000.0, 1000.0));
     c->add_option("--plugin", plugins, "Load a method plugin (a .so built against mabdi_bench/plugin.h, or a name N for libmabdi_N.so; repeatable)");
     c->add_option("--python", pythons, "Run a Python method beside the suite's: FILE.py:Class or module:Class (its label the class's name; repeatable)");
     c->add_flag("--no-quality", no_quality, "Do not measure reconstruction quality");
@@ -198,6 +211,18 @@ struct RunArgs {
         throw ConfigError(sensor_model.empty() ? "--pose-error" : "--sensor-model", "runs", "only simulated runs",
                           "a suite with dataset runs (a simulated run's sensor model is its noise; its pose error the suite's pose_error)");
     }
+    if (no_calibrate || clock_offset_ms) {
+      bool any = false;
+      for (auto& r : suite.runs)
+        if (!r.dataset.empty()) {
+          if (no_calibrate) r.calibrate = false;
+          if (clock_offset_ms) r.clock_offset_ms = *clock_offset_ms;
+          any = true;
+        }
+      if (!any)
+        throw ConfigError(no_calibrate ? "--no-calibrate" : "--clock-offset-ms", "runs", "only simulated runs",
+                          "a suite with dataset runs (a simulated run's clock is its pose_error's clock_offset_ms)");
+    }
     SuiteOverrides ov;
     ov.runs = splitCsv(runs_csv);
     ov.methods = splitCsv(methods_csv);
@@ -257,6 +282,12 @@ struct RunArgs {
     if (repetitions > 0) a.insert(a.end(), {"--repetitions", std::to_string(repetitions)});
     if (!sensor_model.empty()) a.insert(a.end(), {"--sensor-model", sensor_model});
     if (!pose_error.empty()) a.insert(a.end(), {"--pose-error", pose_error});
+    if (no_calibrate) a.push_back("--no-calibrate");
+    if (clock_offset_ms) {
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "%.17g", *clock_offset_ms);
+      a.insert(a.end(), {"--clock-offset-ms", buf});
+    }
     if (!dataset.empty()) a.insert(a.end(), {std::string("--dataset"), abs(dataset)});
     if (!camera.empty()) a.insert(a.end(), {std::string("--camera"), abs(camera)});
     if (no_quality) a.push_back("--no-quality");
@@ -418,6 +449,7 @@ struct SimulateCommand {
   int frames = -1;
   std::uint64_t seed = 1;
   bool pose_walk = false;
+  double clock_offset_ms = 0;
   void add(CLI::App& app) {
     cmd = app.add_subcommand("simulate", "Export a simulated sequence in the TUM RGB-D layout");
     cmd->add_option("scene", scene_name, "Scene JSON file or built-in scene name")->required();
@@ -426,10 +458,59 @@ struct SimulateCommand {
     cmd->add_option("--seed", seed, "Noise seed")->capture_default_str();
     cmd->add_option("--pose-error", pose_error,
                     "Pose error of the written poses: a preset (exact, mocap) or \"T_MM,ROT_DEG\" (white noise per axis and frame)");
-    cmd->add_flag("--pose-walk", pose_walk, "The pose error as a random walk (its steps of --pose-error)");
+    cmd->add_flag("--pose-walk", pose_walk, "The pose error as a random walk (its steps of --pose-error; needs --pose-error)");
+    cmd->add_option("--clock-offset-ms", clock_offset_ms,
+                    "A known clock offset of the written poses: frame k's pose is found at its stamp + this (as calibrate reports it)")
+        ->check(CLI::Range(-1000.0, 1000.0));
     cmd->add_option("--out", out, "Output folder")->required();
   }
-  int exec() { return simulate(scene_name, frames, noise, seed, pose_error, pose_walk, out); }
+  int exec() { return simulate(scene_name, frames, noise, seed, pose_error, pose_walk, clock_offset_ms, out); }
+};
+
+// `mabdi-bench calibrate DATASET`: the recording's own sensor (calib/calibration.hpp).
+struct CalibrateCommand {
+  CLI::App* cmd = nullptr;
+  std::string dataset, camera;
+  bool as_json = false, no_cache = false;
+  void add(CLI::App& app) {
+    cmd = app.add_subcommand("calibrate", "Measure a recording's depth noise, quantisation, pose error and clock offset from its frames");
+    cmd->add_option("dataset", dataset, "A recorded sequence folder (TUM RGB-D layout)")->required();
+    cmd->add_option("--camera", camera, "Intrinsics: camera JSON or fr1|fr2|fr3 (default <dataset>/camera.json)");
+    cmd->add_flag("--json", as_json, "Print the sensor block as one JSON object on stdout (camera.json's keys, the offset, the report)");
+    cmd->add_flag("--no-cache", no_cache, "Measure again, neither reading nor writing the cache");
+  }
+  int exec() const {
+    bool cached = false;
+    const SensorCalibration c = calibrateDataset(dataset, camera, {}, !no_cache, &cached);
+    if (as_json) {
+      std::cout << c.toJson().dump() << "\n";
+      return 0;
+    }
+    const SigmaModel m = c.model();
+    std::printf("calibration of %s (%d frames, %.2f s%s)\n", dataset.c_str(), c.frames_used, c.seconds, cached ? ", cached" : "");
+    std::printf("  noise:    sigma(z) = %.5f + %.5f (z - %.2f)^2 m over %.2f-%.2f m (%d windows, fit residual %.1f%%)\n", m.c0_m,
+                m.c2_per_m, m.z0_m, c.noise.z_min_m, c.noise.z_max_m, c.noise.windows, 100 * c.noise.fit_rms_rel);
+    std::printf("            sigma at 1 / 2 / 3 m: %.2f / %.2f / %.2f mm; lateral %.2f px (with it, at 45 degrees: %.2f / %.2f / %.2f mm)\n",
+                m.axialOnly(1) * 1000, m.axialOnly(2) * 1000, m.axialOnly(3) * 1000, c.noise.lateral_px, m.axial(1) * 1000,
+                m.axial(2) * 1000, m.axial(3) * 1000);
+    std::printf("  steps:    %s; invalid pixels %.1f%%\n",
+                c.quantisation.detected ? ("disparity steps: " + std::to_string(c.quantisation.stepAt(2) * 1000) + " mm at 2 m").c_str()
+                                        : "no disparity steps (the file's own)",
+                100 * c.quantisation.invalid_share);
+    std::printf("  poses:    white %.2f mm, %.3f deg; walk steps %.2f mm, %.3f deg (%d pairs one frame apart)\n", c.pose.t_m * 1000,
+                c.pose.rot_rad * 180 / SigmaModel::kPi, c.pose.walk_t_m * 1000, c.pose.walk_rot_rad * 180 / SigmaModel::kPi, c.pose.pairs);
+    std::printf("            timing %.1f / %.1f ms (move / turn); per motion %.4f m/m, %.4f rad/rad, %.4f m/rad\n", c.pose.time_t_s * 1000,
+                c.pose.time_rot_s * 1000, c.pose.t_per_move, c.pose.rot_per_turn, c.pose.t_per_turn);
+    std::printf("            against the map (frames up to %d apart, %.2f s): %.2f mm, %.3f deg, %.1f ms\n", c.pose.turnover_frames,
+                c.pose.turnover_s, m.pose_t_m * 1000, m.pose_rot_rad * 180 / SigmaModel::kPi, m.pose_time_s * 1000);
+    if (c.clock.clear_peak)
+      std::printf("  clock:    %+.1f ms (agreement within 1 cm %.3f, %.3f at 0; peak %.3f over the ends)\n", c.clock.peak_ms,
+                  c.clock.peak_agreement, c.clock.agreement_at_zero, c.clock.prominence);
+    else
+      std::printf("  clock:    no clear peak (best %+.1f ms, %.3f over the ends; %d pairs): no offset applied\n", c.clock.peak_ms,
+                  c.clock.prominence, c.clock.pairs);
+    return 0;
+  }
 };
 
 struct TwinCommand {
@@ -516,10 +597,10 @@ struct RenderCommand {
 // value: status 2 and the flag's message, its range, its form).
 int parseCommandLine(CLI::App& app, int argc, char** argv) {
   // An unknown subcommand is named, with the valid ones (CLI11 would only say one is required).
-  const std::vector<std::string> subcommands = {"run", "simulate", "twin", "plot", "render", "cells", "merge", "compare", "slurm", "methods"};
+  const std::vector<std::string> subcommands = {"run", "simulate", "twin", "calibrate", "plot", "render", "cells", "merge", "compare", "slurm", "methods"};
   if (argc < 2 || (argv[1][0] != '-' && std::find(subcommands.begin(), subcommands.end(), argv[1]) == subcommands.end())) {
     std::cerr << "error: " << (argc < 2 ? std::string("a subcommand is required") : "unknown subcommand '" + std::string(argv[1]) + "'")
-              << "; expected one of: run, simulate, twin, plot, render, cells, merge, compare, slurm, methods (mabdi-bench --help)\n";
+              << "; expected one of: run, simulate, twin, calibrate, plot, render, cells, merge, compare, slurm, methods (mabdi-bench --help)\n";
     return 2;
   }
   try {
@@ -559,6 +640,7 @@ int main(int argc, char** argv) {
   SlurmCommand slurm;
   SimulateCommand simulate_cmd;
   TwinCommand twin;
+  CalibrateCommand calibrate_cmd;
   MethodsCommand methods;
   PlotCommand plot;
   RenderCommand render;
@@ -569,6 +651,7 @@ int main(int argc, char** argv) {
   slurm.add(app);
   simulate_cmd.add(app);
   twin.add(app);
+  calibrate_cmd.add(app);
   methods.add(app);
   plot.add(app);
   render.add(app);
@@ -576,6 +659,7 @@ int main(int argc, char** argv) {
   try {
     if (*simulate_cmd.cmd) return simulate_cmd.exec();
     if (*twin.cmd) return twin.exec();
+    if (*calibrate_cmd.cmd) return calibrate_cmd.exec();
     if (*plot.cmd) return plot.exec();
     if (*render.cmd) return render.exec();
     if (*merge.cmd) return merge.exec();

@@ -36,10 +36,21 @@ struct SigmaModel {
   /// its camera's speed times this to the pose error above (motion capture is exact in position,
   /// not in when the depth was taken).
   double pose_time_s = 0;
+  /// A lateral error of the pixels (rad: pixels over the focal length), as a depth error at the
+  /// 45-degree slope the pose term assumes too: lateral_rad z, in quadrature with the axial sigma.
+  /// A recording's calibration measures it (sensor_lateral_px); 0 for the named models, whose
+  /// constants include what their targets showed.
+  double lateral_rad = 0;
 
   bool enabled() const { return kind != Kind::kNone; }
-  /// The sensor's own axial sigma at depth z (no pose term), for angles up to 60 degrees.
+  /// The sensor's own sigma at depth z (no pose term), for angles up to 60 degrees: the axial
+  /// noise, and the lateral error's share.
   double axial(double z_m) const {
+    const double a = axialOnly(z_m);
+    return lateral_rad > 0 ? std::sqrt(a * a + lateral_rad * lateral_rad * z_m * z_m) : a;
+  }
+  /// The axial noise alone.
+  double axialOnly(double z_m) const {
     switch (kind) {
       case Kind::kZBuffer: return zbuffer_sigma * z_m * z_m * (far_m - near_m) / (far_m * near_m);
       case Kind::kKhoshelham: return khoshelham_per_m * z_m * z_m;

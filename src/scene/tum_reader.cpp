@@ -50,12 +50,16 @@ int nearestPose(const std::vector<StampedPose>& poses, double t, double tol_s) {
   return best;
 }
 
-Intrinsics loadCameraFile(const std::string& path, double* scale, SigmaModel* sensor) {
+CameraFile readCameraFile(const std::string& path) {
   const json j = readJsonFile(path);
   const JsonObject o(j, path, "");
+  // The calibration report's keys (calibrate --json) are accepted and ignored, so that its output
+  // can serve as a camera file as it is.
   o.allowOnly({"width_px", "height_px", "fx", "fy", "cx", "cy", "depth_scale", "min_depth_m", "max_depth_m", "sensor_model",
-               "zbuffer_sigma", "sensor_c0_m", "sensor_c2_per_m", "sensor_z0_m", "pose_error"});
-  Intrinsics K;
+               "zbuffer_sigma", "sensor_c0_m", "sensor_c2_per_m", "sensor_z0_m", "sensor_lateral_px", "pose_error", "clock_offset_ms",
+               "sigma_m_at_depth", "confidence", "quantisation", "invalid_share", "calibration"});
+  CameraFile c;
+  Intrinsics& K = c.K;
   K.width_px = o.integer("width_px");
   K.height_px = o.integer("height_px");
   K.fx = o.number("fx");
@@ -66,10 +70,10 @@ Intrinsics loadCameraFile(const std::string& path, double* scale, SigmaModel* se
   K.max_depth_m = o.number("max_depth_m", 10.0);
   K.validate(path);
   if (o.has("depth_scale")) {
-    *scale = o.number("depth_scale");
-    if (!(*scale > 0)) o.fail("depth_scale", "a positive number of depth units per metre");
+    c.depth_scale = o.number("depth_scale");
+    if (!(*c.depth_scale > 0)) o.fail("depth_scale", "a positive number of depth units per metre");
   }
-  SigmaModel m;
+  SigmaModel& m = c.sensor;
   m.near_m = K.min_depth_m;
   m.far_m = K.max_depth_m;
   m.zbuffer_sigma = o.number("zbuffer_sigma", m.zbuffer_sigma);
@@ -80,9 +84,24 @@ Intrinsics loadCameraFile(const std::string& path, double* scale, SigmaModel* se
   if (!(m.c0_m >= 0 && m.c0_m < 1)) o.fail("sensor_c0_m", "a sigma in [0, 1) m");
   if (!(m.c2_per_m >= 0 && m.c2_per_m < 1)) o.fail("sensor_c2_per_m", "a coefficient in [0, 1) per m");
   if (!(m.z0_m >= 0 && m.z0_m < 100)) o.fail("sensor_z0_m", "a depth in [0, 100) m");
+  const double lateral_px = o.number("sensor_lateral_px", 0);
+  if (!(lateral_px >= 0 && lateral_px <= 10)) o.fail("sensor_lateral_px", "a lateral sigma in [0, 10] pixels");
+  m.lateral_rad = lateral_px / K.fx;
+  c.names_model = o.has("sensor_model");
+  c.names_pose = o.has("pose_error");
   applySensorNames(m, o.string("sensor_model", ""), o.string("pose_error", ""), path);
-  if (sensor) *sensor = m;
-  return K;
+  if (o.has("clock_offset_ms") && !o.raw("clock_offset_ms").is_null()) {
+    c.clock_offset_ms = o.number("clock_offset_ms");
+    if (!(std::abs(*c.clock_offset_ms) <= 1000)) o.fail("clock_offset_ms", "a clock offset in [-1000, 1000] ms");
+  }
+  return c;
+}
+
+Intrinsics loadCameraFile(const std::string& path, double* scale, SigmaModel* sensor) {
+  const CameraFile c = readCameraFile(path);
+  if (c.depth_scale) *scale = *c.depth_scale;
+  if (sensor) *sensor = c.sensor;
+  return c.K;
 }
 
 namespace {
@@ -140,22 +159,45 @@ void motionAt(const std::vector<StampedPose>& poses, int pi, TumFrameEntry& e) {
 TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(dir), scale_(opt.depth_scale) {
   if (!isDirectory(dir)) throw IoError(dir + ": dataset folder not found (expected a TUM RGB-D sequence folder)");
   if (!(opt.max_time_diff_s > 0)) throw ConfigError(dir, "max_time_diff_s", std::to_string(opt.max_time_diff_s), "a positive tolerance in seconds");
-  // Intrinsics.
+  if (opt.clock_offset_s && !(std::abs(*opt.clock_offset_s) <= 1.0))
+    throw ConfigError(dir, "clock_offset_ms", std::to_string(*opt.clock_offset_s * 1000.0), "a clock offset in [-1000, 1000] ms");
+  // Intrinsics and the sensor the recording names.
+  bool names_pose = false;
   if (opt.camera == "fr1" || opt.camera == "fr2" || opt.camera == "fr3") {
     K_ = tumSensorIntrinsics(opt.camera);
     sensor_ = tumKinectSensor();
+    sensor_named_ = names_pose = true;
   } else {
     const std::string cam = opt.camera.empty() ? (fs::path(dir) / "camera.json").string() : opt.camera;
     if (!pathExists(cam))
       throw IoError(cam + ": camera file not found; expected camera.json in the sequence (as `simulate` writes it) or --camera FILE|fr1|fr2|fr3");
-    K_ = loadCameraFile(cam, &scale_, &sensor_);
+    const CameraFile c = readCameraFile(cam);
+    K_ = c.K;
+    if (c.depth_scale) scale_ = *c.depth_scale;
+    sensor_ = c.sensor;
+    sensor_named_ = c.names_model;
+    names_pose = c.names_pose;
+    camera_clock_ms_ = c.clock_offset_ms;
+  }
+  sensor_named_ = sensor_named_ || !opt.sensor_model.empty();
+  names_pose = names_pose || !opt.pose_error.empty();
+  if (!sensor_named_ && opt.estimated_sensor) {
+    // The recording's own measurement of its noise (and of its poses' error, unless named).
+    const SigmaModel named = sensor_;
+    sensor_ = *opt.estimated_sensor;
+    if (names_pose) {
+      sensor_.pose_t_m = named.pose_t_m;
+      sensor_.pose_rot_rad = named.pose_rot_rad;
+      sensor_.pose_time_s = named.pose_time_s;
+    }
+    sensor_estimated_ = true;
   }
   applySensorNames(sensor_, opt.sensor_model, opt.pose_error, dir);
   sensor_.near_m = K_.min_depth_m;
   sensor_.far_m = K_.max_depth_m;
+  clock_offset_s_ = opt.clock_offset_s;
   // Depth listing.
   const std::vector<std::pair<double, std::string>> listing = depthListing(dir);
-  const fs::path list = fs::path(dir) / "depth.txt";
   // Poses.
   const fs::path gt = fs::path(dir) / "groundtruth.txt";
   if (!pathExists(gt)) throw IoError(gt.string() + ": ground-truth trajectory not found (expected camera-to-world poses)");
@@ -166,20 +208,36 @@ TumSequence::TumSequence(const std::string& dir, const TumOptions& opt) : dir_(d
   int kept = 0;
   for (std::size_t i = static_cast<std::size_t>(std::max(0, opt.first_frame)); i < listing.size(); i += opt.stride) {
     if (opt.max_frames >= 0 && kept >= opt.max_frames) break;
-    const int pi = nearestPose(poses, listing[i].first, opt.max_time_diff_s);
+    TumFrameEntry e;
+    e.timestamp_s = listing[i].first;
+    e.depth_file = listing[i].second;
+    int pi = -1;
+    if (clock_offset_s_) {
+      // The pose at the depth's own time: interpolated at the stamp plus the offset.
+      const double t = e.timestamp_s + *clock_offset_s_;
+      pi = nearestPose(poses, t, opt.max_time_diff_s);
+      if (pi >= 0 && interpolatePose(poses, t, 2.0 * opt.max_time_diff_s, e.pose.T_W_C)) {
+        e.pose.timestamp_s = t;
+        e.pose_dt_s = 0;
+      } else {
+        pi = -1;
+      }
+    } else {
+      pi = nearestPose(poses, e.timestamp_s, opt.max_time_diff_s);
+      if (pi >= 0) {
+        e.pose = poses[pi];
+        e.pose_dt_s = std::abs(poses[pi].timestamp_s - e.timestamp_s);
+      }
+    }
     if (pi < 0) {
       skipped_.push_back({listing[i].first, listing[i].second, "no valid pose within " + std::to_string(opt.max_time_diff_s) + " s"});
       continue;
     }
-    TumFrameEntry e;
-    e.timestamp_s = listing[i].first;
-    e.depth_file = listing[i].second;
-    e.pose = poses[pi];
-    e.pose_dt_s = std::abs(poses[pi].timestamp_s - e.timestamp_s);
     motionAt(poses, pi, e);  // the motion there
     frames_.push_back(e);
     ++kept;
   }
+  track_ = std::move(poses);
   if (frames_.empty()) throw IoError(dir + ": no depth frame has a pose within the tolerance (" + std::to_string(skipped_.size()) + " skipped)");
 }
 

@@ -1,5 +1,6 @@
 #include "sensor/trajectory.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -56,6 +57,31 @@ std::vector<StampedPose> lineTrajectory(const Vec3d& s, const Vec3d& e, const Ve
     out.push_back({i / fps, lookAt(s + (e - s) * t, look, Vec3d::UnitY())});
   }
   return out;
+}
+
+bool interpolatePose(const std::vector<StampedPose>& poses, double t, double max_gap_s, Isometry3d& T) {
+  if (poses.empty()) return false;
+  auto it = std::lower_bound(poses.begin(), poses.end(), t, [](const StampedPose& p, double v) { return p.timestamp_s < v; });
+  constexpr double kSame = 1e-6;
+  if (it != poses.end() && std::abs(it->timestamp_s - t) <= kSame) {
+    T = it->T_W_C;
+    return true;
+  }
+  if (it != poses.begin() && std::abs((it - 1)->timestamp_s - t) <= kSame) {
+    T = (it - 1)->T_W_C;
+    return true;
+  }
+  if (it == poses.end() || it == poses.begin()) return false;
+  const StampedPose& a = *(it - 1);
+  const StampedPose& b = *it;
+  const double span = b.timestamp_s - a.timestamp_s;
+  if (!(span > 0) || span > max_gap_s) return false;
+  const double w = (t - a.timestamp_s) / span;
+  const Eigen::Quaterniond qa(a.T_W_C.linear()), qb(b.T_W_C.linear());
+  T = Isometry3d::Identity();
+  T.linear() = qa.slerp(w, qb).normalized().toRotationMatrix();
+  T.translation() = (1.0 - w) * a.T_W_C.translation() + w * b.T_W_C.translation();
+  return true;
 }
 
 bool poseFromTum(const double v[7], Isometry3d& T, std::string& why) {
@@ -155,14 +181,19 @@ std::vector<Isometry3d> perturbPoses(const std::vector<StampedPose>& poses, cons
     step.translation() = Vec3d(g[3], g[4], g[5]) * p.t_m;
     drift = walk ? drift * step : step;
     Isometry3d at = poses_W_C[k];
-    if (p.time_s > 0 && poses.size() > 1) {
+    if ((p.time_s > 0 || p.clock_offset_s != 0) && poses.size() > 1) {
       // The pose at t + dt: the motion over the neighbouring poses, per second, times dt.
       const std::size_t a = k > 0 ? k - 1 : k, b = k + 1 < poses.size() ? k + 1 : k;
       const double span = poses[b].timestamp_s - poses[a].timestamp_s;
       double u1 = 0, u2 = 0;
       detail::gaussianPair(seed ^ 0x7157u, 0, 0, u1, u2);  // one offset for the run
-      if (span > 0) {
-        const double dt = p.time_s * u1;
+      const double dt = p.time_s * u1 - p.clock_offset_s;
+      Isometry3d there;
+      if (p.clock_offset_s != 0 && interpolatePose(poses, poses[k].timestamp_s + dt, 1.5 * span, there)) {
+        // A known clock offset: the pose of that instant, between the two poses around it (exact at a
+        // whole frame's offset; a first-order move would be off by half the acceleration's dt^2).
+        at = there;
+      } else if (span > 0) {
         const Isometry3d rel = poses_W_C[a].inverse() * poses_W_C[b];  // camera frame
         const Eigen::AngleAxisd aa(rel.linear());
         Isometry3d move = Isometry3d::Identity();

@@ -53,7 +53,11 @@ struct PoseErrorParams {
   double t_m = 0;              // per axis, per frame (or per step)
   double rot_rad = 0;
   double time_s = 0;           // the frame time's sigma
-  bool enabled() const { return model != "none" && (t_m > 0 || rot_rad > 0 || time_s > 0); }
+  /// A known clock offset (s) of the written poses: the pose handed with frame k is the camera's at
+  /// t_k - clock_offset_s, so that a reader finds frame k's pose at its stamp + clock_offset_s (as
+  /// `mabdi-bench calibrate` reports a recording's offset).
+  double clock_offset_s = 0;
+  bool enabled() const { return model != "none" && (t_m > 0 || rot_rad > 0 || time_s > 0 || clock_offset_s != 0); }
 };
 /// The handed-over poses; out[k] = poses[k] without an error model.
 std::vector<Isometry3d> perturbPoses(const std::vector<StampedPose>& poses, const PoseErrorParams& p, std::uint64_t seed);
@@ -61,6 +65,11 @@ std::vector<Isometry3d> perturbPoses(const std::vector<StampedPose>& poses, cons
 inline double poseErrorSigma(const PoseErrorParams& p, double step_sigma, int k) {
   return p.model == "walk" ? step_sigma * std::sqrt(static_cast<double>(k) + 1.0) : step_sigma;
 }
+
+/// The pose at time t of a trajectory sorted by time: linear in position, slerp in rotation between
+/// the two poses that bracket t, provided they are at most `max_gap_s` apart; at a pose's own time
+/// (within 1 us) that pose. False when t lies outside the trajectory or in a gap wider than max_gap_s.
+bool interpolatePose(const std::vector<StampedPose>& sorted, double t, double max_gap_s, Isometry3d& T_W_C);
 
 /// `timestamp tx ty tz qx qy qz qw` per line (camera-to-world), '#' comments. Throws IoError or
 /// ConfigError naming the file and line for malformed rows, and for non-unit / NaN quaternions

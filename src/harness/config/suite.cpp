@@ -1,6 +1,7 @@
 #include "harness/config/suite.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cctype>
 #include <filesystem>
 #include <set>
@@ -189,11 +190,21 @@ void parseRunSensing(const JsonObject& r, RunSpec& run) {
   }
   run.sensor_model = r.string("sensor_model", "");
   const bool simulated = r.has("scene");
+  if (r.has("calibrate")) {
+    if (simulated) r.fail("calibrate", "no calibrate in a simulated run (its sensor is its noise model); only in dataset runs");
+    run.calibrate = r.boolean("calibrate", true);
+  }
+  if (r.has("clock_offset_ms")) {
+    if (simulated) r.fail("clock_offset_ms", "no clock offset in a simulated run; only in dataset runs");
+    const double ms = r.number("clock_offset_ms");
+    if (!(std::abs(ms) <= 1000)) r.fail("clock_offset_ms", "a clock offset in [-1000, 1000] ms");
+    run.clock_offset_ms = ms;
+  }
   if (r.has("pose_error") && r.raw("pose_error").is_object()) {
     // Simulated runs: the error model of the handed-over poses.
     if (!simulated) r.fail("pose_error", "a preset or \"T_MM,ROT_DEG[,TIME_MS]\" (a recording's poses carry their own error)");
     const JsonObject po = r.object("pose_error");
-    po.allowOnly({"model", "t_mm", "rot_deg", "time_ms"});
+    po.allowOnly({"model", "t_mm", "rot_deg", "time_ms", "clock_offset_ms"});
     run.pose_noise.model = po.string("model", "white");
     if (run.pose_noise.model != "white" && run.pose_noise.model != "walk") po.fail("model", "one of: white, walk");
     const double t_mm = po.number("t_mm", 0), deg = po.number("rot_deg", 0);
@@ -204,6 +215,9 @@ void parseRunSensing(const JsonObject& r, RunSpec& run) {
     const double ms = po.number("time_ms", 0);
     if (!(ms >= 0 && ms <= 1000)) po.fail("time_ms", "a sigma in [0, 1000] ms");
     run.pose_noise.time_s = ms / 1000.0;
+    const double clock_ms = po.number("clock_offset_ms", 0);
+    if (!(std::abs(clock_ms) <= 1000)) po.fail("clock_offset_ms", "a clock offset in [-1000, 1000] ms");
+    run.pose_noise.clock_offset_s = clock_ms / 1000.0;
     run.pose_error = "";
     return;
   }
@@ -433,7 +447,7 @@ SuiteSpec parseSuite(const json& j, const std::string& file) {
     const JsonObject& r0 = runs[ri];
     r0.allowOnly({"name", "scene", "dataset", "format", "camera", "frames", "first_frame", "stride", "noise", "seed", "methods", "only",
                   "quality", "render", "stale_faces", "missing_surface", "repetitions", "layers", "sensor_model", "pose_error", "structured_light",
-                  "export_meshes"});
+                  "export_meshes", "calibrate", "clock_offset_ms"});
     const int reps = r0.integer("repetitions", suite_reps);
     if (reps < 1 || reps > 1000) r0.fail("repetitions", "a repetition count in [1, 1000]");
     const auto grid = expandRunGrid(r0, top.raw("runs")[ri]);

@@ -6,6 +6,7 @@
 // list for a run field (scene, noise, seed, frames) expands the run the same way
 // ("bunnies+noise=kinect"); "repetitions": R repeats every run with seeds seed, seed+1, ...
 // ("bunnies+rep=2"). A cell (harness/sweep/cells.hpp) is one method variant of one expanded run.
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -63,6 +64,12 @@ struct RunSpec {
   /// a model name; a preset or "T_MM,ROT_DEG[,TIME_MS]"); empty: as it says.
   std::string sensor_model;
   std::string pose_error;
+  /// Datasets whose sensor is not named: measure it from the frames (calib/calibration.hpp) and
+  /// read the poses at the measured clock offset ("calibrate", --no-calibrate turns it off).
+  bool calibrate = true;
+  /// Datasets: the clock offset between depth and poses, over the calibration's ("clock_offset_ms",
+  /// --clock-offset-ms): a depth frame's pose is the ground truth at its stamp plus this.
+  std::optional<double> clock_offset_ms;
   /// Whether every method's final mesh is written as <label>.ply ("export_meshes", --export-meshes):
   /// pictures and figures are made from the meshes in memory either way.
   bool export_meshes = true;

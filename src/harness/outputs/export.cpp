@@ -75,6 +75,7 @@ json cameraJson(const Intrinsics& K, double depth_scale, const SigmaModel& senso
     j["sensor_c2_per_m"] = sensor.c2_per_m;
     j["sensor_z0_m"] = sensor.z0_m;
   }
+  if (sensor.lateral_rad > 0) j["sensor_lateral_px"] = sensor.lateral_rad * K.fx;
   if (sensor.pose_t_m > 0 || sensor.pose_rot_rad > 0 || sensor.pose_time_s > 0)
     j["pose_error"] = fmtNumber(sensor.pose_t_m * 1000.0) + "," + fmtNumber(sensor.pose_rot_rad * 180.0 / SigmaModel::kPi) + "," +
                       fmtNumber(sensor.pose_time_s * 1000.0);
@@ -94,6 +95,7 @@ json sigmaModelJson(const SigmaModel& m) {
       break;
     default: break;
   }
+  if (m.lateral_rad > 0) j["lateral_mrad"] = m.lateral_rad * 1000.0;
   j["pose_t_mm"] = m.pose_t_m * 1000.0;
   j["pose_rot_deg"] = m.pose_rot_rad * 180.0 / SigmaModel::kPi;
   j["pose_time_ms"] = m.pose_time_s * 1000.0;

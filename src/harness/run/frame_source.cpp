@@ -1,5 +1,9 @@
 #include "harness/run/frame_source.hpp"
 
+#include <cstdio>
+#include <iostream>
+
+#include "calib/calibration.hpp"
 #include "core/errors.hpp"
 #include "harness/outputs/export.hpp"
 #include "harness/config/suite.hpp"
@@ -59,6 +63,7 @@ class SimFrameSource : public FrameSource {
             {"noise_params", noise_params},
             {"pose_error", poseErrorJson()},
             {"sensor", sigmaModelJson(sensor_->sigmaModel())},
+            {"sensor_source", "simulated"},
             {"camera", cameraJson(spec_.K, kTumDepthScale)}, {"trajectory", spec_.trajectory.type}, {"motions", motions}};
   }
   const SceneSpec* scene() const override { return &spec_; }
@@ -84,7 +89,8 @@ class SimFrameSource : public FrameSource {
                      {"rot_deg", Eigen::AngleAxisd(d.linear()).angle() * 180.0 / SigmaModel::kPi}});
     }
     return {{"model", pose_noise_.model}, {"t_mm", pose_noise_.t_m * 1000.0},
-            {"rot_deg", pose_noise_.rot_rad * 180.0 / SigmaModel::kPi}, {"time_ms", pose_noise_.time_s * 1000.0}, {"frames", off}};
+            {"rot_deg", pose_noise_.rot_rad * 180.0 / SigmaModel::kPi}, {"time_ms", pose_noise_.time_s * 1000.0},
+            {"clock_offset_ms", pose_noise_.clock_offset_s * 1000.0}, {"frames", off}};
   }
   SceneSpec spec_;
   PoseErrorParams pose_noise_;
@@ -97,9 +103,51 @@ class SimFrameSource : public FrameSource {
   StructuredLightParams sl_;
 };
 
+// What a recorded run's sensor and clock come from: named (camera file, preset, options),
+// measured from the frames (calib/calibration.hpp), or neither (--no-calibrate: the floor).
+struct RecordingSetup {
+  TumOptions opt;
+  std::optional<SensorCalibration> calibration;
+  bool calibration_cached = false;
+  std::string clock_source;  // "calibration" | "camera" | "option" | "" (nearest pose)
+};
+
+RecordingSetup recordingSetup(const RunSpec& run, TumOptions opt) {
+  RecordingSetup s;
+  const TumSequence probe(run.dataset, opt);  // the listing and poses only: no frame is read
+  if (!probe.sensorNamed() && run.calibrate) {
+    s.calibration = calibrateDataset(run.dataset, run.camera, {}, true, &s.calibration_cached);
+    opt.estimated_sensor = s.calibration->model();
+    if (auto off = s.calibration->clockOffset()) {
+      opt.clock_offset_s = *off;
+      s.clock_source = "calibration";
+    }
+    const SigmaModel m = s.calibration->model();
+    char buf[256];
+    std::snprintf(buf, sizeof buf, "sigma(1/2/3 m) %.2f/%.2f/%.2f mm (lateral %.2f px), pose error %.2f mm, %.3f deg, %.1f ms, ",
+                  m.axialOnly(1) * 1000, m.axialOnly(2) * 1000, m.axialOnly(3) * 1000, s.calibration->noise.lateral_px, m.pose_t_m * 1000,
+                  m.pose_rot_rad * 180 / SigmaModel::kPi, m.pose_time_s * 1000);
+    std::cerr << "calibrate: " << run.dataset << (s.calibration_cached ? " (cached)" : "") << ": " << buf << "clock offset "
+              << (opt.clock_offset_s ? std::to_string(*opt.clock_offset_s * 1000) + " ms" : std::string("none (no clear peak)")) << "\n";
+  } else if (!probe.sensorNamed()) {
+    std::cerr << "warning: " << run.dataset << ": no sensor model named and calibration off (--no-calibrate): "
+              << "MABDI's sensor.model auto takes this recording as noise-free (its floor only)\n";
+  }
+  if (probe.cameraClockOffsetMs()) {
+    opt.clock_offset_s = *probe.cameraClockOffsetMs() / 1000.0;
+    s.clock_source = "camera";
+  }
+  if (run.clock_offset_ms) {
+    opt.clock_offset_s = *run.clock_offset_ms / 1000.0;
+    s.clock_source = "option";
+  }
+  s.opt = opt;
+  return s;
+}
+
 class TumFrameSource : public FrameSource {
  public:
-  TumFrameSource(const RunSpec& run, const TumOptions& opt) : seq_(run.dataset, opt) {}
+  TumFrameSource(const RunSpec& run, const TumOptions& opt) : setup_(recordingSetup(run, opt)), seq_(run.dataset, setup_.opt) {}
   int numFrames() const override { return static_cast<int>(seq_.frames().size()); }
   Frame frame(int k, std::vector<Vec3f>*) override { return seq_.read(k); }
   std::vector<Isometry3d> poses() const override {
@@ -113,14 +161,21 @@ class TumFrameSource : public FrameSource {
   json describe() const override {
     json skipped = json::array();
     for (const auto& s : seq_.skipped()) skipped.push_back({{"timestamp_s", s.timestamp_s}, {"file", s.depth_file}, {"reason", s.reason}});
+    const std::string source = seq_.sensorEstimated() ? "estimated" : seq_.sensorNamed() ? "named" : "none";
+    json clock = nullptr;
+    if (seq_.clockOffset()) clock = {{"ms", *seq_.clockOffset() * 1000.0}, {"source", setup_.clock_source}};
     return {{"scene", nullptr}, {"dataset", seq_.dir()}, {"format", "tum"}, {"noise", "recorded"},
             {"camera", cameraJson(seq_.intrinsics(), seq_.depthScale())},
             {"sensor", sigmaModelJson(seq_.sensor())},
+            {"sensor_source", source},
+            {"calibration", setup_.calibration ? setup_.calibration->toJson() : json(nullptr)},
+            {"clock_offset", clock},
             {"frames_skipped", seq_.skipped().size()}, {"skipped", skipped},
             {"poses_rejected", seq_.rejectedPoses().size()}, {"rejected_poses", seq_.rejectedPoses()}};
   }
 
  private:
+  RecordingSetup setup_;
   TumSequence seq_;
 };
 

@@ -52,9 +52,12 @@ json cellConfig(const RunSpec& run, const MethodSpec& m) {
     r["layers"] = {{"every", run.layers_every}, {"stride_px", run.layers_stride_px}, {"window_m", run.layers_window_m}};
   if (!run.sensor_model.empty()) r["sensor_model"] = run.sensor_model;
   if (!run.pose_error.empty()) r["pose_error"] = run.pose_error;
+  if (!run.dataset.empty() && !run.calibrate) r["calibrate"] = false;
+  if (run.clock_offset_ms) r["clock_offset_ms"] = *run.clock_offset_ms;
   if (run.pose_noise.enabled())
     r["pose_noise"] = {{"model", run.pose_noise.model}, {"t_m", run.pose_noise.t_m}, {"rot_rad", run.pose_noise.rot_rad},
                        {"time_s", run.pose_noise.time_s}};
+  if (run.pose_noise.clock_offset_s != 0) r["pose_noise"]["clock_offset_s"] = run.pose_noise.clock_offset_s;
   if (!run.structured_light.empty()) r["structured_light"] = run.structured_light;
   if (run.stale_distance_sigmas > 0) r["stale_faces"]["distance_sigmas"] = run.stale_distance_sigmas;
   if (!run.export_meshes) r["export_meshes"] = false;
