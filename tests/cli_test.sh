@@ -103,7 +103,37 @@ grep -q -- "--threads: Value 0 not in range 1 to 1024" "$OUT/err" || fail "--thr
 expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --frames 0 --out "$OUT/r7"
 grep -q -- "--frames: Value 0 not in range 1 to 1000000" "$OUT/err" || fail "--frames 0: $(cat "$OUT/err")"
 expect_exit 2 "$OUT/err" "$BIN" fly
-grep -q "unknown subcommand 'fly'; expected one of: run, simulate, twin, plot, render" "$OUT/err" || fail "unknown subcommand: $(cat "$OUT/err")"
+grep -q "unknown subcommand 'fly'; expected one of: run, simulate, twin, calibrate, plot, render" "$OUT/err" || fail "unknown subcommand: $(cat "$OUT/err")"
+
+# calibrate: the sensor block as one JSON object (camera.json's keys, the offset, the report), and
+# a camera file made of it is read back; the dataset is left as it was.
+before=$(ls -la --time-style=+%s "$DATA/tum_fr1_xyz_3")
+MABDI_CACHE_DIR="$OUT/cache" "$BIN" calibrate "$DATA/tum_fr1_xyz_3" --camera fr1 --json > "$OUT/calib.json" 2> "$OUT/err" || fail "calibrate --json: $(cat "$OUT/err")"
+/usr/bin/python3 - "$OUT/calib.json" <<'PY' || fail "calibrate --json lacks its keys: $(cat "$OUT/calib.json")"
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["sensor_model"] == "coefficients"
+for k in ("sensor_c0_m", "sensor_c2_per_m", "sensor_z0_m", "pose_error", "clock_offset_ms", "sigma_m_at_depth", "confidence", "quantisation"):
+    assert k in j, k
+assert set(j["sigma_m_at_depth"]) == {"1", "2", "3"} and j["sigma_m_at_depth"]["2"] > 0
+assert len(j["pose_error"].split(",")) == 3
+assert "depth_range_m" in j["confidence"] and "clock" in j["confidence"]
+cam = {"width_px": 640, "height_px": 480, "fx": 517.3, "fy": 516.5, "cx": 318.6, "cy": 255.3, "depth_scale": 5000}
+cam.update({k: v for k, v in j.items()})
+json.dump(cam, open(sys.argv[1] + ".camera.json", "w"))
+PY
+[ -s "$OUT/cache/calibration/"*.json ] || fail "calibrate wrote no cache entry under MABDI_CACHE_DIR"
+[ "$before" = "$(ls -la --time-style=+%s "$DATA/tum_fr1_xyz_3")" ] || fail "calibrate changed the dataset folder"
+"$BIN" run --dataset "$DATA/tum_fr1_xyz_3" --camera "$OUT/calib.json.camera.json" --methods append --no-quality --no-plots --no-render \
+  --out "$OUT/calib_run" > "$OUT/log" 2>&1 || fail "a camera file made of calibrate's output: $(cat "$OUT/log")"
+expect_exit 2 "$OUT/err" "$BIN" calibrate "$OUT/nowhere"
+grep -q "nowhere: dataset folder not found" "$OUT/err" || fail "calibrate of a missing folder: $(cat "$OUT/err")"
+expect_exit 2 "$OUT/err" "$BIN" run tum_fr1_xyz --clock-offset-ms 2000
+grep -q "clock-offset-ms" "$OUT/err" || fail "an impossible clock offset: $(cat "$OUT/err")"
+expect_exit 2 "$OUT/err" "$BIN" run "$DATA/tiny_suite.json" --no-calibrate
+grep -q "only simulated runs" "$OUT/err" || fail "--no-calibrate on a simulated suite: $(cat "$OUT/err")"
+expect_exit 2 "$OUT/err" "$BIN" simulate table --frames 2 --pose-walk --out "$OUT/walk"
+grep -q "pose-walk" "$OUT/err" || fail "--pose-walk without --pose-error: $(cat "$OUT/err")"
 "$BIN" run --help | grep -q "INT in \[1 - 1024\]" || fail "run --help does not show the range of --threads"
 for d in r1 r2 r3 r6 r7; do [ ! -e "$OUT/$d" ] || fail "an output folder $d was left by a refused command"; done
 # Exit status 1: the suite ran, one of its runs failed; the other's results and summary.json exist.
