@@ -21,7 +21,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr const char* kVersion = "calibration 6";
+constexpr const char* kVersion = "calibration 8";
 constexpr double kRadToDeg = 180.0 / SigmaModel::kPi;
 
 std::string fmt(double v, const char* f = "%.6g") {

@@ -391,10 +391,12 @@ PoseErrorEstimate estimatePoseError(const FramePairs& fp, const NoiseEstimate& n
   }
   e.t_per_turn = per_turn_t;
   e.walk = e.walk_t_m > 0 || e.walk_rot_rad > 0;
-  // What a frame meets in its map: frames up to the turnover apart. Per frame: the white error, and
-  // half of what the walk's steps and the motion give over the turnover's time T (the move and the
-  // turn at the median speed and turn rate). The timing error stays a time (the sigma model's
-  // TIME_MS, which each frame multiplies by its own speed and turn rate).
+  // What a frame meets in its map: frames up to the turnover apart, which share its view. Per
+  // frame: the white error, and half of what the walk's steps and the motion give over the
+  // turnover's time T (the move and the turn at the median speed and turn rate: the map a frame
+  // sees was built by frames within the turnover of it, whatever its own rate). A timing error
+  // stays a time (the sigma model's TIME_MS, which each frame multiplies by its own speed and turn
+  // rate: the error of its own instant).
   const double T = turnover * frameSpacing(fp);
   e.turnover_s = T;
   std::vector<double> turns, speeds;
