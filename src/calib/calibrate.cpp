@@ -50,37 +50,18 @@ std::optional<double> SensorCalibration::clockOffset() const {
   return clock.peak_ms / 1000.0;
 }
 
-json SensorCalibration::toJson() const {
-  const SigmaModel m = model();
-  json at = json::object();
+json SensorCalibration::confidenceJson() const {
   json extrapolated = json::array();
-  for (int z : {1, 2, 3}) {
-    at[std::to_string(z)] = noise.at(z);
+  for (int z : {1, 2, 3})
     if (z < noise.z_min_m || z > noise.z_max_m) extrapolated.push_back(std::to_string(z));
-  }
   json bins = json::array();
   for (const auto& b : noise.bins)
     bins.push_back({{"z_m", b.z_m}, {"sigma_m", b.sigma_m}, {"measured_m", b.measured_m}, {"windows", b.windows}, {"residuals", b.residuals}});
   json curve = json::array();
   for (const auto& [ms, a] : clock.curve) curve.push_back({ms, a});
-  json steps = json::object();
-  for (int z : {1, 2, 3}) steps[std::to_string(z)] = quantisation.stepAt(z) * 1000.0;
   json gaps_json = json::array();
   for (const auto& g : pose.gaps) gaps_json.push_back({{"frames", g.frames}, {"median_overlap", g.median_overlap}, {"pairs", g.pairs}});
-  json gaps = json::array();
-  for (const auto& [z, g] : quantisation.gap_by_depth) gaps.push_back({{"z_m", z}, {"step_mm", g * 1000.0}});
-  json j = {
-      {"sensor_model", "coefficients"},
-      {"sensor_c0_m", m.c0_m},
-      {"sensor_c2_per_m", m.c2_per_m},
-      {"sensor_z0_m", m.z0_m},
-      {"sensor_lateral_px", noise.lateral_px},
-      {"pose_error", fmt(pose.map_t_m * 1000.0, "%.4g") + "," + fmt(pose.map_rot_rad * kRadToDeg, "%.4g") + "," +
-                         fmt(pose.time_s * 1000.0, "%.4g")},
-      {"clock_offset_ms", clock.clear_peak ? json(clock.peak_ms) : json(nullptr)},
-      {"sigma_m_at_depth", at},
-      {"confidence",
-       {{"depth_range_m", {noise.z_min_m, noise.z_max_m}},
+  return {{"depth_range_m", {noise.z_min_m, noise.z_max_m}},
         {"extrapolated", extrapolated},
         {"fit_rms_rel", noise.fit_rms_rel},
         {"lateral_px", noise.lateral_px},
@@ -120,7 +101,28 @@ json SensorCalibration::toJson() const {
           {"gaps", gaps_json},
           {"excess_mm2", pose.excess_var_m2 * 1e6},
           {"pairs", pose.pairs},
-          {"samples", pose.samples}}}}},
+          {"samples", pose.samples}}}};
+}
+
+json SensorCalibration::toJson() const {
+  const SigmaModel m = model();
+  json at = json::object();
+  for (int z : {1, 2, 3}) at[std::to_string(z)] = noise.at(z);
+  json steps = json::object();
+  for (int z : {1, 2, 3}) steps[std::to_string(z)] = quantisation.stepAt(z) * 1000.0;
+  json gaps = json::array();
+  for (const auto& [z, g] : quantisation.gap_by_depth) gaps.push_back({{"z_m", z}, {"step_mm", g * 1000.0}});
+  json j = {
+      {"sensor_model", "coefficients"},
+      {"sensor_c0_m", m.c0_m},
+      {"sensor_c2_per_m", m.c2_per_m},
+      {"sensor_z0_m", m.z0_m},
+      {"sensor_lateral_px", noise.lateral_px},
+      {"pose_error", fmt(pose.map_t_m * 1000.0, "%.4g") + "," + fmt(pose.map_rot_rad * kRadToDeg, "%.4g") + "," +
+                         fmt(pose.time_s * 1000.0, "%.4g")},
+      {"clock_offset_ms", clock.clear_peak ? json(clock.peak_ms) : json(nullptr)},
+      {"sigma_m_at_depth", at},
+      {"confidence", confidenceJson()},
       {"quantisation",
        {{"detected", quantisation.detected},
         {"inverse_step_per_m", quantisation.inverse_step_per_m},

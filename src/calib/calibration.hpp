@@ -64,8 +64,9 @@ struct NoiseEstimate {
   double fit_rms_rel = 0;           // RMS of (model - bin) / bin over the bins
   double z_min_m = 0, z_max_m = 0;  // the depth range the bins cover
   int windows = 0;
-  /// Sigma over the model by view angle (bins 0-30, 30-45, 45-60, 60-75 degrees; 0 where empty),
-  /// and whether the steep bin's excess supports an angle term.
+  /// Windows' sigma over what the model and the lateral error expect, by view angle (bins 0-30,
+  /// 30-45, 45-60, 60-75 degrees), as a ratio to the 0-30 bin's (0 where empty), and whether the
+  /// steep bin's excess (a third) supports an angle term.
   std::vector<double> angle_ratio;
   std::vector<int> angle_windows;
   bool angle_term_supported = false;
@@ -139,6 +140,8 @@ struct SensorCalibration {
   std::optional<double> clockOffset() const;
   /// The block `calibrate --json` prints (camera.json's sensor keys, the offset, the report).
   json toJson() const;
+  /// Its "confidence": the noise's range, bins and fit, the angle check, the clock's curve, the pose error's parts.
+  json confidenceJson() const;
 };
 
 /// Calibrates from frames (in time order) and the pose track (sorted). `depth_scale`: file units per

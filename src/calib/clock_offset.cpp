@@ -88,6 +88,75 @@ std::vector<std::pair<int, int>> clockPairs(const FramePairs& fp, double gap_s, 
 
 }  // namespace
 
+namespace {
+
+// Per offset: the share of pixels within tau (the agreement the report shows) and a smooth score,
+// 1 - mean e^2 / (e^2 + tau^2), whose peak the millisecond search refines (a share within tau moves
+// in steps as pixels cross it). The poses at shifted times from a local line through the track (a
+// Gaussian kernel one row spacing wide), not by interpolation between two rows: interpolating
+// averages two rows' errors between the rows and none at a row, so white pose error would pull the
+// peak between rows.
+double agreementAt(const FramePairs& fp, const std::vector<std::pair<int, int>>& pairs, double kernel_s, double offset_ms,
+                   const CalibrationParams& p, double* smooth) {
+  const auto& f = *fp.frames;
+  std::vector<std::size_t> within(pairs.size(), 0), total(pairs.size(), 0);
+  std::vector<double> loss(pairs.size(), 0.0);
+  const double tau2 = p.agreement_tau_m * p.agreement_tau_m;
+  tbb::parallel_for(std::size_t(0), pairs.size(), [&](std::size_t k) {
+    const auto [a, b] = pairs[k];
+    Isometry3d Ta, Tb;
+    if (!detail::smoothedPose(*fp.track, f[static_cast<std::size_t>(a)].timestamp_s + offset_ms / 1000.0, kernel_s, p.max_pose_gap_s, Ta) ||
+        !detail::smoothedPose(*fp.track, f[static_cast<std::size_t>(b)].timestamp_s + offset_ms / 1000.0, kernel_s, p.max_pose_gap_s, Tb))
+      return;
+    std::vector<detail::PairSample> s;
+    detail::pairSamples(f[static_cast<std::size_t>(a)].depth, Ta, f[static_cast<std::size_t>(b)].depth, Tb, fp.K,
+                        std::max(p.pair_stride_px, 8), false, s);
+    total[k] = s.size();
+    for (const auto& x : s) {
+      within[k] += std::abs(x.e_z_m) <= p.agreement_tau_m;
+      const double e2 = static_cast<double>(x.e_z_m) * x.e_z_m;
+      loss[k] += e2 / (e2 + tau2);
+    }
+  });
+  std::size_t w = 0, t = 0;
+  double l = 0;
+  for (std::size_t k = 0; k < pairs.size(); ++k) w += within[k], t += total[k], l += loss[k];
+  if (smooth) *smooth = t ? 1.0 - l / static_cast<double>(t) : 0.0;
+  return t ? static_cast<double>(w) / static_cast<double>(t) : 0.0;
+}
+
+// The curve's figures: the agreement at 0 and at the peak, the peak over both ends of the coarse
+// curve, the width at half the height over its lowest point, and whether the peak is clear.
+void describePeak(const std::vector<std::pair<double, double>>& coarse, const CalibrationParams& p, ClockEstimate& c) {
+  const auto& fine = c.curve;
+  std::size_t bi = 0;
+  for (std::size_t i = 0; i < fine.size(); ++i)
+    if (fine[i].second > fine[bi].second) bi = i;
+  c.peak_agreement = fine[bi].second;
+  for (const auto& [ms, a] : fine)
+    if (std::abs(ms) < 1e-9) c.agreement_at_zero = a;
+  const double ends = std::max(coarse.front().second, coarse.back().second);
+  double lowest = std::numeric_limits<double>::max();
+  for (const auto& x : coarse) lowest = std::min(lowest, x.second);
+  c.prominence = c.peak_agreement - ends;
+  const double half = c.peak_agreement - 0.5 * (c.peak_agreement - lowest);
+  double lo = fine.front().first, hi = fine.back().first;
+  for (std::size_t i = bi; i-- > 0;)
+    if (fine[i].second < half) {
+      lo = fine[i].first;
+      break;
+    }
+  for (std::size_t i = bi; i < fine.size(); ++i)
+    if (fine[i].second < half) {
+      hi = fine[i].first;
+      break;
+    }
+  c.width_ms = hi - lo;
+  c.clear_peak = std::abs(c.peak_ms) < p.clock_range_ms - p.clock_step_ms + 1e-9 && c.prominence >= p.min_peak_prominence;
+}
+
+}  // namespace
+
 ClockEstimate estimateClockOffset(const FramePairs& fp, const NoiseEstimate& /*noise*/, const CalibrationParams& p) {
   ClockEstimate c;
   const double range_s = p.clock_range_ms / 1000.0;
@@ -98,50 +167,16 @@ ClockEstimate estimateClockOffset(const FramePairs& fp, const NoiseEstimate& /*n
   }
   c.pairs = static_cast<int>(pairs.size());
   if (pairs.empty()) return c;
-  const auto& f = *fp.frames;
-  // The poses at shifted times from a local line through the track (a Gaussian kernel one row
-  // spacing wide), not by interpolation between two rows: interpolating averages two rows' errors
-  // between the rows and none at a row, so white pose error would pull the peak between rows.
   const double kernel_s = detail::medianSpacing(*fp.track);
-  // Per offset: the share of pixels within tau (the agreement the report shows) and a smooth score,
-  // 1 - mean e^2 / (e^2 + tau^2), whose peak the millisecond search refines (a share within tau
-  // moves in steps as pixels cross it).
-  auto measure = [&](double offset_ms, double* smooth) {
-    std::vector<std::size_t> within(pairs.size(), 0), total(pairs.size(), 0);
-    std::vector<double> loss(pairs.size(), 0.0);
-    const double tau2 = p.agreement_tau_m * p.agreement_tau_m;
-    tbb::parallel_for(std::size_t(0), pairs.size(), [&](std::size_t k) {
-      const auto [a, b] = pairs[k];
-      Isometry3d Ta, Tb;
-      if (!detail::smoothedPose(*fp.track, f[static_cast<std::size_t>(a)].timestamp_s + offset_ms / 1000.0, kernel_s, p.max_pose_gap_s, Ta) ||
-          !detail::smoothedPose(*fp.track, f[static_cast<std::size_t>(b)].timestamp_s + offset_ms / 1000.0, kernel_s, p.max_pose_gap_s, Tb))
-        return;
-      std::vector<detail::PairSample> s;
-      detail::pairSamples(f[static_cast<std::size_t>(a)].depth, Ta, f[static_cast<std::size_t>(b)].depth, Tb, fp.K,
-                          std::max(p.pair_stride_px, 8), false, s);
-      total[k] = s.size();
-      for (const auto& x : s) {
-        within[k] += std::abs(x.e_z_m) <= p.agreement_tau_m;
-        const double e2 = static_cast<double>(x.e_z_m) * x.e_z_m;
-        loss[k] += e2 / (e2 + tau2);
-      }
-    });
-    std::size_t w = 0, t = 0;
-    double l = 0;
-    for (std::size_t k = 0; k < pairs.size(); ++k) w += within[k], t += total[k], l += loss[k];
-    if (smooth) *smooth = t ? 1.0 - l / static_cast<double>(t) : 0.0;
-    return t ? static_cast<double>(w) / static_cast<double>(t) : 0.0;
-  };
-  auto agreement = [&](double offset_ms) { return measure(offset_ms, nullptr); };
   std::vector<std::pair<double, double>> curve;
-  for (double ms = -p.clock_range_ms; ms <= p.clock_range_ms + 1e-9; ms += p.clock_step_ms) curve.emplace_back(ms, agreement(ms));
-  auto best = std::max_element(curve.begin(), curve.end(), [](const auto& x, const auto& y) { return x.second < y.second; });
-  const double coarse = best->first;
+  for (double ms = -p.clock_range_ms; ms <= p.clock_range_ms + 1e-9; ms += p.clock_step_ms)
+    curve.emplace_back(ms, agreementAt(fp, pairs, kernel_s, ms, p, nullptr));
+  const double coarse = std::max_element(curve.begin(), curve.end(), [](const auto& x, const auto& y) { return x.second < y.second; })->first;
   std::vector<std::pair<double, double>> fine, score;
   for (double ms = coarse - p.clock_step_ms + 1; ms <= coarse + p.clock_step_ms - 1 + 1e-9; ms += 1.0)
     if (std::abs(ms) <= p.clock_range_ms + 1e-9) {
       double sm = 0;
-      fine.emplace_back(ms, measure(ms, &sm));
+      fine.emplace_back(ms, agreementAt(fp, pairs, kernel_s, ms, p, &sm));
       score.emplace_back(ms, sm);
     }
   std::size_t si = 0;
@@ -158,32 +193,8 @@ ClockEstimate estimateClockOffset(const FramePairs& fp, const NoiseEstimate& /*n
   std::sort(fine.begin(), fine.end());
   fine.erase(std::unique(fine.begin(), fine.end(), [](const auto& x, const auto& y) { return std::abs(x.first - y.first) < 1e-9; }),
              fine.end());
-  std::size_t bi = 0;
-  for (std::size_t i = 0; i < fine.size(); ++i)
-    if (fine[i].second > fine[bi].second) bi = i;
-  c.peak_agreement = fine[bi].second;
   c.curve = fine;
-  for (const auto& [ms, a] : fine)
-    if (std::abs(ms) < 1e-9) c.agreement_at_zero = a;
-  const double ends = std::max(curve.front().second, curve.back().second);
-  double lowest = std::numeric_limits<double>::max();
-  for (const auto& x : curve) lowest = std::min(lowest, x.second);
-  c.prominence = c.peak_agreement - ends;
-  // The width at half the height over the curve's lowest point.
-  const double half = c.peak_agreement - 0.5 * (c.peak_agreement - lowest);
-  double lo = fine.front().first, hi = fine.back().first;
-  for (std::size_t i = bi; i-- > 0;)
-    if (fine[i].second < half) {
-      lo = fine[i].first;
-      break;
-    }
-  for (std::size_t i = bi; i < fine.size(); ++i)
-    if (fine[i].second < half) {
-      hi = fine[i].first;
-      break;
-    }
-  c.width_ms = hi - lo;
-  c.clear_peak = std::abs(c.peak_ms) < p.clock_range_ms - p.clock_step_ms + 1e-9 && c.prominence >= p.min_peak_prominence;
+  describePeak(curve, p, c);
   return c;
 }
 

@@ -162,90 +162,133 @@ int angleBin(double theta_rad) {
 
 }  // namespace
 
-NoiseEstimate estimateNoise(const std::vector<const DepthImage*>& frames, const Intrinsics& K, const CalibrationParams& p) {
-  NoiseEstimate e;
+namespace {
+
+// The windows of every frame by depth bin: those up to max_angle_deg (the axial fit's), and the
+// steeper ones (the angle check's).
+struct Pool {
+  std::vector<float> sigmas;
+  std::vector<const PlaneWindow*> windows;
+};
+struct Pools {
+  std::vector<std::vector<PlaneWindow>> all;  // owns the windows
+  std::vector<Pool> flat, steep;
+  std::vector<double> median;  // each flat bin's median scatter (0: too few windows)
+};
+
+void poolWindows(const std::vector<const DepthImage*>& frames, const Intrinsics& K, const CalibrationParams& p, Pools& out) {
   const int nbins = static_cast<int>(std::ceil(std::max(K.max_depth_m, 1.0) / p.bin_m)) + 1;
-  struct Pool {
-    std::vector<float> sigmas;
-    std::vector<const PlaneWindow*> windows;
-    double zsum = 0;
-  };
-  std::vector<std::vector<PlaneWindow>> all;
-  all.reserve(frames.size());
-  for (const DepthImage* d : frames) all.push_back(planeWindows(*d, K, p));
-  std::vector<Pool> pools(static_cast<std::size_t>(nbins));
-  std::vector<Pool> steep(static_cast<std::size_t>(nbins));  // the windows past max_angle_deg, for the angle check
-  for (const auto& ws : all)
+  out.all.reserve(frames.size());
+  for (const DepthImage* d : frames) out.all.push_back(planeWindows(*d, K, p));
+  out.flat.assign(static_cast<std::size_t>(nbins), {});
+  out.steep.assign(static_cast<std::size_t>(nbins), {});
+  out.median.assign(static_cast<std::size_t>(nbins), 0.0);
+  for (const auto& ws : out.all)
     for (const auto& w : ws) {
       const int b = static_cast<int>(w.z_m / p.bin_m);
       if (b < 0 || b >= nbins) continue;
-      Pool& pool = w.theta_rad <= p.max_angle_deg * kDeg ? pools[static_cast<std::size_t>(b)] : steep[static_cast<std::size_t>(b)];
+      Pool& pool = w.theta_rad <= p.max_angle_deg * kDeg ? out.flat[static_cast<std::size_t>(b)] : out.steep[static_cast<std::size_t>(b)];
       pool.sigmas.push_back(w.sigma_m);
       pool.windows.push_back(&w);
     }
-  // The median scatter of each bin: the edge and curve filter's reference (of the steep windows too).
-  std::vector<double> bin_median(static_cast<std::size_t>(nbins), 0.0);
+}
+
+// One bin: its windows kept (not edges or curves), split at their median gradient; each half's
+// pooled residuals' robust variance and mean squared gradient; and the bin's own lateral^2.
+struct Half {
+  double var = 0, grad2 = 0;
+  std::size_t n = 0;
+};
+struct BinFit {
+  double z = 0;
+  int windows = 0;
+  Half lo, hi;
+  double lateral2 = -1;  // px^2; < 0: none
+};
+
+bool fitBin(const Pool& pool, const CalibrationParams& p, double& median, BinFit& bf) {
+  if (static_cast<int>(pool.windows.size()) < p.min_bin_windows) return false;
+  std::vector<float> s = pool.sigmas;
+  std::nth_element(s.begin(), s.begin() + static_cast<std::ptrdiff_t>(s.size() / 2), s.end());
+  median = s[s.size() / 2];
+  std::vector<const PlaneWindow*> kept;
+  for (const PlaneWindow* w : pool.windows)
+    if (w->sigma_m <= p.edge_window_factor * median) kept.push_back(w);
+  if (static_cast<int>(kept.size()) < p.min_bin_windows) return false;
+  std::sort(kept.begin(), kept.end(), [](const PlaneWindow* a, const PlaneWindow* c) { return a->grad2_m2 < c->grad2_m2; });
   const int n_win = p.window_px * p.window_px;
   const double dof = std::sqrt(static_cast<double>(n_win) / (n_win - 3));
-  std::vector<double> angle_sum(4, 0.0);
-  std::vector<int> angle_n(4, 0);
-  // Per bin: the windows kept (not edges or curves), split at their median gradient; the pooled
-  // residuals' robust variance of each half and its mean squared gradient.
-  struct Half {
-    double var = 0, grad2 = 0;
-    std::size_t n = 0;
-  };
-  struct BinFit {
-    double z = 0;
-    int windows = 0;
-    Half lo, hi;
-    double lateral2 = -1;  // the bin's own estimate of lateral^2 (px^2); < 0: none
-  };
+  double zsum = 0;
+  for (const PlaneWindow* w : kept) zsum += w->z_m;
+  bf.z = zsum / static_cast<double>(kept.size());
+  bf.windows = static_cast<int>(kept.size());
+  for (int h = 0; h < 2; ++h) {
+    const std::size_t lo = h == 0 ? 0 : kept.size() / 2, hi = h == 0 ? kept.size() / 2 : kept.size();
+    std::vector<double> res;
+    double g = 0;
+    for (std::size_t i = lo; i < hi; ++i) {
+      for (float r : kept[i]->residuals_m) res.push_back(r);
+      g += kept[i]->grad2_m2;
+    }
+    Half& half = h == 0 ? bf.lo : bf.hi;
+    const double sig = robustSigma(res) * dof;
+    half.var = sig * sig;
+    half.grad2 = hi > lo ? g / static_cast<double>(hi - lo) : 0.0;
+    half.n = res.size();
+  }
+  // The bin's lateral^2: the windows' own variances against (z / z_bin)^4 (the axial's growth over
+  // the bin: windows deeper in it are noisier and steeper alike) and their gradient's square, least
+  // squares without an intercept; where the gradients differ enough to tell.
+  if (bf.hi.grad2 > 1.5 * bf.lo.grad2 && bf.hi.grad2 > 0) {
+    double s11 = 0, s12 = 0, s22 = 0, t1 = 0, t2 = 0;
+    for (const PlaneWindow* w : kept) {
+      const double x1 = std::pow(w->z_m / bf.z, 4), x2 = w->grad2_m2, y = static_cast<double>(w->sigma_m) * w->sigma_m;
+      s11 += x1 * x1, s12 += x1 * x2, s22 += x2 * x2, t1 += x1 * y, t2 += x2 * y;
+    }
+    const double det = s11 * s22 - s12 * s12;
+    if (det > 1e-12 * s11 * s22) bf.lateral2 = (s11 * t2 - s12 * t1) / det;
+  }
+  return true;
+}
+
+// The angle check: each window's sigma over what the model and the lateral error expect of it, by
+// view angle, as a ratio to the 0-30 degree bin's; supported when the 60-75 degree bin exceeds it
+// by a third (with enough windows in both).
+void angleCheck(const Pools& pools, const CalibrationParams& p, NoiseEstimate& e) {
+  std::vector<double> sum(4, 0.0);
+  std::vector<int> n(4, 0);
+  const double L2 = e.lateral_px * e.lateral_px;
+  for (std::size_t b = 0; b < pools.flat.size(); ++b) {
+    const double med = pools.median[b];
+    if (med <= 0) continue;
+    for (const Pool* pool : {&pools.flat[b], &pools.steep[b]})
+      for (const PlaneWindow* w : pool->windows) {
+        const int a = angleBin(w->theta_rad);
+        if (a < 0 || w->sigma_m > 2 * p.edge_window_factor * med) continue;
+        const double expect = std::sqrt(std::pow(e.at(w->z_m), 2) + L2 * w->grad2_m2);
+        sum[static_cast<std::size_t>(a)] += w->sigma_m / std::max(1e-6, expect);
+        ++n[static_cast<std::size_t>(a)];
+      }
+  }
+  const double base = n[0] ? sum[0] / n[0] : 0.0;
+  for (int a = 0; a < 4; ++a) {
+    const double r = n[static_cast<std::size_t>(a)] ? sum[static_cast<std::size_t>(a)] / n[static_cast<std::size_t>(a)] : 0.0;
+    e.angle_ratio.push_back(base > 0 ? r / base : 0.0);
+    e.angle_windows.push_back(n[static_cast<std::size_t>(a)]);
+  }
+  e.angle_term_supported = n[3] >= p.min_bin_windows && n[0] >= p.min_bin_windows && e.angle_ratio[3] > 1.33;
+}
+
+}  // namespace
+
+NoiseEstimate estimateNoise(const std::vector<const DepthImage*>& frames, const Intrinsics& K, const CalibrationParams& p) {
+  NoiseEstimate e;
+  Pools pools;
+  poolWindows(frames, K, p, pools);
   std::vector<BinFit> fits;
-  for (int b = 0; b < nbins; ++b) {
-    Pool& pool = pools[static_cast<std::size_t>(b)];
-    if (static_cast<int>(pool.windows.size()) < p.min_bin_windows) continue;
-    std::vector<float> s = pool.sigmas;
-    std::nth_element(s.begin(), s.begin() + static_cast<std::ptrdiff_t>(s.size() / 2), s.end());
-    const double med = s[s.size() / 2];
-    bin_median[static_cast<std::size_t>(b)] = med;
-    std::vector<const PlaneWindow*> kept;
-    for (const PlaneWindow* w : pool.windows)
-      if (w->sigma_m <= p.edge_window_factor * med) kept.push_back(w);
-    if (static_cast<int>(kept.size()) < p.min_bin_windows) continue;
-    std::sort(kept.begin(), kept.end(), [](const PlaneWindow* a, const PlaneWindow* c) { return a->grad2_m2 < c->grad2_m2; });
+  for (std::size_t b = 0; b < pools.flat.size(); ++b) {
     BinFit bf;
-    double zsum = 0;
-    for (const PlaneWindow* w : kept) zsum += w->z_m;
-    bf.z = zsum / static_cast<double>(kept.size());
-    bf.windows = static_cast<int>(kept.size());
-    for (int h = 0; h < 2; ++h) {
-      const std::size_t lo = h == 0 ? 0 : kept.size() / 2, hi = h == 0 ? kept.size() / 2 : kept.size();
-      std::vector<double> res;
-      double g = 0;
-      for (std::size_t i = lo; i < hi; ++i) {
-        for (float r : kept[i]->residuals_m) res.push_back(r);
-        g += kept[i]->grad2_m2;
-      }
-      Half& half = h == 0 ? bf.lo : bf.hi;
-      const double sig = robustSigma(res) * dof;
-      half.var = sig * sig;
-      half.grad2 = hi > lo ? g / static_cast<double>(hi - lo) : 0.0;
-      half.n = res.size();
-    }
-    // The bin's lateral^2: the windows' own variances against (z / z_bin)^4 (the axial's growth
-    // over the bin: windows deeper in it are noisier and steeper alike) and their gradient's square,
-    // least squares without an intercept; where the gradients differ enough to tell.
-    if (bf.hi.grad2 > 1.5 * bf.lo.grad2 && bf.hi.grad2 > 0) {
-      double s11 = 0, s12 = 0, s22 = 0, t1 = 0, t2 = 0;
-      for (const PlaneWindow* w : kept) {
-        const double x1 = std::pow(w->z_m / bf.z, 4), x2 = w->grad2_m2, y = static_cast<double>(w->sigma_m) * w->sigma_m;
-        s11 += x1 * x1, s12 += x1 * x2, s22 += x2 * x2, t1 += x1 * y, t2 += x2 * y;
-      }
-      const double det = s11 * s22 - s12 * s12;
-      if (det > 1e-12 * s11 * s22) bf.lateral2 = (s11 * t2 - s12 * t1) / det;
-    }
-    fits.push_back(bf);
+    if (fitBin(pools.flat[b], p, pools.median[b], bf)) fits.push_back(bf);
   }
   // The lateral error: the bins' median estimate, at least 0.
   std::vector<double> lat;
@@ -274,26 +317,7 @@ NoiseEstimate estimateNoise(const std::vector<const DepthImage*>& frames, const 
     e.z_max_m = (std::floor(e.bins.back().z_m / p.bin_m) + 1) * p.bin_m;
   }
   fitSigmaCurve(e);
-  // The angle check: each window's sigma over the model at its depth, by view angle.
-  if (e.valid()) {
-    for (int b = 0; b < nbins; ++b) {
-      const double med = bin_median[static_cast<std::size_t>(b)];
-      if (med <= 0) continue;
-      for (const Pool* pool : {&pools[static_cast<std::size_t>(b)], &steep[static_cast<std::size_t>(b)]})
-        for (const PlaneWindow* w : pool->windows) {
-          const int a = angleBin(w->theta_rad);
-          if (a < 0 || w->sigma_m > 2 * p.edge_window_factor * med) continue;
-          angle_sum[static_cast<std::size_t>(a)] += w->sigma_m / std::max(1e-6, e.at(w->z_m));
-          ++angle_n[static_cast<std::size_t>(a)];
-        }
-    }
-    for (int a = 0; a < 4; ++a) {
-      e.angle_ratio.push_back(angle_n[static_cast<std::size_t>(a)] ? angle_sum[static_cast<std::size_t>(a)] / angle_n[static_cast<std::size_t>(a)] : 0.0);
-      e.angle_windows.push_back(angle_n[static_cast<std::size_t>(a)]);
-    }
-    // Supported: the steep bin, with enough windows, over the 0-30 degree bin by more than a third.
-    e.angle_term_supported = angle_n[3] >= p.min_bin_windows && angle_n[0] >= p.min_bin_windows && e.angle_ratio[3] > 1.33 * e.angle_ratio[0];
-  }
+  if (e.valid()) angleCheck(pools, p, e);
   return e;
 }
 

@@ -315,14 +315,16 @@ std::vector<double> selectAndFit(std::vector<std::vector<double>> X, std::vector
 
 }  // namespace
 
-PoseErrorEstimate estimatePoseError(const FramePairs& fp, const NoiseEstimate& noise, double clock_offset_s, const CalibrationParams& p) {
-  PoseErrorEstimate e;
-  // Pairs 1, 2, 4, ... 32 frames apart, up to the turnover gap: the last whose median overlap is
-  // at least a half (the map a frame meets was built by the frames that share its view).
-  std::vector<PairMeasure> all;
+namespace {
+
+// Pairs 1, 2, 4, ... 32 frames apart, up to the turnover gap: the last whose median overlap is at
+// least a half (the map a frame meets was built by the frames that share its view). Returns it (0:
+// no pair), with the pairs measured and each gap's overlap in e.gaps.
+int turnoverPairs(const FramePairs& fp, const NoiseEstimate& noise, double offset_s, const CalibrationParams& p,
+                  std::vector<PairMeasure>& all, PoseErrorEstimate& e) {
   int turnover = 0;
   for (int gap = 1; gap <= 32; gap *= 2) {
-    std::vector<PairMeasure> ms = measurePairs(fp, noise, clock_offset_s, gap, gap == 1 ? 80 : 40, p);
+    std::vector<PairMeasure> ms = measurePairs(fp, noise, offset_s, gap, gap == 1 ? 80 : 40, p);
     std::vector<double> ov;
     for (const auto& m : ms)
       if (m.ok) ov.push_back(m.overlap);
@@ -333,9 +335,74 @@ PoseErrorEstimate estimatePoseError(const FramePairs& fp, const NoiseEstimate& n
     turnover = gap;
     all.insert(all.end(), ms.begin(), ms.end());
   }
+  return turnover;
+}
+
+// Per pair, |delta_r|^2 - tr(H^-1)_rr (the three axes' relative variance) against its parts: white
+// (two frames' own: 6 a), a walk (the gap's steps: 3 s g), a timing error of tau per frame
+// (|omega_i|^2 + |omega_j|^2) tau^2, and an error in proportion to the turn between the frames
+// (b |turn|^2: a scale's, a rolling shutter's); the translation (part 1) likewise with the speeds
+// and the move, and a lever (a turn that moves the camera's centre: c |turn|^2). Weights 1 / (the
+// mean of the pair's gap)^2. Returns the coefficients (per feature).
+std::vector<double> fitParts(const std::vector<PairMeasure>& all, int part) {
+  std::vector<std::vector<double>> X(part == 0 ? 4 : 5);
+  std::vector<double> y;
+  std::vector<int> row_gap;
+  for (const auto& m : all) {
+    if (!m.ok || !m.full) continue;
+    const Mat6 C = m.H.inverse();
+    y.push_back(part == 0 ? m.delta.head<3>().squaredNorm() - C.topLeftCorner<3, 3>().trace()
+                          : m.delta.tail<3>().squaredNorm() - C.bottomRightCorner<3, 3>().trace());
+    X[0].push_back(6.0);
+    X[1].push_back(3.0 * m.gap);
+    X[2].push_back(part == 0 ? m.rates_turn2 : m.rates_speed2);
+    X[3].push_back(part == 0 ? m.turn_rad * m.turn_rad : m.move_m * m.move_m);
+    if (part == 1) X[4].push_back(m.turn_rad * m.turn_rad);
+    row_gap.push_back(m.gap);
+  }
+  std::map<int, std::pair<double, int>> gap_mean;
+  for (std::size_t i = 0; i < y.size(); ++i) gap_mean[row_gap[i]].first += y[i], gap_mean[row_gap[i]].second += 1;
+  std::vector<double> w(y.size());
+  for (std::size_t i = 0; i < y.size(); ++i) {
+    const auto& gm = gap_mean[row_gap[i]];
+    const double mean = std::max(gm.first / gm.second, 1e-14);
+    w[i] = 1.0 / (mean * mean);
+  }
+  return selectAndFit(X, y, w);
+}
+
+// What a frame meets in its map: frames up to the turnover apart, which share its view. Per frame:
+// the white error, and half of what the walk's steps and the motion give over the turnover's time
+// T (the move and the turn at the median speed and turn rate: the map a frame sees was built by
+// frames within the turnover of it, whatever its own rate). A timing error stays a time (the sigma
+// model's TIME_MS, which each frame multiplies by its own speed and turn rate: the error of its own
+// instant).
+void mapError(const std::vector<PairMeasure>& all, int turnover, double T, PoseErrorEstimate& e) {
+  std::vector<double> turns, speeds;
   for (const auto& m : all)
-    if (m.ok && m.gap == 1) ++e.pairs, e.samples += m.used;
+    if (m.ok) turns.push_back(std::sqrt(m.rates_turn2 / 2)), speeds.push_back(std::sqrt(m.rates_speed2 / 2));
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  const double turn_T = median(turns) * T, move_T = median(speeds) * T;
+  e.map_t_m = std::sqrt(e.t_m * e.t_m + (e.walk_t_m * e.walk_t_m * turnover + std::pow(e.t_per_move * move_T, 2) +
+                                         std::pow(e.t_per_turn * turn_T, 2)) / 2.0);
+  e.map_rot_rad = std::sqrt(e.rot_rad * e.rot_rad + (e.walk_rot_rad * e.walk_rot_rad * turnover + std::pow(e.rot_per_turn * turn_T, 2)) / 2.0);
+  e.time_s = std::max(e.time_rot_s, e.time_t_s);
+}
+
+}  // namespace
+
+PoseErrorEstimate estimatePoseError(const FramePairs& fp, const NoiseEstimate& noise, double clock_offset_s, const CalibrationParams& p) {
+  PoseErrorEstimate e;
+  std::vector<PairMeasure> all;
+  const int turnover = turnoverPairs(fp, noise, clock_offset_s, p, all, e);
+  double excess = 0;
+  for (const auto& m : all)
+    if (m.ok && m.gap == 1) ++e.pairs, e.samples += m.used, excess += m.delta.tail<3>().squaredNorm() / 3;
   if (turnover == 0 || e.pairs == 0) return e;
+  e.excess_var_m2 = excess / e.pairs;
   e.turnover_frames = turnover;
   int full = 0, okc = 0;
   for (const auto& m : all) okc += m.ok, full += m.ok && m.full;
@@ -350,72 +417,14 @@ PoseErrorEstimate estimatePoseError(const FramePairs& fp, const NoiseEstimate& n
     e.rot_rad = e.map_rot_rad = std::sqrt(vr / 2);
     return e;
   }
-  // Per pair, |delta_r|^2 - tr(H^-1)_rr (the three axes' relative variance) against its parts:
-  // white (two frames' own: 6 a), a walk (the gap's steps: 3 s g), a timing error of tau per frame
-  // (|omega_i|^2 + |omega_j|^2) tau^2, and an error in proportion to the turn between the frames
-  // (b |turn|^2: a scale's, a rolling shutter's); the translation likewise with the speeds and the
-  // move, and a lever (a turn that moves the camera's centre: c |turn|^2).
-  double per_turn_t = 0;
-  for (int part = 0; part < 2; ++part) {
-    std::vector<std::vector<double>> X(part == 0 ? 4 : 5);
-    std::vector<double> y;
-    for (const auto& m : all) {
-      if (!m.ok || !m.full) continue;
-      const Mat6 C = m.H.inverse();
-      const double v = part == 0 ? m.delta.head<3>().squaredNorm() - C.topLeftCorner<3, 3>().trace()
-                                 : m.delta.tail<3>().squaredNorm() - C.bottomRightCorner<3, 3>().trace();
-      X[0].push_back(6.0);
-      X[1].push_back(3.0 * m.gap);
-      X[2].push_back(part == 0 ? m.rates_turn2 : m.rates_speed2);
-      X[3].push_back(part == 0 ? m.turn_rad * m.turn_rad : m.move_m * m.move_m);
-      if (part == 1) X[4].push_back(m.turn_rad * m.turn_rad);
-      y.push_back(v);
-    }
-    std::map<int, std::pair<double, int>> gap_mean;
-    std::vector<int> row_gap;
-    for (const auto& m : all)
-      if (m.ok && m.full) row_gap.push_back(m.gap);
-    for (std::size_t i = 0; i < y.size(); ++i) gap_mean[row_gap[i]].first += y[i], gap_mean[row_gap[i]].second += 1;
-    std::vector<double> w(y.size());
-    for (std::size_t i = 0; i < y.size(); ++i) {
-      const auto& gm = gap_mean[row_gap[i]];
-      const double mean = std::max(gm.first / gm.second, 1e-14);
-      w[i] = 1.0 / (mean * mean);
-    }
-    const std::vector<double> c = selectAndFit(X, y, w);
-    (part == 0 ? e.rot_rad : e.t_m) = std::sqrt(c[0]);
-    (part == 0 ? e.walk_rot_rad : e.walk_t_m) = std::sqrt(c[1]);
-    (part == 0 ? e.time_rot_s : e.time_t_s) = std::sqrt(c[2]);
-    (part == 0 ? e.rot_per_turn : e.t_per_move) = std::sqrt(c[3] / 3.0);  // per axis, per unit of motion
-    if (part == 1) per_turn_t = std::sqrt(c[4] / 3.0);
-  }
-  e.t_per_turn = per_turn_t;
+  const std::vector<double> r = fitParts(all, 0), t = fitParts(all, 1);
+  e.rot_rad = std::sqrt(r[0]), e.walk_rot_rad = std::sqrt(r[1]), e.time_rot_s = std::sqrt(r[2]);
+  e.rot_per_turn = std::sqrt(r[3] / 3.0);  // per axis, per unit of motion
+  e.t_m = std::sqrt(t[0]), e.walk_t_m = std::sqrt(t[1]), e.time_t_s = std::sqrt(t[2]);
+  e.t_per_move = std::sqrt(t[3] / 3.0), e.t_per_turn = std::sqrt(t[4] / 3.0);
   e.walk = e.walk_t_m > 0 || e.walk_rot_rad > 0;
-  // What a frame meets in its map: frames up to the turnover apart, which share its view. Per
-  // frame: the white error, and half of what the walk's steps and the motion give over the
-  // turnover's time T (the move and the turn at the median speed and turn rate: the map a frame
-  // sees was built by frames within the turnover of it, whatever its own rate). A timing error
-  // stays a time (the sigma model's TIME_MS, which each frame multiplies by its own speed and turn
-  // rate: the error of its own instant).
-  const double T = turnover * frameSpacing(fp);
-  e.turnover_s = T;
-  std::vector<double> turns, speeds;
-  for (const auto& m : all)
-    if (m.ok) turns.push_back(std::sqrt(m.rates_turn2 / 2)), speeds.push_back(std::sqrt(m.rates_speed2 / 2));
-  auto median = [](std::vector<double> v) {
-    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
-    return v[v.size() / 2];
-  };
-  const double turn_T = median(turns) * T, move_T = median(speeds) * T;
-  e.map_t_m = std::sqrt(e.t_m * e.t_m + (e.walk_t_m * e.walk_t_m * turnover + std::pow(e.t_per_move * move_T, 2) +
-                                         std::pow(per_turn_t * turn_T, 2)) / 2.0);
-  e.map_rot_rad = std::sqrt(e.rot_rad * e.rot_rad + (e.walk_rot_rad * e.walk_rot_rad * turnover + std::pow(e.rot_per_turn * turn_T, 2)) / 2.0);
-  e.time_s = std::max(e.time_rot_s, e.time_t_s);
-  double excess = 0;
-  int n = 0;
-  for (const auto& m : all)
-    if (m.ok && m.gap == 1) excess += m.delta.tail<3>().squaredNorm() / 3, ++n;
-  e.excess_var_m2 = n ? excess / n : 0.0;
+  e.turnover_s = turnover * frameSpacing(fp);
+  mapError(all, turnover, e.turnover_s, e);
   return e;
 }
 
