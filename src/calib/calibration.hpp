@@ -5,16 +5,17 @@
 // Stages, one file each (free functions over frames; internals in detail:: for the tests):
 //   * noise_fit.cpp: the axial noise sigma(z), from the robust scatter of pixels about local
 //     planes (7x7 windows, inverse depth fitted as a plane: exact for a planar patch), binned by
-//     depth, fitted as c0 + c2 (z - z0)^2 (z0 in [0, the nearest bin]); sigma by view angle beside it;
+//     depth, a lateral error taken out, fitted as c0 + c2 (z - z0)^2 (z0 = 0 unless another in
+//     [0, the nearest bin] fits clearly better); sigma by view angle beside it;
 //   * quantisation.cpp: the discrete steps of the depths (a structured-light sensor's disparity:
 //     a constant step in inverse depth), the PNG's own step and the share of invalid pixels;
 //   * frame_pairs.cpp: frame-to-frame disagreement: frame i's pixels moved into frame j through
 //     the poses (interpolated at the stamps plus a clock offset), against j's depth there;
 //   * clock_offset.cpp: the agreement within tau as a function of the offset (+-100 ms), its peak,
 //     and whether the peak is clear;
-//   * pose_error.cpp: the point-to-plane disagreement beyond the sensor's noise, split into a
-//     translation sigma (the same at every point) and a rotation sigma (the lever |p x n|), at
-//     two frame gaps to tell white error from a walk;
+//   * pose_error.cpp: per frame pair, its relative pose error by point-to-plane least squares;
+//     over pairs up to the turnover apart, their variance split into white error, a walk, a timing
+//     error and an error in proportion to the motion; and what a frame meets in its map;
 //   * calibrate.cpp: the stages in order, the report (JSON), the cache per dataset content.
 #include <cstdint>
 #include <optional>
@@ -41,7 +42,6 @@ struct CalibrationParams {
   // Frame pairs.
   int pair_stride_px = 6;          // pixels of frame i moved into frame j
   std::vector<double> clock_gaps_s = {0.067, 0.167, 0.333};  // the pairs' time gaps for the clock
-  int pose_gap_frames = 4;         // the second frame gap of the pose error (white against walk)
   double agreement_tau_m = 0.01;   // agreement: the share of pixels within tau
   // Clock.
   double clock_range_ms = 100;
@@ -177,15 +177,15 @@ QuantisationEstimate estimateQuantisation(const std::vector<const DepthImage*>& 
 void applyQuantisationFloor(NoiseEstimate& e, const QuantisationEstimate& q);
 
 /// One pixel of frame i seen in frame j: the axial disagreement, the point-to-plane factor
-/// g = |n . (x, y, 1)|, the rotation lever |p x n| (m), both depths, and the bilinear weights' sum
-/// of squares at j (the share of an independent noise's variance the interpolation keeps).
+/// g = |n . (x, y, 1)|, both depths, and the bilinear weights' sum of squares at j (the share of an
+/// independent noise's variance the interpolation keeps).
 struct PairSample {
-  float e_z_m = 0, g = 0, lever_m = 0, z_i_m = 0, z_j_m = 0, interp_w = 1;
-  float p_m[3] = {0, 0, 0}, n[3] = {0, 0, 0};  // with normals: j's point and its normal (towards the camera), camera j
+  float e_z_m = 0, g = 0, z_i_m = 0, z_j_m = 0, interp_w = 1;
+  float p_m[3] = {0, 0, 0}, n[3] = {0, 0, 0};  // with normals: the point and its normal (towards the camera), camera j
 };
-/// Frame i's pixels (every stride-th) moved into frame j through T_W_i and T_W_j; with
-/// `normals`, the lever and g (else 0), from j's pixels about the point where they are planar (the
-/// 7 x 7 fit's RMS residual within 2 `noise` sigmas plus 1 mm). Pixels that fall off j, on an edge,
+/// Frame i's pixels (every stride-th) moved into frame j through T_W_i and T_W_j; with `normals`,
+/// g, the point and the normal (else 0), the normal from i's pixels about the point where they are
+/// planar (the 7 x 7 fit's RMS residual within 2 `noise` sigmas plus 1 mm), turned into j. Pixels that fall off j, on an edge,
 /// or behind an occluder (farther than occlusion_m) are left out.
 void pairSamples(const DepthImage& di, const Isometry3d& T_W_i, const DepthImage& dj, const Isometry3d& T_W_j,
                  const Intrinsics& K, int stride_px, bool normals, std::vector<PairSample>& out, double occlusion_m = 0.2,

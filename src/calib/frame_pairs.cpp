@@ -1,9 +1,8 @@
 // Frame-to-frame disagreement: every stride-th pixel of frame i, moved into frame j through the
 // poses, against frame j's depth there (bilinear between four measured pixels that lie on one
 // surface; interp_w, the sum of the squared weights, is what the interpolation keeps of an
-// independent noise's variance). With the normals, the point-to-plane factor g = |n . (x, y, 1)| of j's pixel (a depth
-// error e moves the point by e g along the normal) and the rotation lever |p x n| (a rotation
-// error w moves it by (p x n) . w along the normal).
+// independent noise's variance). With the normals, the point-to-plane factor g = |n . (x, y, 1)|
+// (a depth error e moves the point by e g along the normal), the point and its normal.
 #include <cmath>
 
 #include "calib/calibration.hpp"
@@ -100,7 +99,6 @@ void pairSamples(const DepthImage& di, const Isometry3d& T_W_i, const DepthImage
         const Vec3d ray = K.ray_C(uj, vj);
         s.g = static_cast<float>(std::abs(n.dot(ray)));
         const Vec3d pj = q;
-        s.lever_m = static_cast<float>(pj.cross(n).norm());
         // The normal facing the camera, so that e_z g = n . (surface - moved point).
         if (n.dot(ray) > 0) n = -n;
         for (int a = 0; a < 3; ++a) s.p_m[a] = static_cast<float>(pj[a]), s.n[a] = static_cast<float>(n[a]);

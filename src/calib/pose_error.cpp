@@ -1,15 +1,15 @@
 // The poses' error, from frame-to-frame disagreement beyond the sensor's own noise.
 //
 // A pixel of frame i moved into frame j lands off j's surface by the point-to-plane distance
-// e = e_z g. With pose errors of sigma_t (translation) and sigma_r (rotation) per axis, independent
-// per frame (white), a pair's relative error moves the point along the normal n by n . dt +
-// (p x n) . dw, whose variance is 2 sigma_t^2 + 2 sigma_r^2 |p x n|^2 whatever the normal: the
-// translation is the same at every point, the rotation grows with the lever |p x n|. The sensor's
-// noise adds (sigma(z_i)^2 + interp_w sigma(z_j)^2) g^2. So, per lever bin, the excess x that gives
-// the residuals standardised by sqrt(noise + x) a robust sigma of one is fitted as A + B lever^2
-// (non-negative least squares). A walk's error grows
-// with the gap between the frames (g steps: g sigma^2), a white error's does not (2 sigma^2): the
-// fit at one frame and at pose_gap_frames tells them apart.
+// r = e_z g = n . (w x p + t) for a relative pose error (w, t) of the pair (in camera j). Per pair,
+// (w, t) by weighted least squares over its pixels (weights 1 / the noise's variance,
+// (sigma(z_i)^2 + interp_w sigma(z_j)^2) g^2), re-associated in three rounds, with its covariance
+// from the residuals. Over pairs 1, 2, 4, ... frames apart (up to the turnover, where pairs still
+// share half their view), |w|^2 and |t|^2 less the estimate's own variance are one draw each of the
+// relative error's variance, which white error gives the same at every gap (2 sigma^2 per axis), a
+// walk in proportion to the gap, a timing error in proportion to the frames' speeds and turn rates,
+// and an error in proportion to the motion with the turn (and move) between the frames: a forward
+// selection over those parts, then what a frame meets in its map (estimatePoseError).
 #include <tbb/parallel_for.h>
 
 #include <Eigen/Eigenvalues>
@@ -19,7 +19,6 @@
 #include <limits>
 #include <cstdio>
 #include <cstdlib>
-#include <array>
 #include <map>
 
 #include "calib/calibration.hpp"
