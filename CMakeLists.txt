@@ -192,6 +192,7 @@ add_library(mabdi_harness
   src/harness/outputs/plots.cpp)
 target_link_libraries(mabdi_harness PUBLIC mabdi_scene mabdi_calib mabdi_baselines mabdi_plugin PRIVATE mabdi_warnings)
 target_compile_definitions(mabdi_harness PUBLIC
+  MABDI_VERSION="${PROJECT_VERSION}"
   MABDI_GIT_SHA="${MABDI_GIT_SHA}"
   MABDI_BUILD_TYPE="${CMAKE_BUILD_TYPE}"
   MABDI_TOOLS_DIR="${CMAKE_SOURCE_DIR}/tools"

@@ -2,6 +2,7 @@
 // extraction's dispatch (full or incremental), stats. The stages are in tsdf_integrate.cpp,
 // tsdf_mesh_full.cpp and tsdf_mesh_incremental.cpp (tsdf_vdb.hpp).
 #include <cmath>
+#include "baselines/openvdb_version.hpp"
 #include <cstring>
 
 #include "baselines/tsdf_vdb.hpp"
@@ -143,4 +144,5 @@ std::uint64_t TsdfMapper::gridDigest() const {
 }
 
 
+std::string openVdbVersion() { return OPENVDB_LIBRARY_VERSION_STRING; }
 }  // namespace mabdi

@@ -105,6 +105,14 @@ grep -q -- "--frames: Value 0 not in range 1 to 1000000" "$OUT/err" || fail "--f
 expect_exit 2 "$OUT/err" "$BIN" fly
 grep -q "unknown subcommand 'fly'; expected one of: run, simulate, twin, calibrate, plot, render" "$OUT/err" || fail "unknown subcommand: $(cat "$OUT/err")"
 
+# --version: the version, the commit and the libraries'; --help prints help and runs nothing.
+"$BIN" --version > "$OUT/ver" 2>&1 || fail "--version exited non-zero: $(cat "$OUT/ver")"
+grep -q "^mabdi-bench [0-9.]* (commit [0-9a-z]*, " "$OUT/ver" && grep -q "Embree  *3\." "$OUT/ver" && grep -q "OpenVDB" "$OUT/ver" ||
+  fail "--version lacks the version, commit or libraries: $(cat "$OUT/ver")"
+BIN_ABS=$(readlink -f "$BIN")
+(cd "$OUT" && "$BIN_ABS" --help > "$OUT/help" 2>&1) || fail "--help exited non-zero"
+grep -q "Subcommands:" "$OUT/help" && ! grep -q "^results:" "$OUT/help" && [ ! -e "$OUT/results" ] || fail "--help ran something: $(tail -3 "$OUT/help")"
+
 # calibrate: the sensor block as one JSON object (camera.json's keys, the offset, the report), and
 # a camera file made of it is read back; the dataset is left as it was.
 before=$(ls -la --time-style=+%s "$DATA/tum_fr1_xyz_3")

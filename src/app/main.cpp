@@ -26,6 +26,7 @@
 #include "core/process.hpp"
 #include "calib/calibration.hpp"
 #include "harness/outputs/plots.hpp"
+#include "harness/outputs/sysinfo.hpp"
 #include "harness/sweep/cells.hpp"
 #include "harness/sweep/compare.hpp"
 #include "harness/outputs/export.hpp"
@@ -593,9 +594,10 @@ struct RenderCommand {
   }
 };
 
-// The command line parsed: 0 to go on, else the exit status (help printed, or a wrong flag or
-// value: status 2 and the flag's message, its range, its form).
-int parseCommandLine(CLI::App& app, int argc, char** argv) {
+// The command line parsed: 0 to go on; else the exit status, with `done` set: help or the version
+// printed (status 0), or a wrong flag or value (status 2 and the flag's message, its range, its form).
+int parseCommandLine(CLI::App& app, int argc, char** argv, bool& done) {
+  done = true;
   // An unknown subcommand is named, with the valid ones (CLI11 would only say one is required).
   const std::vector<std::string> subcommands = {"run", "simulate", "twin", "calibrate", "plot", "render", "cells", "merge", "compare", "slurm", "methods"};
   if (argc < 2 || (argv[1][0] != '-' && std::find(subcommands.begin(), subcommands.end(), argv[1]) == subcommands.end())) {
@@ -609,10 +611,13 @@ int parseCommandLine(CLI::App& app, int argc, char** argv) {
     return app.exit(e);
   } catch (const CLI::CallForAllHelp& e) {
     return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
   } catch (const CLI::ParseError& e) {
     std::cerr << "error: " << e.what() << " (mabdi-bench " << (argc > 1 ? argv[1] : "") << " --help)\n";
     return 2;
   }
+  done = false;
   return 0;
 }
 
@@ -633,6 +638,7 @@ int main(int argc, char** argv) {
   mallopt(M_MMAP_THRESHOLD, 128 * 1024);
   CLI::App app{"mabdi-bench: map size, memory, time and quality of MABDI, append-everything and a TSDF"};
   app.require_subcommand(1);
+  app.set_version_flag("--version", [] { return versionText(); }, "Print the version, the commit and the libraries' versions");
   RunCommand run;
   CellsCommand cells;
   MergeCommand merge;
@@ -655,7 +661,8 @@ int main(int argc, char** argv) {
   methods.add(app);
   plot.add(app);
   render.add(app);
-  if (const int status = parseCommandLine(app, argc, argv); status != 0) return status;
+  bool done = false;
+  if (const int status = parseCommandLine(app, argc, argv, done); done) return status;
   try {
     if (*simulate_cmd.cmd) return simulate_cmd.exec();
     if (*twin.cmd) return twin.exec();

@@ -1,4 +1,5 @@
 #include "core/mesh.hpp"
+#include "core/versions.hpp"
 
 // OpenMesh's IO must be included before the mesh kernel in any unit that reads files.
 #include <OpenMesh/Core/IO/MeshIO.hh>
@@ -394,4 +395,7 @@ TriangleMesh readMeshFile(const std::string& path) {
   return out;
 }
 
+std::string openMeshVersion() {
+  return std::to_string(OM_GET_VER) + "." + std::to_string(OM_GET_MAJ) + "." + std::to_string(OM_GET_MIN);
+}
 }  // namespace mabdi

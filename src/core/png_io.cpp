@@ -1,4 +1,5 @@
 #include "core/png_io.hpp"
+#include "core/versions.hpp"
 
 #include <png.h>
 
@@ -123,4 +124,5 @@ Gray16Image readPng16(const std::string& path) {
   return img;
 }
 
+std::string libpngVersion() { return PNG_LIBPNG_VER_STRING; }
 }  // namespace mabdi

@@ -1,6 +1,7 @@
 // Step 3 of a MABDI frame, sampled: feature image, vertex sampling, greedy refinement, Delaunay
 // connectivity, merged borders. The only translation unit that includes CGAL.
 #include "mabdi/triangulate_sampled.hpp"
+#include "mabdi/cgal_version.hpp"
 #include "mabdi/sampled_domain.hpp"
 
 #include <CGAL/Delaunay_triangulation_2.h>
@@ -366,4 +367,5 @@ TriangleMesh triangulateSampled(const DepthImage& D, const DepthImage& E, const 
   return S;
 }
 
+std::string cgalVersion() { return CGAL_VERSION_STR; }
 }  // namespace mabdi

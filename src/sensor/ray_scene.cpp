@@ -1,6 +1,7 @@
 // The Embree wrapper: the device and the scene it owns, its objects built, replaced, hidden,
 // moved, enabled and committed (RAII; errors from the device's callback raised after each call).
 #include <tbb/blocked_range.h>
+#include "sensor/embree_version.hpp"
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
@@ -402,4 +403,5 @@ std::size_t RayScene::numTriangles() const {
   return n;
 }
 
+std::string embreeVersion() { return RTC_VERSION_STRING; }
 }  // namespace mabdi

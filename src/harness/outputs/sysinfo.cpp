@@ -1,5 +1,17 @@
 #include "harness/outputs/sysinfo.hpp"
 
+#include <tbb/version.h>
+
+#include <Eigen/Core>
+#include <sstream>
+
+#include "baselines/openvdb_version.hpp"
+#include "core/json_util.hpp"
+#include "core/versions.hpp"
+#include "mabdi/cgal_version.hpp"
+#include "mabdi_bench/plugin.h"
+#include "sensor/embree_version.hpp"
+
 #include <unistd.h>
 
 #include <fstream>
@@ -46,6 +58,22 @@ std::string compilerVersion() {
 #else
   return "unknown";
 #endif
+}
+
+std::string versionText() {
+  std::ostringstream o;
+  o << "mabdi-bench " << MABDI_VERSION << " (commit " << MABDI_GIT_SHA << ", " << MABDI_BUILD_TYPE << ")\n"
+    << "  compiler       " << compilerVersion() << "\n"
+    << "  Embree         " << embreeVersion() << "\n"
+    << "  OpenVDB        " << openVdbVersion() << "\n"
+    << "  OpenMesh       " << openMeshVersion() << "\n"
+    << "  CGAL           " << cgalVersion() << "\n"
+    << "  Eigen          " << EIGEN_WORLD_VERSION << "." << EIGEN_MAJOR_VERSION << "." << EIGEN_MINOR_VERSION << "\n"
+    << "  oneTBB         " << TBB_VERSION_STRING << "\n"
+    << "  nlohmann_json  " << NLOHMANN_JSON_VERSION_MAJOR << "." << NLOHMANN_JSON_VERSION_MINOR << "." << NLOHMANN_JSON_VERSION_PATCH << "\n"
+    << "  libpng         " << libpngVersion() << "\n"
+    << "  plugin ABI     " << MABDI_PLUGIN_ABI_VERSION << "\n";
+  return o.str();
 }
 
 }  // namespace mabdi
