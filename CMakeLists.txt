@@ -168,6 +168,32 @@ target_link_libraries(mabdi_plugin PUBLIC mabdi_core mabdi_plugin_abi PRIVATE ${
 set(MABDI_PLUGIN_DIR ${CMAKE_BINARY_DIR}/plugins)
 target_compile_definitions(mabdi_plugin PRIVATE MABDI_PLUGIN_DIR="${MABDI_PLUGIN_DIR}")
 
+# ---- OctoMap's method plugin (plugins/octomap, the only includer of octomap/), built with the
+# project into MABDI_PLUGIN_DIR, where a suite's bare "octomap" finds it; the same sources also
+# build out of the tree against the package (plugins/octomap/CMakeLists.txt, tests/plugin_build_test.sh) ----
+option(MABDI_BUILD_OCTOMAP "Build OctoMap's method plugin (Debian's liboctomap-dev)" ON)
+if(MABDI_BUILD_OCTOMAP)
+  find_package(octomap QUIET)
+  if(octomap_FOUND)
+    add_library(mabdi_octomap MODULE plugins/octomap/octomap_plugin.cpp)
+    target_link_libraries(mabdi_octomap PRIVATE mabdi_plugin_abi nlohmann_json::nlohmann_json)
+    if(TARGET octomap)
+      target_link_libraries(mabdi_octomap PRIVATE octomap octomath)
+    else()
+      target_include_directories(mabdi_octomap SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS})
+      target_link_libraries(mabdi_octomap PRIVATE ${OCTOMAP_LIBRARIES})
+    endif()
+    target_compile_definitions(mabdi_octomap PRIVATE MABDI_OCTOMAP_VERSION="${OCTOMAP_VERSION}")
+    target_compile_options(mabdi_octomap PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
+    # As mabdi_bench_add_plugin builds one: only the entry exported, static libraries its own.
+    set_target_properties(mabdi_octomap PROPERTIES C_VISIBILITY_PRESET hidden CXX_VISIBILITY_PRESET hidden
+                          VISIBILITY_INLINES_HIDDEN ON LIBRARY_OUTPUT_DIRECTORY ${MABDI_PLUGIN_DIR})
+    target_link_options(mabdi_octomap PRIVATE -Wl,--exclude-libs,ALL)
+  else()
+    message(WARNING "OctoMap not found (apt-get install liboctomap-dev): the suites that name the plugin octomap (peers) will not run")
+  endif()
+endif()
+
 # ---- harness ----
 add_library(mabdi_harness
   src/harness/config/registry.cpp

@@ -4,9 +4,10 @@
 #    prefix, find_package(mabdi_bench) from there), run by the installed mabdi-bench next to the
 #    built-ins; only its entry symbol is exported;
 #  - the ABI header compiles as strict C99 and C++17;
-#  - OctoMap's plugin (plugins/octomap) against the BUILD TREE (-Dmabdi_bench_DIR=BUILD, as
-#    tools/bootstrap.sh builds it), then OctoMap on a box: the occupied leaves' bounds match the
-#    box's within a voxel on every side.
+#  - the project's own build made OctoMap's plugin (BUILD/plugins/libmabdi_octomap.so); its
+#    sources also build out of the tree against the BUILD TREE (-Dmabdi_bench_DIR=BUILD) into a
+#    folder of the test's own, and that one runs OctoMap on a box: the occupied leaves' bounds
+#    match the box's within a voxel on every side.
 # usage: plugin_build_test.sh BUILD_DIR SOURCE_DIR DATA_DIR
 set -u
 BUILD="$1"; SRC="$2"; DATA="$3"
@@ -41,11 +42,14 @@ lf = m["last_frame"]
 assert lf["status"] == "ok" and lf["faces"] > 0 and lf["quality"]["per_tau"][0]["fscore"] > 0, lf
 PY
 
-# OctoMap, against the build tree, into BUILD/plugins/ (where a bare "octomap" is found).
-cmake -S "$SRC/plugins/octomap" -B "$BUILD/plugins/octomap-build" -Dmabdi_bench_DIR="$BUILD" -DCMAKE_BUILD_TYPE=Release > "$T/ocfg.log" 2>&1 ||
-  fail "configure OctoMap's plugin: $(tail -20 "$T/ocfg.log")"
-cmake --build "$BUILD/plugins/octomap-build" > "$T/ob.log" 2>&1 || fail "build OctoMap's plugin: $(tail -20 "$T/ob.log")"
-[ -f "$BUILD/plugins/libmabdi_octomap.so" ] || fail "no $BUILD/plugins/libmabdi_octomap.so"
+# OctoMap: the project's build made it; out of the tree, against the build tree, into $T/plugins
+# (never over the build's own, which other tests load meanwhile); MABDI_PLUGIN_PATH finds that one.
+[ -f "$BUILD/plugins/libmabdi_octomap.so" ] || fail "the build made no $BUILD/plugins/libmabdi_octomap.so"
+cmake -S "$SRC/plugins/octomap" -B "$T/octomap-build" -Dmabdi_bench_DIR="$BUILD" -DMABDI_PLUGIN_OUTPUT_DIR="$T/plugins" \
+  -DCMAKE_BUILD_TYPE=Release > "$T/ocfg.log" 2>&1 || fail "configure OctoMap's plugin: $(tail -20 "$T/ocfg.log")"
+cmake --build "$T/octomap-build" > "$T/ob.log" 2>&1 || fail "build OctoMap's plugin: $(tail -20 "$T/ob.log")"
+[ -f "$T/plugins/libmabdi_octomap.so" ] || fail "no $T/plugins/libmabdi_octomap.so"
+export MABDI_PLUGIN_PATH="$T/plugins"
 cat > "$T/box.json" <<'EOF2'
 {"name": "box", "description": "A 0.6 x 0.8 x 0.6 m box in the air, off the voxel grid, seen from all around.",
  "objects": [{"name": "box", "box": {"size_m": [0.6, 0.8, 0.6], "center_m": [0.113, 0.912, -0.187]}}],

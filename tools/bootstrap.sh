@@ -30,9 +30,4 @@ if [ ! -f build/CMakeCache.txt ]; then
   cmake -S . -B build -DCMAKE_BUILD_TYPE="$BUILD_TYPE"
 fi
 cmake --build build -j"$(nproc)"
-# OctoMap's method plugin, built as a user builds a plugin: out of the main project, against this
-# build tree's package (find_package(mabdi_bench)), into build/plugins/ where "octomap" is found.
-if [ ! -f build/plugins/octomap-build/CMakeCache.txt ]; then
-  cmake -S plugins/octomap -B build/plugins/octomap-build -Dmabdi_bench_DIR="$PWD/build" -DCMAKE_BUILD_TYPE="$BUILD_TYPE"
-fi
-cmake --build build/plugins/octomap-build -j"$(nproc)"
+# OctoMap's method plugin is a target of the build above (build/plugins/libmabdi_octomap.so).
