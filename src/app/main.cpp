@@ -22,15 +22,12 @@
 #include "core/atomic_file.hpp"
 #include "core/errors.hpp"
 #include "core/interrupt.hpp"
-#include "core/png_io.hpp"
+#include "app/commands.hpp"
 #include "core/process.hpp"
-#include "calib/calibration.hpp"
 #include "harness/outputs/plots.hpp"
 #include "harness/outputs/sysinfo.hpp"
 #include "harness/sweep/cells.hpp"
 #include "harness/sweep/compare.hpp"
-#include "harness/outputs/export.hpp"
-#include "harness/run/frame_source.hpp"
 #include "harness/sweep/merge.hpp"
 #include "harness/outputs/pictures.hpp"
 #include "harness/config/registry.hpp"
@@ -45,7 +42,6 @@
 #endif
 #include "scene/scene.hpp"
 #include "scene/tum_reader.hpp"
-#include "sensor/depth_sensor.hpp"
 
 namespace fs = std::filesystem;
 using namespace mabdi;
@@ -59,54 +55,6 @@ std::vector<std::string> splitCsv(const std::string& s) {
   while (std::getline(ss, item, ','))
     if (!item.empty()) out.push_back(item);
   return out;
-}
-
-int simulate(const std::string& scene_name, int frames, const std::string& noise, std::uint64_t seed,
-             const std::string& pose_error, bool pose_walk, double clock_offset_ms, const std::string& out) {
-  // The run as a suite would give it (the same checks, the same frames as `run`).
-  json run = {{"name", "simulate"}, {"scene", scene_name}, {"noise", noise}, {"seed", seed}};
-  if (frames > 0) run["frames"] = frames;
-  if (pose_walk && pose_error.empty())
-    throw ConfigError("--pose-walk", "--pose-error", "none", "--pose-walk with --pose-error \"T_MM,ROT_DEG\" (the walk's steps)");
-  if (!pose_error.empty() || clock_offset_ms != 0) {
-    if (pose_walk || clock_offset_ms != 0) {
-      SigmaModel m;
-      if (!pose_error.empty()) applySensorNames(m, "", pose_error, "--pose-error");
-      run["pose_error"] = {{"model", pose_walk ? "walk" : "white"},
-                           {"clock_offset_ms", clock_offset_ms},
-                           {"t_mm", m.pose_t_m * 1000.0},
-                           {"rot_deg", m.pose_rot_rad * 180.0 / SigmaModel::kPi},
-                           {"time_ms", m.pose_time_s * 1000.0}};
-    } else {
-      run["pose_error"] = pose_error;
-    }
-  }
-  const SuiteSpec suite = parseSuite({{"name", "simulate"}, {"methods", {{"append", json::object()}}}, {"runs", {run}}}, "simulate");
-  std::unique_ptr<FrameSource> source = makeFrameSource(suite.runs.at(0));
-  const Intrinsics K = source->intrinsics();
-  TumWriter writer(out, K);
-  const int n = source->numFrames();
-  const int preview = n / 2;
-  for (int k = 0; k < n; ++k) {
-    const Frame f = source->frame(k, nullptr);
-    writer.write(f);
-    if (k == preview)
-      writePngRgb8((fs::path(out) / "preview.png").string(), f.depth.width_px, f.depth.height_px,
-                   depthPreviewRgb(f.depth, K.min_depth_m, K.max_depth_m));
-  }
-  writer.close();
-  // groundtruth.txt holds the poses handed over (what a reader of the sequence gets); with a pose
-  // error, the true ones go to groundtruth_true.txt.
-  const std::vector<Isometry3d> truth = source->truePoses();
-  if (suite.runs[0].pose_noise.enabled()) {
-    std::vector<StampedPose> true_poses;
-    for (int k = 0; k < n; ++k) true_poses.push_back({writer.timestamp(k), truth[k]});
-    writeTumTrajectory((fs::path(out) / "groundtruth_true.txt").string(), true_poses);
-  }
-  std::cout << "wrote " << n << " frames of scene '" << scene_name << "' (noise " << noise
-            << (pose_error.empty() ? "" : ", pose error " + pose_error + (pose_walk ? " (walk)" : ""))
-            << (clock_offset_ms != 0 ? ", clock offset " + std::to_string(clock_offset_ms) + " ms" : "") << ") to " << out << "\n";
-  return 0;
 }
 
 // The options that give a suite and how it runs: shared by run, cells and slurm.
@@ -480,38 +428,7 @@ struct CalibrateCommand {
     cmd->add_flag("--json", as_json, "Print the sensor block as one JSON object on stdout (camera.json's keys, the offset, the report)");
     cmd->add_flag("--no-cache", no_cache, "Measure again, neither reading nor writing the cache");
   }
-  int exec() const {
-    bool cached = false;
-    const SensorCalibration c = calibrateDataset(dataset, camera, {}, !no_cache, &cached);
-    if (as_json) {
-      std::cout << c.toJson().dump() << "\n";
-      return 0;
-    }
-    const SigmaModel m = c.model();
-    std::printf("calibration of %s (%d frames, %.2f s%s)\n", dataset.c_str(), c.frames_used, c.seconds, cached ? ", cached" : "");
-    std::printf("  noise:    sigma(z) = %.5f + %.5f (z - %.2f)^2 m over %.2f-%.2f m (%d windows, fit residual %.1f%%)\n", m.c0_m,
-                m.c2_per_m, m.z0_m, c.noise.z_min_m, c.noise.z_max_m, c.noise.windows, 100 * c.noise.fit_rms_rel);
-    std::printf("            sigma at 1 / 2 / 3 m: %.2f / %.2f / %.2f mm; lateral %.2f px (with it, at 45 degrees: %.2f / %.2f / %.2f mm)\n",
-                m.axialOnly(1) * 1000, m.axialOnly(2) * 1000, m.axialOnly(3) * 1000, c.noise.lateral_px, m.axial(1) * 1000,
-                m.axial(2) * 1000, m.axial(3) * 1000);
-    std::printf("  steps:    %s; invalid pixels %.1f%%\n",
-                c.quantisation.detected ? ("disparity steps: " + std::to_string(c.quantisation.stepAt(2) * 1000) + " mm at 2 m").c_str()
-                                        : "no disparity steps (the file's own)",
-                100 * c.quantisation.invalid_share);
-    std::printf("  poses:    white %.2f mm, %.3f deg; walk steps %.2f mm, %.3f deg (%d pairs one frame apart)\n", c.pose.t_m * 1000,
-                c.pose.rot_rad * 180 / SigmaModel::kPi, c.pose.walk_t_m * 1000, c.pose.walk_rot_rad * 180 / SigmaModel::kPi, c.pose.pairs);
-    std::printf("            timing %.1f / %.1f ms (move / turn); per motion %.4f m/m, %.4f rad/rad, %.4f m/rad\n", c.pose.time_t_s * 1000,
-                c.pose.time_rot_s * 1000, c.pose.t_per_move, c.pose.rot_per_turn, c.pose.t_per_turn);
-    std::printf("            against the map (frames up to %d apart, %.2f s): %.2f mm, %.3f deg, %.1f ms\n", c.pose.turnover_frames,
-                c.pose.turnover_s, m.pose_t_m * 1000, m.pose_rot_rad * 180 / SigmaModel::kPi, m.pose_time_s * 1000);
-    if (c.clock.clear_peak)
-      std::printf("  clock:    %+.1f ms (agreement within 1 cm %.3f, %.3f at 0; peak %.3f over the ends)\n", c.clock.peak_ms,
-                  c.clock.peak_agreement, c.clock.agreement_at_zero, c.clock.prominence);
-    else
-      std::printf("  clock:    no clear peak (best %+.1f ms, %.3f over the ends; %d pairs): no offset applied\n", c.clock.peak_ms,
-                  c.clock.prominence, c.clock.pairs);
-    return 0;
-  }
+  int exec() const { return printCalibration(dataset, camera, as_json, no_cache); }
 };
 
 struct TwinCommand {
